@@ -1,0 +1,224 @@
+"""The block contract.
+
+A block is a discrete-time system that declares, in its constructor, everything
+it is: named input and output ports with widths, named float64 parameters,
+named float64 discrete state (initial values only: the running state lives in
+arrays the framework owns), a rate and offset in base ticks, and which inputs
+feed directly through to which outputs. Its behaviour is two numba kernels,
+shared by every instance of the class (the block's *kind*)::
+
+    output(k, x, u, p, y)   write the outputs y at tick k
+    update(k, x, u, p)      write the next state into x, in place
+
+``k`` is the global integer tick (time ``k * dt`` seconds, ``dt`` the diagram's
+base period); ``x``, ``u``, ``p`` and ``y`` are 1-D float64 arrays holding all
+of the block's states, inputs, parameters and outputs, each concatenated in
+declaration order. ``update`` reads the state from before the tick: every
+update of tick k runs after every output of tick k. A block whose class sets
+``can_stop = True`` returns an integer from ``update`` on every path: nonzero
+ends the run after this tick (an early stop, e.g. a playback that ran out).
+
+A block with no feedthrough must not read ``u`` in ``output``: it may be stale.
+
+Widths: a port declared with ``width=None`` inherits its width at compile time.
+Inherited output widths come from :meth:`Block.infer_output_widths` (by default
+the width of the block's first input whose width is known); blocks whose state
+or parameters depend on widths or on the sample period size them in
+:meth:`Block.configure`, which the compiler calls once widths are known.
+
+Parameters are changeable between runs without recompiling. What a user sets
+is the declared value; what the kernel sees is :meth:`Block.pack_params` of the
+declared values and the sample period (by default their concatenation), so a
+block may derive kernel coefficients from physical parameters.
+"""
+
+from __future__ import annotations
+
+import numbers
+
+import numpy as np
+
+__all__ = ["Block", "Port", "StateSpaceLTI"]
+
+
+class Port:
+    """One input or output of a block: a name, a width (None while inherited)."""
+
+    __slots__ = ("block", "name", "width", "declared_width", "is_input")
+
+    def __init__(self, block: "Block", name: str, width: int | None, is_input: bool):
+        self.block = block
+        self.name = name
+        self.width = width
+        self.declared_width = width
+        self.is_input = is_input
+
+    def __repr__(self) -> str:
+        kind = "input" if self.is_input else "output"
+        return f"<{kind} port {self.name!r} width={self.width}>"
+
+
+def _check_name(field: str, name: str) -> str:
+    if not isinstance(name, str) or not name.isidentifier():
+        raise ValueError(f"{field} must be an identifier-like string (letters, digits, _), got {name!r}")
+    return name
+
+
+def _check_width(field: str, width) -> int | None:
+    if width is None:
+        return None
+    if isinstance(width, bool) or not isinstance(width, numbers.Integral) or width < 0:
+        raise ValueError(f"{field} must be a non-negative integer or None (inherit), got {width!r}")
+    return int(width)
+
+
+def as_float_array(field: str, value, shape=None) -> np.ndarray:
+    """``value`` as a finite-or-inf float64 array, with a clear error naming ``field``."""
+    try:
+        arr = np.array(value, dtype=np.float64)
+    except (TypeError, ValueError) as exc:
+        raise ValueError(f"{field} must be numeric, got {value!r}") from exc
+    if np.isnan(arr).any():
+        raise ValueError(f"{field} contains NaN")
+    if shape is not None and arr.shape != tuple(shape):
+        if arr.size == 1 and int(np.prod(shape)) >= 1:
+            arr = np.full(shape, float(arr.reshape(-1)[0]))
+        else:
+            raise ValueError(f"{field} must have shape {tuple(shape)}, got {arr.shape}")
+    return arr
+
+
+class StateSpaceLTI(tuple):
+    """(A, B, C, D, dt) of a block's linear behaviour, over its concatenated x, u, y."""
+
+    def __new__(cls, A, B, C, D, dt):
+        return super().__new__(cls, (np.atleast_2d(A), np.atleast_2d(B), np.atleast_2d(C), np.atleast_2d(D), dt))
+
+
+class Block:
+    """Base class of every block. Subclass it, declare in ``__init__``, give kernels.
+
+    Class attributes of a block kind:
+        output: numba kernel ``output(k, x, u, p, y)`` or None (no outputs).
+        update: numba kernel ``update(k, x, u, p)`` or None (stateless).
+        can_stop: ``update`` returns an int, nonzero to end the run after this tick.
+
+    Constructor arguments of every block:
+        rate: positive integer divisor of the base tick; the block runs at ticks
+            ``offset, offset + rate, offset + 2 rate, ...`` and holds its outputs in between.
+        offset: first tick, ``0 <= offset < rate``.
+        sample_time: alternatively the period in seconds; the compiler turns it into a
+            rate and refuses one that is not an integer multiple of the diagram's dt.
+    """
+
+    output = None
+    update = None
+    can_stop = False
+
+    def __init__(self, *, rate: int = 1, offset: int = 0, sample_time: float | None = None):
+        if isinstance(rate, bool) or not isinstance(rate, numbers.Integral) or rate < 1:
+            raise ValueError(f"rate must be a positive integer number of base ticks, got {rate!r}")
+        if isinstance(offset, bool) or not isinstance(offset, numbers.Integral) or not 0 <= offset < rate:
+            raise ValueError(f"offset must be an integer in [0, rate={rate}), got {offset!r}")
+        if sample_time is not None and not (np.isfinite(sample_time) and sample_time > 0):
+            raise ValueError(f"sample_time must be a positive number of seconds, got {sample_time!r}")
+        self.rate = int(rate)
+        self.offset = int(offset)
+        self.sample_time = sample_time
+        self.inputs: dict[str, Port] = {}
+        self.outputs: dict[str, Port] = {}
+        self.params: dict[str, np.ndarray] = {}
+        self.states: dict[str, np.ndarray] = {}
+        self.feedthrough: set[tuple[str, str]] | None = None
+
+    # -- declarations -----------------------------------------------------
+
+    def declare_input(self, name: str, width: int | None = None) -> Port:
+        """An input port; ``width=None`` inherits the width of its driver."""
+        _check_name("input port name", name)
+        if name in self.inputs or name in self.outputs:
+            raise ValueError(f"port {name!r} is declared twice on {type(self).__name__}")
+        port = Port(self, name, _check_width(f"width of input {name!r}", width), True)
+        self.inputs[name] = port
+        return port
+
+    def declare_output(self, name: str, width: int | None = None) -> Port:
+        """An output port; ``width=None`` is inferred at compile time."""
+        _check_name("output port name", name)
+        if name in self.inputs or name in self.outputs:
+            raise ValueError(f"port {name!r} is declared twice on {type(self).__name__}")
+        port = Port(self, name, _check_width(f"width of output {name!r}", width), False)
+        self.outputs[name] = port
+        return port
+
+    def declare_param(self, name: str, value) -> np.ndarray:
+        """A float64 parameter (any shape; the kernel sees it flattened, row-major)."""
+        _check_name("parameter name", name)
+        arr = as_float_array(f"parameter {name!r} of {type(self).__name__}", value)
+        self.params[name] = arr
+        return arr
+
+    def declare_state(self, name: str, initial) -> np.ndarray:
+        """A float64 discrete state with its initial value (the framework owns the running copy)."""
+        _check_name("state name", name)
+        arr = as_float_array(f"initial value of state {name!r} of {type(self).__name__}", initial)
+        self.states[name] = arr
+        return arr
+
+    def declare_feedthrough(self, *pairs: tuple[str, str]) -> None:
+        """Exactly these (input, output) pairs feed through; no arguments means none does.
+
+        Without a call, every input is taken to feed every output (conservative).
+        """
+        for inp, out in pairs:
+            if inp not in self.inputs:
+                raise ValueError(f"feedthrough names unknown input {inp!r}; inputs: {list(self.inputs)}")
+            if out not in self.outputs:
+                raise ValueError(f"feedthrough names unknown output {out!r}; outputs: {list(self.outputs)}")
+        self.feedthrough = set(pairs)
+
+    # -- compile-time hooks -------------------------------------------------
+
+    def has_feedthrough(self, inp: str, out: str) -> bool:
+        return self.feedthrough is None or (inp, out) in self.feedthrough
+
+    def infer_output_widths(self, input_widths: dict[str, int | None]) -> dict[str, int]:
+        """Widths of inherited outputs from the input widths known so far.
+
+        Default: every inherited output takes the width of the first input whose
+        width is known. Return only the widths that can be determined now.
+        """
+        known = [w for w in input_widths.values() if w is not None]
+        if not known:
+            return {}
+        return {name: known[0] for name, port in self.outputs.items() if port.width is None}
+
+    def configure(self, dt: float) -> None:
+        """Called once every port width is known; ``dt`` is the diagram's base period in s.
+
+        Size width-dependent state and parameters here. The block's own period
+        is ``dt * self.rate``.
+        """
+
+    def pack_params(self, values: dict[str, np.ndarray], dt: float) -> np.ndarray:
+        """The kernel's parameter array from declared parameter values (default: concatenation)."""
+        if not values:
+            return np.zeros(0)
+        return np.concatenate([np.ravel(v) for v in values.values()]).astype(np.float64)
+
+    def lti(self) -> StateSpaceLTI | None:
+        """(A, B, C, D, dt) over the concatenated x, u, y, or None if not linear time-invariant."""
+        return None
+
+    # -- conveniences --------------------------------------------------------
+
+    def input_width(self, name: str) -> int:
+        return self.inputs[name].width
+
+    def output_width(self, name: str) -> int:
+        return self.outputs[name].width
+
+    def __repr__(self) -> str:
+        ins = ", ".join(f"{n}[{p.width}]" for n, p in self.inputs.items())
+        outs = ", ".join(f"{n}[{p.width}]" for n, p in self.outputs.items())
+        return f"{type(self).__name__}(in: {ins or '-'}; out: {outs or '-'}; rate={self.rate})"

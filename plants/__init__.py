@@ -1,0 +1,1 @@
+"""Simulated physics: robot, tissue, force sensor (SI units: m, N, s, kg)."""

@@ -1,0 +1,375 @@
+"""Ready-made environments of the paper's experiments, each with its ground truth.
+
+All lengths in m, stiffness in N/m, angles reported in degrees. Each factory
+returns a frozen dataclass holding the fields a Tissue block needs (surface,
+stiffness, clefts) and the exact geometry they were sampled from, for
+evaluating an exploration:
+
+- :func:`kidney_lobe`: a smooth curved lobe for shape scanning (paper Sec. 5.1,
+  Figs. 8-10), with an a-priori normal whose error to the true normals matches
+  the paper (mean 19 deg, std 8 deg, max 38 deg).
+- :func:`stiffness_phantom`: a flat two-material silicone phantom, Shore A 41
+  and Shore A 27, with a curved boundary (Sec. 5.2, Fig. 11).
+- :func:`foam_cleft`: a flat foam block with a sinusoidal cut (Sec. 5.3.1, Fig. 12).
+- :func:`kidney_fissure`: a curved fissure in a kidney-like surface (Sec. 5.3.2, Fig. 13).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .cleft import Cleft
+from .fields import HeightMap, StiffnessMap
+
+MM = 1e-3
+PROBE_RADIUS = 3.25e-3
+"""The paper's 6.5 mm diameter spherical probe, m."""
+KIDNEY_STIFFNESS = 40.0
+"""Soft-organ stiffness at the probe, N/m (0.04 N/mm; liver-like 0.01-0.05 N/mm)."""
+
+
+def _grid(lo: float, hi: float, spacing: float) -> np.ndarray:
+    return np.linspace(lo, hi, int(round((hi - lo) / spacing)) + 1)
+
+
+def _angles_deg(normals: np.ndarray, direction: np.ndarray) -> np.ndarray:
+    d = direction / np.linalg.norm(direction)
+    return np.degrees(np.arccos(np.clip(normals @ d, -1.0, 1.0)))
+
+
+def _positive(name: str, value: float) -> float:
+    v = float(value)
+    if not (np.isfinite(v) and v > 0):
+        raise ValueError(f"{name}: expected a positive finite length (m), got {v!r}")
+    return v
+
+
+# ----------------------------------------------------------------------------
+# kidney lobe (shape scanning)
+
+@dataclass(frozen=True)
+class KidneyLobe:
+    """A curved kidney lobe: the upper half of an ellipsoid, apex at z = 0.
+
+    ``bounds`` is the explored 20 x 20 mm patch; the surface grid extends
+    2 mm beyond it. Normal statistics are over a uniform 201 x 201 sampling of
+    the exact surface on the patch (like facets of a measured mesh).
+    """
+
+    surface: HeightMap
+    stiffness: StiffnessMap
+    bounds: tuple[float, float, float, float]
+    semi_axes: tuple[float, float, float]
+    apex: tuple[float, float]
+    mean_normal: np.ndarray
+    a_priori_normal: np.ndarray
+    normal_deviation_mean_deg: float
+    normal_deviation_max_deg: float
+    a_priori_error_mean_deg: float
+    a_priori_error_std_deg: float
+    a_priori_error_max_deg: float
+
+    def true_height(self, x, y) -> np.ndarray:
+        """Exact surface height (m) at (x, y) m."""
+        a, b, c = self.semi_axes
+        q = ((np.asarray(x) - self.apex[0]) / a) ** 2 + ((np.asarray(y) - self.apex[1]) / b) ** 2
+        return c * np.sqrt(1.0 - q) - c
+
+    def true_normal(self, x, y) -> np.ndarray:
+        """Exact unit upward normals (..., 3) at (x, y) m."""
+        a, b, c = self.semi_axes
+        u = (np.asarray(x, dtype=np.float64) - self.apex[0]) / a
+        v = (np.asarray(y, dtype=np.float64) - self.apex[1]) / b
+        root = np.sqrt(1.0 - u * u - v * v)
+        n = np.stack(np.broadcast_arrays(c * u / (a * root), c * v / (b * root), np.ones_like(root)), axis=-1)
+        return n / np.linalg.norm(n, axis=-1, keepdims=True)
+
+    def patch_normals(self, samples: int = 201) -> np.ndarray:
+        """Exact normals (samples**2, 3) on a uniform grid over ``bounds``."""
+        xmin, xmax, ymin, ymax = self.bounds
+        gx, gy = np.meshgrid(np.linspace(xmin, xmax, samples), np.linspace(ymin, ymax, samples))
+        return self.true_normal(gx, gy).reshape(-1, 3)
+
+
+def kidney_lobe(spacing: float = 0.25 * MM, a_priori_tilt_deg: float = 1.5) -> KidneyLobe:
+    """A 20 x 20 mm patch of a curved lobe for shape scanning.
+
+    The lobe is an ellipsoid cap with semi-axes 28.2 x 21.2 x 23.5 mm (x, y, z),
+    apex offset (4, -2) mm from the patch centre, so its normals deviate up to
+    about 40 deg (39.6) from their mean. The a-priori normal, the plane a scan is
+    planned in, is the mean normal tilted by ``a_priori_tilt_deg`` towards the
+    steepest normal of the patch; the default reproduces the paper's a-priori
+    error (mean 19 deg, std 8 deg, max 38 deg). ``spacing`` is the grid step (m).
+    Stiffness is uniform, ``KIDNEY_STIFFNESS``.
+    """
+    spacing = _positive("spacing", spacing)
+    radius = 23.5 * MM
+    semi_axes = (1.2 * radius, 0.9 * radius, radius)
+    apex = (4.0 * MM, -2.0 * MM)
+    half = 10.0 * MM
+    bounds = (-half, half, -half, half)
+    axis = _grid(-half - 2 * MM, half + 2 * MM, spacing)
+    a, b, c = semi_axes
+
+    def height(x, y):
+        return c * np.sqrt(1.0 - ((x - apex[0]) / a) ** 2 - ((y - apex[1]) / b) ** 2) - c
+
+    surface = HeightMap.from_function(height, axis, axis)
+    stiffness = StiffnessMap.uniform(axis, axis, KIDNEY_STIFFNESS)
+    draft = KidneyLobe(surface, stiffness, bounds, semi_axes, apex, np.zeros(3), np.zeros(3),
+                       0.0, 0.0, 0.0, 0.0, 0.0)
+    normals = draft.patch_normals()
+    mean = normals.mean(axis=0)
+    mean /= np.linalg.norm(mean)
+    deviation = _angles_deg(normals, mean)
+    steepest = normals[np.argmax(deviation)]
+    axis_of_tilt = np.cross(mean, steepest)
+    axis_of_tilt /= np.linalg.norm(axis_of_tilt)
+    tilt = np.radians(a_priori_tilt_deg)
+    a_priori = mean * np.cos(tilt) + np.cross(axis_of_tilt, mean) * np.sin(tilt)
+    error = _angles_deg(normals, a_priori)
+    for v in (mean, a_priori):
+        v.setflags(write=False)
+    return KidneyLobe(surface, stiffness, bounds, semi_axes, apex, mean, a_priori,
+                      float(deviation.mean()), float(deviation.max()),
+                      float(error.mean()), float(error.std()), float(error.max()))
+
+
+# ----------------------------------------------------------------------------
+# two-material stiffness phantom
+
+def shore_a_to_youngs_modulus(shore_a: float) -> float:
+    """Young's modulus (Pa) of a rubber of Shore A hardness, by Gent's relation (1958)."""
+    s = float(shore_a)
+    return 1e6 * 0.0981 * (56.0 + 7.62336 * s) / (0.137505 * (254.0 - 2.54 * s))
+
+
+def hertz_contact_stiffness(youngs_modulus: float, indentation: float, probe_radius: float = PROBE_RADIUS,
+                            poisson: float = 0.5) -> float:
+    """Tangent normal stiffness dF/d(delta) = 2 E* sqrt(R delta) (N/m) of a sphere on a half-space."""
+    e_star = youngs_modulus / (1.0 - poisson ** 2)
+    return 2.0 * e_star * np.sqrt(probe_radius * indentation)
+
+
+def _sine_boundary(x, offset: float, amplitude: float, wavelength: float) -> np.ndarray:
+    return offset + amplitude * np.sin(2 * np.pi * np.asarray(x, dtype=np.float64) / wavelength)
+
+
+def _below_sine(x, y, offset: float, amplitude: float, wavelength: float) -> np.ndarray:
+    return np.asarray(y, dtype=np.float64) < _sine_boundary(x, offset, amplitude, wavelength)
+
+
+@dataclass(frozen=True)
+class StiffnessPhantom:
+    """Flat silicone phantom: Shore A 41 where ``is_hard``, Shore A 27 elsewhere.
+
+    The hard region lies below the curved boundary
+    y = boundary_offset + boundary_amplitude * sin(2 pi x / boundary_wavelength),
+    which gives it exactly half of the 16 x 16 mm explored area ``bounds``.
+    """
+
+    surface: HeightMap
+    stiffness: StiffnessMap
+    bounds: tuple[float, float, float, float]
+    hard_shore_a: float
+    soft_shore_a: float
+    hard_youngs_modulus: float
+    soft_youngs_modulus: float
+    hard_stiffness: float
+    soft_stiffness: float
+    boundary_offset: float
+    boundary_amplitude: float
+    boundary_wavelength: float
+
+    @property
+    def stiffness_ratio(self) -> float:
+        """Hard over soft normal stiffness."""
+        return self.hard_stiffness / self.soft_stiffness
+
+    def boundary_y(self, x) -> np.ndarray:
+        """y (m) of the material boundary at x (m)."""
+        return _sine_boundary(x, self.boundary_offset, self.boundary_amplitude, self.boundary_wavelength)
+
+    def is_hard(self, x, y) -> np.ndarray:
+        """True where (x, y) m lies in the Shore A 41 region."""
+        return _below_sine(x, y, self.boundary_offset, self.boundary_amplitude, self.boundary_wavelength)
+
+    @property
+    def hard_area(self) -> float:
+        """Exact area (m^2) of the hard region inside ``bounds``."""
+        xmin, xmax, ymin, _ = self.bounds
+        k = 2 * np.pi / self.boundary_wavelength
+        integral = (self.boundary_offset - ymin) * (xmax - xmin) + self.boundary_amplitude / k * (
+            np.cos(k * xmin) - np.cos(k * xmax))
+        return float(integral)
+
+
+def stiffness_phantom(spacing: float = 0.25 * MM, indentation: float = 0.2 * MM,
+                      tensor: bool = False) -> StiffnessPhantom:
+    """The paper's 16 x 16 mm two-material phantom (Shore A 41 / Shore A 27).
+
+    Normal stiffness is the Hertz tangent stiffness of the 6.5 mm probe at
+    ``indentation`` (m) on each material, with Young's modulus from Gent's
+    relation: about 3.8 N/mm (hard) and 2.2 N/mm (soft), ratio 1.74. With
+    ``tensor=True`` the map holds diag(kt, kt, kn) with the Mindlin tangential
+    stiffness kt = kn * 2(1 - nu)/(2 - nu) = 2/3 kn (nu = 0.5). Each grid node
+    takes the material of the exact mask ``is_hard`` there, so the map blurs
+    the boundary over one cell. The surface is flat at z = 0; the grid covers
+    the explored area plus 4 mm on each side.
+    """
+    spacing = _positive("spacing", spacing)
+    indentation = _positive("indentation", indentation)
+    side = 16.0 * MM
+    margin = 4.0 * MM
+    offset, amplitude, wavelength = 8.0 * MM, 3.0 * MM, 16.0 * MM
+    axis = _grid(-margin, side + margin, spacing)
+    hard_e, soft_e = shore_a_to_youngs_modulus(41), shore_a_to_youngs_modulus(27)
+    hard_k = hertz_contact_stiffness(hard_e, indentation)
+    soft_k = hertz_contact_stiffness(soft_e, indentation)
+
+    def material(k):
+        return np.diag([2 / 3 * k, 2 / 3 * k, k]) if tensor else k
+
+    node_x, node_y = np.meshgrid(axis, axis)
+    hard_nodes = _below_sine(node_x, node_y, offset, amplitude, wavelength)
+    stiffness = StiffnessMap.from_label_image(axis, axis, hard_nodes, [material(soft_k), material(hard_k)])
+    surface = HeightMap(axis, axis, np.zeros((axis.size, axis.size)))
+    return StiffnessPhantom(surface, stiffness, (0.0, side, 0.0, side), 41.0, 27.0, hard_e, soft_e,
+                            float(hard_k), float(soft_k), offset, amplitude, wavelength)
+
+
+# ----------------------------------------------------------------------------
+# foam block with a sinusoidal cleft
+
+@dataclass(frozen=True)
+class FoamCleft:
+    """Packing foam with a sinusoidal cut y = amplitude sin(2 pi x / wavelength), 0 <= x <= length.
+
+    ``stiffness`` is the equilibrium (relaxed) normal stiffness; the foam
+    relaxes as a standard linear solid: a 1 mm step gives 0.22 N
+    (``instantaneous_stiffness`` 220 N/m) relaxing to 0.15 N
+    (``equilibrium_stiffness`` 150 N/m) with ``relaxation_time`` 0.5 s.
+    """
+
+    surface: HeightMap
+    stiffness: StiffnessMap
+    cleft: Cleft
+    bounds: tuple[float, float, float, float]
+    amplitude: float
+    wavelength: float
+    length: float
+    instantaneous_stiffness: float
+    equilibrium_stiffness: float
+    relaxation_time: float
+    density: float
+
+    def centerline_y(self, x) -> np.ndarray:
+        """Exact y (m) of the cut at x (m)."""
+        return self.amplitude * np.sin(2 * np.pi * np.asarray(x, dtype=np.float64) / self.wavelength)
+
+    def centerline_tangent(self, x) -> np.ndarray:
+        """Exact unit tangents (..., 2) of the cut at x (m), pointing towards +x."""
+        slope = self.amplitude * 2 * np.pi / self.wavelength * np.cos(
+            2 * np.pi * np.asarray(x, dtype=np.float64) / self.wavelength)
+        t = np.stack(np.broadcast_arrays(np.ones_like(slope), slope), axis=-1)
+        return t / np.linalg.norm(t, axis=-1, keepdims=True)
+
+    @property
+    def start(self) -> np.ndarray:
+        """The cut's first point (m), where a probe is inserted."""
+        return np.array([0.0, 0.0])
+
+
+def foam_cleft(amplitude: float = 5.0 * MM, wavelength: float = 40.0 * MM, length: float = 40.0 * MM,
+               spacing: float = 0.25 * MM) -> FoamCleft:
+    """A flat foam block (top at z = 0) with a sinusoidal cleft (paper Sec. 5.3.1).
+
+    The cut is a polyline through the exact sine every 0.1 mm (or finer),
+    2 mm wide (the seam opened by the probe); its walls have the foam's
+    equilibrium stiffness across and along z, and a tenth of it along the cut.
+    The grid (step ``spacing``) covers the cut with a 5 mm margin.
+    """
+    amplitude = _positive("amplitude", amplitude)
+    wavelength = _positive("wavelength", wavelength)
+    length = _positive("length", length)
+    spacing = _positive("spacing", spacing)
+    k_relaxed, k_peak, tau = 150.0, 220.0, 0.5
+    n = max(int(np.ceil(length / (0.1 * MM))), int(np.ceil(40 * length / wavelength))) + 1
+    x = np.linspace(0.0, length, n)
+    cut = np.c_[x, amplitude * np.sin(2 * np.pi * x / wavelength)]
+    cleft = Cleft(cut, width=2.0 * MM, wall_stiffness=k_relaxed, along_stiffness=0.1 * k_relaxed,
+                  depth_stiffness=k_relaxed)
+    margin = 5.0 * MM
+    gx = _grid(-margin, length + margin, spacing)
+    gy = _grid(-amplitude - margin, amplitude + margin, spacing)
+    surface = HeightMap(gx, gy, np.zeros((gy.size, gx.size)))
+    stiffness = StiffnessMap.uniform(gx, gy, k_relaxed)
+    return FoamCleft(surface, stiffness, cleft, (0.0, length, -amplitude, amplitude), amplitude, wavelength,
+                     length, k_peak, k_relaxed, tau, 28.3)
+
+
+# ----------------------------------------------------------------------------
+# kidney fissure
+
+@dataclass(frozen=True)
+class KidneyFissure:
+    """A curved fissure between two kidney lobules, with the surface grooved along it.
+
+    The surface is a gentle dome (sphere of ``dome_radius``) with a Gaussian
+    groove of ``groove_depth`` and standard deviation ``groove_width`` across
+    the fissure; ``cleft`` is the fissure's exact centreline.
+    """
+
+    surface: HeightMap
+    stiffness: StiffnessMap
+    cleft: Cleft
+    bounds: tuple[float, float, float, float]
+    dome_radius: float
+    groove_depth: float
+    groove_width: float
+
+    @property
+    def start(self) -> np.ndarray:
+        """The fissure's first point (m)."""
+        return np.array(self.cleft.points[0])
+
+
+FISSURE_CONTROL_POINTS_MM = np.array([
+    [0.0, 0.0], [4.0, 2.2], [8.0, 3.4], [12.0, 3.0], [16.0, 1.2],
+    [20.0, -1.2], [24.0, -2.6], [27.0, -2.4], [30.0, -1.0],
+])
+"""Control points (mm) of the fissure's spline: an S-bend about 32 mm long."""
+
+
+def kidney_fissure(spacing: float = 0.25 * MM) -> KidneyFissure:
+    """A kidney-like curved fissure (paper Sec. 5.3.2) in a grooved curved surface.
+
+    The fissure is an interpolating spline through ``FISSURE_CONTROL_POINTS_MM``,
+    1.5 mm wide; tissue stiffness ``KIDNEY_STIFFNESS`` across and along z, a
+    tenth of it along the fissure. The surface is a 60 mm radius dome centred
+    over the fissure's middle with a 1.5 mm deep groove (sigma 1.5 mm) along
+    it; the grid (step ``spacing``) covers the fissure with a 6 mm margin.
+    """
+    spacing = _positive("spacing", spacing)
+    cleft = Cleft(FISSURE_CONTROL_POINTS_MM * MM, width=1.5 * MM, wall_stiffness=KIDNEY_STIFFNESS,
+                  along_stiffness=0.1 * KIDNEY_STIFFNESS, depth_stiffness=KIDNEY_STIFFNESS,
+                  spline=True, samples=321)
+    lo = cleft.points.min(axis=0)
+    hi = cleft.points.max(axis=0)
+    margin = 6.0 * MM
+    gx = _grid(np.floor((lo[0] - margin) / spacing) * spacing, np.ceil((hi[0] + margin) / spacing) * spacing,
+               spacing)
+    gy = _grid(np.floor((lo[1] - margin) / spacing) * spacing, np.ceil((hi[1] + margin) / spacing) * spacing,
+               spacing)
+    dome_radius, groove_depth, groove_width = 60.0 * MM, 1.5 * MM, 1.5 * MM
+    centre = 0.5 * (lo + hi)
+    px, py = np.meshgrid(gx, gy)
+    dome = np.sqrt(dome_radius ** 2 - (px - centre[0]) ** 2 - (py - centre[1]) ** 2) - dome_radius
+    distance = cleft.distance_to_curve(np.stack([px, py], axis=-1))
+    groove = groove_depth * np.exp(-0.5 * (distance / groove_width) ** 2)
+    surface = HeightMap(gx, gy, dome - groove)
+    stiffness = StiffnessMap.uniform(gx, gy, KIDNEY_STIFFNESS)
+    return KidneyFissure(surface, stiffness, cleft, (float(lo[0]), float(hi[0]), float(lo[1]), float(hi[1])),
+                         dome_radius, groove_depth, groove_width)

@@ -1,0 +1,392 @@
+"""HeightMap and StiffnessMap against closed forms, scipy and matplotlib."""
+
+import numpy as np
+import pytest
+from hypothesis import given, settings, strategies as st
+from matplotlib.path import Path
+from scipy.interpolate import RegularGridInterpolator
+
+from plants.fields import (
+    Disc,
+    HeightMap,
+    Polygon,
+    StiffnessMap,
+    height_and_gradient,
+    stiffness_along,
+    stiffness_at,
+    surface_normal,
+)
+
+HYP = settings(max_examples=40, deadline=None)
+
+
+def nonuniform_axis(rng, n, lo=-0.01, hi=0.02):
+    steps = rng.uniform(0.2, 2.0, n - 1)
+    return lo + (hi - lo) * np.concatenate([[0.0], np.cumsum(steps)]) / steps.sum()
+
+
+def random_map(seed, nx=7, ny=5):
+    rng = np.random.default_rng(seed)
+    x, y = nonuniform_axis(rng, nx), nonuniform_axis(rng, ny, -0.005, 0.005)
+    return HeightMap(x, y, rng.normal(0.0, 1e-3, (ny, nx))), rng
+
+
+def packed_eval(packed, offset, xs, ys):
+    return np.array([height_and_gradient(packed, offset, a, b) for a, b in zip(xs, ys)])
+
+
+seeds = st.integers(0, 2**32 - 1)
+
+
+# ---------------------------------------------------------------- HeightMap
+
+@HYP
+@given(seeds)
+def test_height_is_exact_at_every_node(seed):
+    hm, _ = random_map(seed)
+    gx, gy = np.meshgrid(hm.x, hm.y)
+    np.testing.assert_allclose(hm.height(gx, gy), hm.z, rtol=0, atol=1e-15)
+    packed = hm.pack()
+    nodes = packed_eval(packed, 0, gx.ravel(), gy.ravel())[:, 0]
+    np.testing.assert_allclose(nodes, hm.z.ravel(), rtol=0, atol=1e-15)
+
+
+@HYP
+@given(seeds)
+def test_height_is_continuous_across_cell_edges(seed):
+    hm, rng = random_map(seed)
+    slope_bound = np.max(np.abs(np.diff(hm.z, axis=1))) / np.min(np.diff(hm.x)) + \
+        np.max(np.abs(np.diff(hm.z, axis=0))) / np.min(np.diff(hm.y))
+    eps = 1e-9
+    for xi in hm.x[1:-1]:
+        y = rng.uniform(hm.y[0], hm.y[-1], 20)
+        jump = np.abs(hm.height(xi + eps, y) - hm.height(xi - eps, y))
+        assert np.all(jump <= 2 * eps * slope_bound + 1e-15)
+    for yj in hm.y[1:-1]:
+        x = rng.uniform(hm.x[0], hm.x[-1], 20)
+        jump = np.abs(hm.height(x, yj + eps) - hm.height(x, yj - eps))
+        assert np.all(jump <= 2 * eps * slope_bound + 1e-15)
+
+
+@HYP
+@given(seeds)
+def test_height_on_a_cell_edge_is_linear_between_its_nodes(seed):
+    hm, rng = random_map(seed)
+    j = rng.integers(0, hm.y.size)
+    i = rng.integers(0, hm.x.size - 1)
+    s = rng.uniform(0, 1, 10)
+    x = hm.x[i] + s * (hm.x[i + 1] - hm.x[i])
+    expected = (1 - s) * hm.z[j, i] + s * hm.z[j, i + 1]
+    np.testing.assert_allclose(hm.height(x, hm.y[j]), expected, rtol=0, atol=1e-15)
+
+
+@HYP
+@given(st.floats(-2, 2), st.floats(-2, 2), st.floats(-0.05, 0.05), seeds)
+def test_plane_is_reproduced_exactly_with_its_gradient(a, b, c, seed):
+    rng = np.random.default_rng(seed)
+    x, y = nonuniform_axis(rng, 6), nonuniform_axis(rng, 9)
+    hm = HeightMap.from_function(lambda X, Y: a * X + b * Y + c, x, y)
+    px = rng.uniform(x[0], x[-1], 50)
+    py = rng.uniform(y[0], y[-1], 50)
+    np.testing.assert_allclose(hm.height(px, py), a * px + b * py + c, rtol=0, atol=1e-14)
+    gx, gy = hm.gradient(px, py)
+    np.testing.assert_allclose(gx, a, rtol=0, atol=1e-11)
+    np.testing.assert_allclose(gy, b, rtol=0, atol=1e-11)
+    expected_normal = np.array([-a, -b, 1.0]) / np.sqrt(1 + a * a + b * b)
+    np.testing.assert_allclose(hm.normal(px, py), np.broadcast_to(expected_normal, (50, 3)), atol=1e-11)
+    packed = packed_eval(hm.pack(), 0, px, py)
+    np.testing.assert_allclose(packed[:, 0], a * px + b * py + c, rtol=0, atol=1e-14)
+    np.testing.assert_allclose(packed[:, 1], a, atol=1e-11)
+    np.testing.assert_allclose(packed[:, 2], b, atol=1e-11)
+
+
+@HYP
+@given(seeds)
+def test_height_matches_scipy_linear_interpolation(seed):
+    hm, rng = random_map(seed, nx=11, ny=8)
+    reference = RegularGridInterpolator((hm.y, hm.x), hm.z, method="linear")
+    px = rng.uniform(hm.x[0], hm.x[-1], 200)
+    py = rng.uniform(hm.y[0], hm.y[-1], 200)
+    np.testing.assert_allclose(hm.height(px, py), reference(np.c_[py, px]), rtol=0, atol=1e-15)
+
+
+@HYP
+@given(seeds)
+def test_gradient_matches_finite_differences_inside_cells(seed):
+    hm, rng = random_map(seed)
+    i = rng.integers(0, hm.x.size - 1, 30)
+    j = rng.integers(0, hm.y.size - 1, 30)
+    px = hm.x[i] + rng.uniform(0.2, 0.8, 30) * (hm.x[i + 1] - hm.x[i])
+    py = hm.y[j] + rng.uniform(0.2, 0.8, 30) * (hm.y[j + 1] - hm.y[j])
+    h = 1e-7
+    fd_x = (hm.height(px + h, py) - hm.height(px - h, py)) / (2 * h)
+    fd_y = (hm.height(px, py + h) - hm.height(px, py - h)) / (2 * h)
+    gx, gy = hm.gradient(px, py)
+    np.testing.assert_allclose(gx, fd_x, rtol=1e-5, atol=1e-6)
+    np.testing.assert_allclose(gy, fd_y, rtol=1e-5, atol=1e-6)
+
+
+@HYP
+@given(seeds)
+def test_normals_are_unit_and_perpendicular_to_surface_tangents(seed):
+    hm, rng = random_map(seed)
+    i = rng.integers(0, hm.x.size - 1, 30)
+    j = rng.integers(0, hm.y.size - 1, 30)
+    px = hm.x[i] + rng.uniform(0.2, 0.8, 30) * (hm.x[i + 1] - hm.x[i])
+    py = hm.y[j] + rng.uniform(0.2, 0.8, 30) * (hm.y[j + 1] - hm.y[j])
+    n = hm.normal(px, py)
+    np.testing.assert_allclose(np.linalg.norm(n, axis=1), 1.0, atol=1e-14)
+    assert np.all(n[:, 2] > 0)
+    h = 1e-7
+    tx = np.c_[np.full(30, 2 * h), np.zeros(30), hm.height(px + h, py) - hm.height(px - h, py)]
+    ty = np.c_[np.zeros(30), np.full(30, 2 * h), hm.height(px, py + h) - hm.height(px, py - h)]
+    for t in (tx, ty):
+        t /= np.linalg.norm(t, axis=1, keepdims=True)
+        np.testing.assert_allclose(np.einsum("ij,ij->i", n, t), 0.0, atol=1e-6)
+    packed = packed_eval(hm.pack(), 0, px, py)
+    nb = np.array([surface_normal(gx, gy) for gx, gy in packed[:, 1:]])
+    np.testing.assert_allclose(nb, n, atol=1e-14)
+
+
+@HYP
+@given(seeds)
+def test_packed_evaluation_equals_python_inside_and_outside(seed):
+    hm, rng = random_map(seed, nx=13, ny=6)
+    prefix = rng.normal(size=rng.integers(0, 9))
+    packed = np.concatenate([prefix, hm.pack(), rng.normal(size=4)])
+    xmin, xmax, ymin, ymax = hm.bounds
+    px = rng.uniform(xmin - 0.01, xmax + 0.01, 100)
+    py = rng.uniform(ymin - 0.01, ymax + 0.01, 100)
+    px[:10] = rng.choice(hm.x, 10)
+    py[10:20] = rng.choice(hm.y, 10)
+    got = packed_eval(packed, prefix.size, px, py)
+    gx, gy = hm.gradient(px, py)
+    np.testing.assert_allclose(got[:, 0], hm.height(px, py), rtol=0, atol=1e-15)
+    np.testing.assert_allclose(got[:, 1], gx, rtol=1e-12, atol=1e-12)
+    np.testing.assert_allclose(got[:, 2], gy, rtol=1e-12, atol=1e-12)
+
+
+def test_outside_the_grid_the_edge_value_continues_with_zero_cross_slope():
+    hm, rng = random_map(3)
+    reference = RegularGridInterpolator((hm.y, hm.x), hm.z, method="linear")
+    xmin, xmax, ymin, ymax = hm.bounds
+    py = rng.uniform(ymin, ymax, 20)
+    for x_out, x_edge in ((xmin - 0.003, xmin), (xmax + 0.003, xmax)):
+        np.testing.assert_allclose(hm.height(x_out, py), reference(np.c_[py, np.full(20, x_edge)]), atol=1e-15)
+        gx, gy = hm.gradient(x_out, py)
+        assert np.all(gx == 0)
+        np.testing.assert_allclose(gy, hm.gradient(x_edge, py)[1], atol=1e-12)
+    corner = hm.height(xmax + 1.0, ymax + 1.0)
+    assert corner == hm.z[-1, -1]
+    assert hm.gradient(xmax + 1.0, ymax + 1.0) == (0.0, 0.0)
+
+
+def test_methods_broadcast_and_keep_shapes():
+    hm, _ = random_map(4)
+    x = np.full((3, 4), 0.001)
+    assert hm.height(x, 0.0).shape == (3, 4)
+    assert hm.gradient(x, 0.0)[0].shape == (3, 4)
+    assert hm.normal(x, 0.0).shape == (3, 4, 3)
+    assert np.ndim(hm.height(0.0, 0.0)) == 0
+
+
+def test_pack_layout_is_header_then_axes_then_row_major_heights():
+    hm, _ = random_map(5, nx=4, ny=3)
+    p = hm.pack()
+    assert p.dtype == np.float64 and p.ndim == 1
+    assert p[0] == 4 and p[1] == 3
+    np.testing.assert_array_equal(p[2:6], hm.x)
+    np.testing.assert_array_equal(p[6:9], hm.y)
+    np.testing.assert_array_equal(p[9:], hm.z.ravel())
+    assert p.size == 2 + 4 + 3 + 12
+
+
+# ---------------------------------------------------------------- StiffnessMap
+
+def random_tensor_field(rng, ny, nx):
+    a = rng.normal(size=(ny, nx, 3, 3))
+    return 100.0 * (a @ np.swapaxes(a, -1, -2)) + 10.0 * np.eye(3)
+
+
+@HYP
+@given(seeds)
+def test_scalar_stiffness_matches_scipy_and_packed(seed):
+    rng = np.random.default_rng(seed)
+    x, y = nonuniform_axis(rng, 8), nonuniform_axis(rng, 6)
+    k = rng.uniform(100, 5000, (6, 8))
+    sm = StiffnessMap(x, y, k)
+    px, py = rng.uniform(x[0], x[-1], 50), rng.uniform(y[0], y[-1], 50)
+    expected = RegularGridInterpolator((y, x), k, method="linear")(np.c_[py, px])
+    tensors = sm.tensor(px, py)
+    np.testing.assert_allclose(tensors, expected[:, None, None] * np.eye(3), rtol=1e-13)
+    packed = sm.pack()
+    out = np.empty((3, 3))
+    for n in range(50):
+        stiffness_at(packed, 0, px[n], py[n], out)
+        np.testing.assert_allclose(out, tensors[n], rtol=1e-13)
+        u = rng.normal(size=3)
+        u /= np.linalg.norm(u)
+        assert stiffness_along(packed, 0, px[n], py[n], *u) == pytest.approx(expected[n], rel=1e-12)
+
+
+@HYP
+@given(seeds)
+def test_tensor_stiffness_matches_scipy_per_component_and_stays_symmetric_psd(seed):
+    rng = np.random.default_rng(seed)
+    x, y = nonuniform_axis(rng, 5), nonuniform_axis(rng, 7)
+    k = random_tensor_field(rng, 7, 5)
+    sm = StiffnessMap(x, y, k)
+    assert sm.is_tensor
+    px = rng.uniform(x[0] - 0.002, x[-1] + 0.002, 40)
+    py = rng.uniform(y[0] - 0.002, y[-1] + 0.002, 40)
+    clamped = np.c_[np.clip(py, y[0], y[-1]), np.clip(px, x[0], x[-1])]
+    expected = RegularGridInterpolator((y, x), k, method="linear")(clamped)
+    got = sm.tensor(px, py)
+    np.testing.assert_allclose(got, expected, rtol=1e-12, atol=1e-9)
+    np.testing.assert_allclose(got, np.swapaxes(got, -1, -2), atol=0)
+    assert np.all(np.linalg.eigvalsh(got) > 0)
+    packed = np.concatenate([np.zeros(3), sm.pack()])
+    out = np.empty((3, 3))
+    for n in range(40):
+        stiffness_at(packed, 3, px[n], py[n], out)
+        np.testing.assert_allclose(out, got[n], rtol=1e-12, atol=1e-9)
+        u = rng.normal(size=3)
+        u /= np.linalg.norm(u)
+        assert stiffness_along(packed, 3, px[n], py[n], *u) == pytest.approx(u @ got[n] @ u, rel=1e-10)
+        assert sm.along(px[n], py[n], u) == pytest.approx(u @ got[n] @ u, rel=1e-12)
+
+
+def test_stiffness_pack_layout_uses_voigt_order():
+    x, y = np.array([0.0, 1.0]), np.array([0.0, 2.0])
+    t = np.array([[12.0, 6.0, 5.0], [6.0, 22.0, 4.0], [5.0, 4.0, 32.0]])
+    p = StiffnessMap(x, y, np.broadcast_to(t, (2, 2, 3, 3))).pack()
+    assert list(p[:3]) == [2, 2, 6]
+    np.testing.assert_array_equal(p[7:13], [12, 22, 32, 4, 5, 6])
+    assert p.size == 3 + 2 + 2 + 4 * 6
+    assert list(StiffnessMap(x, y, np.ones((2, 2))).pack()[:3]) == [2, 2, 1]
+
+
+def test_from_regions_disc_and_polygon_against_exact_membership():
+    x = np.linspace(0, 0.02, 81)
+    y = np.linspace(0, 0.01, 41)
+    star = np.array([[0.0151 + r * np.cos(t), 0.00503 + r * np.sin(t)] for t, r in
+                     zip(np.linspace(0, 2 * np.pi, 10, endpoint=False), [0.004, 0.0015] * 5)])
+    disc = Disc((0.005, 0.005), 0.003, 2000.0)
+    sm = StiffnessMap.from_regions(x, y, 500.0, [disc, Polygon(star, 4000.0)])
+    gx, gy = np.meshgrid(x, y)
+    in_disc = np.hypot(gx - 0.005, gy - 0.005) <= 0.003
+    in_star = Path(star).contains_points(np.c_[gx.ravel(), gy.ravel()]).reshape(gx.shape)
+    expected = np.where(in_star, 4000.0, np.where(in_disc, 2000.0, 500.0))
+    np.testing.assert_array_equal(sm.k, expected)
+
+
+def test_later_regions_override_earlier_and_tensors_promote_scalars():
+    x = y = np.linspace(0, 1, 11)
+    soft = np.diag([1.0, 2.0, 3.0])
+    sm = StiffnessMap.from_regions(x, y, 10.0, [Disc((0.5, 0.5), 0.3, soft), Disc((0.5, 0.5), 0.1, 7.0)])
+    assert sm.is_tensor
+    np.testing.assert_array_equal(sm.k[0, 0], 10.0 * np.eye(3))
+    np.testing.assert_array_equal(sm.k[5, 5], 7.0 * np.eye(3))
+    np.testing.assert_array_equal(sm.k[5, 7], soft)
+
+
+@HYP
+@given(seeds)
+def test_polygon_membership_and_area_match_matplotlib_and_shoelace(seed):
+    rng = np.random.default_rng(seed)
+    angles = np.sort(rng.uniform(0, 2 * np.pi, 9))
+    radii = rng.uniform(0.3, 1.0, 9)
+    verts = np.c_[radii * np.cos(angles), radii * np.sin(angles)]
+    poly = Polygon(verts, 1.0)
+    pts = rng.uniform(-1, 1, (4000, 2))
+    np.testing.assert_array_equal(poly.contains(pts[:, 0], pts[:, 1]), Path(verts).contains_points(pts))
+    fan = 0.5 * np.sin(np.diff(np.r_[angles, angles[0] + 2 * np.pi])) * radii * np.roll(radii, -1)
+    assert poly.area == pytest.approx(abs(fan.sum()), rel=1e-12)
+
+
+def test_region_areas_match_counting_on_a_fine_grid():
+    g = np.linspace(-1, 1, 1601)
+    gx, gy = np.meshgrid(g, g)
+    cell = (g[1] - g[0]) ** 2
+    disc = Disc((0.1, -0.2), 0.6, 1.0)
+    assert disc.area == pytest.approx(np.pi * 0.36)
+    assert np.count_nonzero(disc.contains(gx, gy)) * cell == pytest.approx(disc.area, rel=5e-3)
+    l_shape = Polygon([[0, 0], [0.8, 0], [0.8, 0.3], [0.3, 0.3], [0.3, 0.9], [0, 0.9]], 1.0)
+    assert l_shape.area == pytest.approx(0.8 * 0.3 + 0.3 * 0.6)
+    assert np.count_nonzero(l_shape.contains(gx, gy)) * cell == pytest.approx(l_shape.area, rel=1e-2)
+
+
+def test_from_label_image_of_two_materials():
+    x = np.linspace(0, 1, 4)
+    y = np.linspace(0, 1, 3)
+    image = np.array([[0, 0, 1, 1], [0, 1, 1, 1], [1, 1, 1, 1]], dtype=bool)
+    sm = StiffnessMap.from_label_image(x, y, image, [2000.0, 3500.0])
+    np.testing.assert_array_equal(sm.k, np.where(image, 3500.0, 2000.0))
+    labels = image.astype(int) * 3
+    sm2 = StiffnessMap.from_label_image(x, y, labels, {0: 1.0, 3: np.diag([1.0, 1.0, 5.0])})
+    assert sm2.is_tensor
+    np.testing.assert_array_equal(sm2.k[2, 0], np.diag([1.0, 1.0, 5.0]))
+    np.testing.assert_array_equal(sm2.k[0, 0], np.eye(3))
+    with pytest.raises(ValueError, match=r"stiffness: no stiffness given for labels \[3\]"):
+        StiffnessMap.from_label_image(x, y, labels, [1.0, 2.0])
+    with pytest.raises(ValueError, match=r"labels: expected shape"):
+        StiffnessMap.from_label_image(x, y, image.T, [1.0, 2.0])
+
+
+# ---------------------------------------------------------------- bad inputs
+
+GOOD_X = np.array([0.0, 1.0, 2.0])
+GOOD_Y = np.array([0.0, 1.0])
+
+
+@pytest.mark.parametrize("cls", [HeightMap, StiffnessMap])
+@pytest.mark.parametrize("x, y, message", [
+    ([0.0, 2.0, 1.0], GOOD_Y, r"^x: axis must be strictly increasing"),
+    ([0.0, 1.0, 1.0], GOOD_Y, r"^x: axis must be strictly increasing"),
+    (GOOD_X, [1.0, 0.0], r"^y: axis must be strictly increasing"),
+    (GOOD_X, [0.0, np.nan], r"^y: axis contains NaN or inf"),
+    ([0.0, np.inf, 3.0], GOOD_Y, r"^x: axis contains NaN or inf"),
+    (GOOD_X, [0.0], r"^y: expected at least 2 grid nodes"),
+    (np.zeros((3, 1)), GOOD_Y, r"^x: expected a 1-D axis"),
+])
+def test_bad_axes_are_named(cls, x, y, message):
+    with pytest.raises(ValueError, match=message):
+        cls(x, y, np.ones((2, 3)))
+
+
+@pytest.mark.parametrize("z, message", [
+    (np.ones((3, 2)), r"^z: expected shape \(ny, nx\) = \(2, 3\), got \(3, 2\)"),
+    (np.array([[0, 0, np.nan], [0, 0, 0]]), r"^z: contains NaN or inf"),
+    (np.array([[0, 0, 0], [0, -np.inf, 0]]), r"^z: contains NaN or inf"),
+])
+def test_bad_heights_are_named(z, message):
+    with pytest.raises(ValueError, match=message):
+        HeightMap(GOOD_X, GOOD_Y, z)
+
+
+def test_bad_stiffness_is_named():
+    with pytest.raises(ValueError, match=r"^k: negative stiffness -1\.0 N/m at node \(j=1, i=2\)"):
+        StiffnessMap(GOOD_X, GOOD_Y, [[1, 1, 1], [1, 1, -1.0]])
+    with pytest.raises(ValueError, match=r"^k: contains NaN or inf"):
+        StiffnessMap(GOOD_X, GOOD_Y, [[1, 1, np.nan], [1, 1, 1.0]])
+    with pytest.raises(ValueError, match=r"^k: expected shape \(ny, nx\) = \(2, 3\) for scalars or \(2, 3, 3, 3\)"):
+        StiffnessMap(GOOD_X, GOOD_Y, np.ones((3, 2)))
+    indefinite = np.broadcast_to(np.diag([1.0, -2.0, 1.0]), (2, 3, 3, 3))
+    with pytest.raises(ValueError, match=r"^k: negative stiffness .* expected positive semidefinite"):
+        StiffnessMap(GOOD_X, GOOD_Y, indefinite)
+    skew = np.broadcast_to(np.array([[1.0, 0.5, 0], [0, 1, 0], [0, 0, 1]]), (2, 3, 3, 3))
+    with pytest.raises(ValueError, match=r"^k: stiffness tensor .* is not symmetric"):
+        StiffnessMap(GOOD_X, GOOD_Y, skew)
+
+
+def test_bad_regions_are_named():
+    with pytest.raises(ValueError, match=r"^radius: expected a positive"):
+        Disc((0, 0), 0.0, 1.0)
+    with pytest.raises(ValueError, match=r"^radius: expected a positive"):
+        Disc((0, 0), np.nan, 1.0)
+    with pytest.raises(ValueError, match=r"^stiffness: negative stiffness"):
+        Disc((0, 0), 1.0, -5.0)
+    with pytest.raises(ValueError, match=r"^vertices: a polygon needs at least 3 vertices, got 2"):
+        Polygon([[0, 0], [1, 1]], 1.0)
+    with pytest.raises(ValueError, match=r"^background: negative stiffness"):
+        StiffnessMap.from_regions(GOOD_X, GOOD_Y, -1.0, [])
