@@ -49,7 +49,8 @@ QUICK_W2_TICKS: dict[str, dict[int, int | None]] = {
     "python-control-flat": {10: 1_000, 100: None, 1000: None},
 }
 SKIP_REASON = {
-    "python-control": "interconnect build grows ~N^3 (N=100 ~9 s); N=1000 not attempted",
+    "python-control": ("interconnect build grows faster than N^2 (N=10 0.03 s, "
+                       "N=100 9-14 s); N=1000 not attempted"),
     "python-control-flat": "needs the same interconnect build; N=1000 not attempted",
 }
 TAP = 9          # intermediate block checked in W2 (block 10 of the chain)

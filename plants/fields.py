@@ -339,7 +339,7 @@ class Region(Protocol):
     def contains(self, x, y) -> np.ndarray: ...
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class Disc:
     """Disc of ``radius`` (m) around ``center`` (m, m) with ``stiffness`` (N/m or 3x3)."""
 
@@ -370,7 +370,7 @@ class Disc:
         return float(np.pi * self.radius ** 2)
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class Polygon:
     """Simple polygon with ``vertices`` (n, 2) m (n >= 3, open ring) and ``stiffness``.
 

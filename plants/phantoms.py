@@ -49,7 +49,7 @@ def _positive(name: str, value: float) -> float:
 # ----------------------------------------------------------------------------
 # kidney lobe (shape scanning)
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class KidneyLobe:
     """A curved kidney lobe: the upper half of an ellipsoid, apex at z = 0.
 
@@ -161,7 +161,7 @@ def _below_sine(x, y, offset: float, amplitude: float, wavelength: float) -> np.
     return np.asarray(y, dtype=np.float64) < _sine_boundary(x, offset, amplitude, wavelength)
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class StiffnessPhantom:
     """Flat silicone phantom: Shore A 41 where ``is_hard``, Shore A 27 elsewhere.
 
@@ -243,7 +243,7 @@ def stiffness_phantom(spacing: float = 0.25 * MM, indentation: float = 0.2 * MM,
 # ----------------------------------------------------------------------------
 # foam block with a sinusoidal cleft
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class FoamCleft:
     """Packing foam with a sinusoidal cut y = amplitude sin(2 pi x / wavelength), 0 <= x <= length.
 
@@ -313,7 +313,7 @@ def foam_cleft(amplitude: float = 5.0 * MM, wavelength: float = 40.0 * MM, lengt
 # ----------------------------------------------------------------------------
 # kidney fissure
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class KidneyFissure:
     """A curved fissure between two kidney lobules, with the surface grooved along it.
 
