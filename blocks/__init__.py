@@ -1,13 +1,23 @@
 """The block contract and the block library."""
 
 from .base import Block, Port, StateSpaceLTI
-from .filters import FirstOrderLowPass, MovingAverage, UnitDelay
-from .math import Gain, Sum
-from .sources import Constant, Sine, Step
+from .computed_torque import ComputedTorque
+from .control import PID, DiscreteIntegrator
+from .estimation import RLS, ImpedanceEstimator
+from .filters import Decimate, FirstOrderLowPass, MovingAverage, UnitDelay
+from .impedance import ImpedanceModel
+from .lti import DiscreteStateSpace, DiscreteTransferFunction, StateSpace, TransferFunction
+from .math import Gain, Product, Saturation, Sum
+from .routing import Demux, Mux, Selector
+from .sources import Chirp, Constant, Playback, Sine, Step
 
 __all__ = [
     "Block", "Port", "StateSpaceLTI",
-    "Constant", "Step", "Sine",
-    "Gain", "Sum",
-    "UnitDelay", "FirstOrderLowPass", "MovingAverage",
+    "Constant", "Step", "Sine", "Chirp", "Playback",
+    "Gain", "Sum", "Product", "Saturation",
+    "Mux", "Demux", "Selector",
+    "UnitDelay", "FirstOrderLowPass", "MovingAverage", "Decimate",
+    "DiscreteStateSpace", "DiscreteTransferFunction", "StateSpace", "TransferFunction",
+    "PID", "DiscreteIntegrator", "ComputedTorque",
+    "ImpedanceModel", "RLS", "ImpedanceEstimator",
 ]

@@ -130,6 +130,8 @@ class Block:
         self.params: dict[str, np.ndarray] = {}
         self.states: dict[str, np.ndarray] = {}
         self.feedthrough: set[tuple[str, str]] | None = None
+        self._base_dt: float | None = None
+        self._effective_rate: int | None = None
 
     # -- declarations -----------------------------------------------------
 
@@ -197,7 +199,7 @@ class Block:
         """Called once every port width is known; ``dt`` is the diagram's base period in s.
 
         Size width-dependent state and parameters here. The block's own period
-        is ``dt * self.rate``.
+        is :meth:`period` (which accounts for nesting and ``sample_time``).
         """
 
     def pack_params(self, values: dict[str, np.ndarray], dt: float) -> np.ndarray:
@@ -205,6 +207,23 @@ class Block:
         if not values:
             return np.zeros(0)
         return np.concatenate([np.ravel(v) for v in values.values()]).astype(np.float64)
+
+    def period(self, dt: float | None = None) -> float:
+        """The block's own sample period in seconds.
+
+        After a compile: the diagram's base period times the rate the loop really
+        runs the block at (its ``rate``, times the multiple of a nested diagram's
+        period, or derived from ``sample_time``). Before one: ``dt * rate``.
+        """
+        if self._effective_rate is not None and (dt is None or dt == self._base_dt):
+            return self._base_dt * self._effective_rate
+        if dt is None:
+            if self.sample_time is not None:
+                return float(self.sample_time)
+            raise ValueError(f"{type(self).__name__}: the period is not known before the block is compiled")
+        if self.sample_time is not None:
+            return float(dt) * max(1, round(self.sample_time / dt))
+        return float(dt) * self.rate
 
     def lti(self) -> StateSpaceLTI | None:
         """(A, B, C, D, dt) over the concatenated x, u, y, or None if not linear time-invariant."""

@@ -55,7 +55,10 @@ from dataclasses import dataclass, field
 import numpy as np
 from numba import njit
 
+from .base import Block, StateSpaceLTI
+
 __all__ = [
+    "ImpedanceModel",
     "bilinear_coefficients",
     "impedance_from_coefficients",
     "regressor",
@@ -441,7 +444,10 @@ class ImpedanceEstimate:
 
 
 def _prior_std(prior_std) -> np.ndarray:
-    arr = np.asarray(prior_std, dtype=np.float64) if prior_std is not None else None
+    try:
+        arr = np.asarray(prior_std, dtype=np.float64)
+    except (TypeError, ValueError):
+        arr = None
     if arr is None or arr.shape != (3,) or np.isnan(arr).any() or not np.all(arr > 0):
         raise ValueError(
             "prior_std must be three positive numbers (std of K in N/m, B in N s/m, M in kg; "
@@ -468,22 +474,29 @@ def estimate_impedance(positions, forces, T, weights=None, prior_std=DEFAULT_PRI
     autocovariances (6, 4, 1) s^2, and for excitation well below the Nyquist rate
     the parameter error sees 6 + 8 + 2 = 16 s^2, not 6 s^2 (the textbook formula
     would understate the standard errors by a factor 1.6). Raise ``noise_lags``
-    for filtered (correlated) force noise. Measured: over 40 noise realizations
-    the spread of K, B, M entries matches the reported standard errors within 20%.
+    for filtered (correlated) force noise. Measured over 100 noise draws (the
+    multi-sine below, 0.01 N): the spread of every entry of K, B and M is 0.83 to
+    1.09 times its reported standard error. Under the paper's excitation the
+    spread of B is 0.91-1.05 times its std, while the reported std of K is about
+    twice its spread, because it includes ``w^2`` times the prior std of M: the
+    part of K the data cannot separate from M.
 
-    Measured identifiability (tests/blocks/test_impedance.py; K ~ 400-900 N/m with
-    off-diagonals 30-80 N/m, B ~ 2-4 N s/m, M ~ 15-30 g; 20 s at 1 kHz; errors as
-    a fraction of the largest entry of each matrix, mean over 20 noise draws):
+    Measured identifiability (``python -m benchmarks.bench_impedance``; K 400-900
+    N/m with off-diagonals 30-80 N/m, B 2-4 N s/m, M 15-30 g; 20 s at 1 kHz;
+    continuous-model data from analytic derivatives; error = largest entry error
+    over the largest true entry, mean / worst of 20 noise draws):
 
-        excitation                    noise    K        B        M
-        paper: 0.1 mm p-p, 0.8/0.9/1  0.003 N  0.4 %    4 %      not identified
-        Hz on x/y/z                   0.01 N   1.3 %    13 %     (std = prior)
-        multi-sine, 5 frequencies     0.003 N  0.1 %    0.5 %    1.5 %
-        per axis, 0.7-50 Hz           0.01 N   0.2 %    0.8 %    1.6 %
+        excitation                  noise    K              B             M
+        paper: 0.1 mm p-p at 0.8,   0.003 N  0.27 / 0.43 %  3.9 / 6.5 %   not identified:
+        0.9, 1.0 Hz on x, y, z      0.01 N   0.38 / 0.70 %  13 / 22 %     std = prior 0.1 kg
+        multi-sine, 5 frequencies   0.003 N  0.09 / 0.15 %  0.6 / 0.8 %   1.5 / 1.7 %
+        per axis, 0.7-50 Hz         0.01 N   0.24 / 0.46 %  1.1 / 1.7 %   1.6 / 2.0 %
 
-    The 1.5 % in M under the multi-sine is the bias of the bilinear model itself
-    against the continuous one at 50 Hz (frequency warping, ``tan(wT/2)/(wT/2)``),
-    not noise, and is not part of the reported covariance.
+    With the paper's excitation K is recovered, B roughly (its reported std is
+    3 % / 10 % of the largest B), M not at all, and :meth:`ImpedanceEstimate.identified`
+    says so. The 1.5 % in M under the multi-sine is the bias of the bilinear model
+    itself against the continuous one at 50 Hz (frequency warping,
+    ``tan(wT/2)/(wT/2)``), not noise, and is not part of the reported covariance.
 
     Args:
         positions: (n, 3) positions in m from the equilibrium point, n >= 8.
@@ -584,3 +597,112 @@ def estimate_impedance(positions, forces, T, weights=None, prior_std=DEFAULT_PRI
         prior_std=tuple(float(v) for v in prior),
         T=T,
     )
+
+
+# -- the block ----------------------------------------------------------------------
+
+
+@njit(cache=True)
+def _impedance_model_force(u, x, p, i):
+    """Row i of f_k = A1 p_k + A2 p_{k-1} + A3 p_{k-2} - 2 f_{k-1} - f_{k-2}."""
+    acc = -2.0 * x[6 + i] - x[9 + i]
+    for j in range(3):
+        acc += p[3 * i + j] * u[j] + p[9 + 3 * i + j] * x[j] + p[18 + 3 * i + j] * x[3 + j]
+    return acc
+
+
+@njit(cache=True)
+def _impedance_model_output(k, x, u, p, y):
+    for i in range(3):
+        y[i] = _impedance_model_force(u, x, p, i)
+
+
+@njit(cache=True)
+def _impedance_model_update(k, x, u, p):
+    f0 = _impedance_model_force(u, x, p, 0)
+    f1 = _impedance_model_force(u, x, p, 1)
+    f2 = _impedance_model_force(u, x, p, 2)
+    for i in range(3):
+        x[3 + i] = x[i]
+        x[i] = u[i]
+        x[9 + i] = x[6 + i]
+    x[6] = f0
+    x[7] = f1
+    x[8] = f2
+
+
+def _matrix3(owner: str, name: str, value) -> np.ndarray:
+    arr = _finite_array(f"{owner} {name}", value)
+    if arr.ndim == 0:
+        return float(arr) * np.eye(3)
+    if arr.shape != (3, 3):
+        raise ValueError(f"{owner} {name} must be a scalar (isotropic) or a 3x3 matrix, got shape {arr.shape}")
+    return arr.copy()
+
+
+class ImpedanceModel(Block):
+    """A linear environment: position in, force out, by the bilinear recursion of Eq. (6).
+
+    ``f_k = A1 p_k + A2 p_{k-1} + A3 p_{k-2} - 2 f_{k-1} - f_{k-2}`` with (A1, A2, A3)
+    from :func:`bilinear_coefficients` for the block's own period T (the diagram's
+    dt times the block's rate): the Tustin discretization of
+    ``f = K p + B p' + M p''``. Its frequency response is exactly
+    ``K + j w_d B - w_d^2 M`` at the prewarped ``w_d = (2/T) tan(w T/2)``.
+
+    Input ``p`` (3): position in m from the equilibrium point.
+    Output ``f`` (3): force in N (direct feedthrough from ``p`` through A1).
+    Parameters ``K`` (N/m), ``B`` (N s/m), ``M`` (kg): 3x3 matrices (a scalar means
+    that value times the identity); changeable between runs. Symmetric for a
+    physical environment, though the recursion does not require it.
+    State: ``p_km1``, ``p_km2`` (m), ``f_km1``, ``f_km2`` (N).
+
+    The recursion has a double pole at z = -1 (the bilinear image of the
+    improper Z(s)): a jump of the position, including a first sample away from the
+    initial history, starts an oscillation at the Nyquist frequency that never
+    decays. The history starts at rest at ``initial_position`` (default 0) with
+    the static force ``K initial_position``; start the input there and move it
+    smoothly.
+    """
+
+    output = staticmethod(_impedance_model_output)
+    update = staticmethod(_impedance_model_update)
+
+    def __init__(self, K, B=0.0, M=0.0, initial_position=0.0, **kw):
+        super().__init__(**kw)
+        owner = "ImpedanceModel"
+        K, B, M = (_matrix3(owner, n, v) for n, v in (("K", K), ("B", B), ("M", M)))
+        p0 = np.atleast_1d(_finite_array(f"{owner} initial_position", initial_position)).ravel()
+        if p0.size == 1:
+            p0 = np.repeat(p0, 3)
+        if p0.shape != (3,):
+            raise ValueError(f"{owner} initial_position must have 1 or 3 entries (m), got {p0.size}")
+        self.declare_param("K", K)
+        self.declare_param("B", B)
+        self.declare_param("M", M)
+        self.declare_input("p", 3)
+        self.declare_output("f", 3)
+        self.declare_feedthrough(("p", "f"))
+        self.declare_state("p_km1", p0)
+        self.declare_state("p_km2", p0)
+        self.declare_state("f_km1", K @ p0)
+        self.declare_state("f_km2", K @ p0)
+
+    def pack_params(self, values, dt):
+        A1, A2, A3 = bilinear_coefficients(values["K"], values["B"], values["M"], self.period(dt))
+        return np.concatenate([A1.ravel(), A2.ravel(), A3.ravel()])
+
+    def lti(self, dt: float | None = None):
+        """(A, B, C, D, T) over the state ``[p_km1, p_km2, f_km1, f_km2]``, input ``p``, output ``f``.
+
+        ``dt`` is the diagram's base period (default: the one of the last compile).
+        """
+        try:
+            T = self.period(dt)
+        except ValueError:
+            raise ValueError("ImpedanceModel.lti() needs the sample period: compile the diagram first or pass dt=") from None
+        A1, A2, A3 = bilinear_coefficients(self.params["K"], self.params["B"], self.params["M"], T)
+        I, Z = np.eye(3), np.zeros((3, 3))
+        C = np.hstack([A2, A3, -2 * I, -I])
+        A = np.vstack([np.hstack([Z, Z, Z, Z]), np.hstack([I, Z, Z, Z]), C, np.hstack([Z, Z, I, Z])])
+        Bm = np.vstack([I, Z, A1, Z])
+        return StateSpaceLTI(A, Bm, C, A1, T)

@@ -86,14 +86,7 @@ class Sum(Block):
         self.declare_param("signs", [1.0 if s == "+" else -1.0 for s in signs])
 
     def configure(self, dt):
-        _check_equal_widths("Sum", self)
-
-    def configure(self, dt):
-        w = self.output_width("y")
-        widths = {name: port.width for name, port in self.inputs.items()}
-        if any(v != w for v in widths.values()):
-            listed = ", ".join(f"{n}: {v}" for n, v in widths.items())
-            raise ValueError(f"inputs {', '.join(widths)} must have the width of y ({w}); got {listed}")
+        _check_equal_widths(self)
 
     def lti(self):
         w = self.output_width("y")
@@ -101,12 +94,13 @@ class Sum(Block):
         return StateSpaceLTI(np.zeros((0, 0)), np.zeros((0, D.shape[1])), np.zeros((w, 0)), D, None)
 
 
-def _check_equal_widths(owner: str, block: Block) -> None:
+def _check_equal_widths(block: Block) -> None:
+    """Every input of an element-wise block has the width of its output ``y`` (the compiler names the block)."""
+    w = block.output_width("y")
     widths = {name: port.width for name, port in block.inputs.items()}
-    widths.update({name: port.width for name, port in block.outputs.items()})
-    if len(set(widths.values())) > 1:
-        listed = ", ".join(f"{name}: {w}" for name, w in widths.items())
-        raise ValueError(f"{owner} needs inputs and output of equal width; got {listed}")
+    if any(v != w for v in widths.values()):
+        listed = ", ".join(f"{n}: {v}" for n, v in widths.items())
+        raise ValueError(f"inputs {', '.join(widths)} must have the width of y ({w}); got {listed}")
 
 
 @njit(cache=True)
@@ -169,7 +163,7 @@ class Product(Block):
         self.declare_param("ops", [1.0 if op == "*" else -1.0 for op in ops])
 
     def configure(self, dt):
-        _check_equal_widths("Product", self)
+        _check_equal_widths(self)
 
     def pack_params(self, values, dt):
         ops = np.asarray(values["ops"], dtype=np.float64)

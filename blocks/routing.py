@@ -28,6 +28,17 @@ def _stateless_lti(D: np.ndarray) -> StateSpaceLTI:
     return StateSpaceLTI(np.zeros((0, 0)), np.zeros((0, D.shape[1])), np.zeros((D.shape[0], 0)), D, None)
 
 
+def _known_width(block: Block, port: str) -> int:
+    ports = block.outputs if port in block.outputs else block.inputs
+    w = ports[port].width
+    if w is None:
+        raise ValueError(
+            f"{type(block).__name__}.lti(): the width of {port!r} is inherited and not known yet; "
+            "compile the diagram first or give the widths"
+        )
+    return w
+
+
 def _widths(owner: str, widths, allow_none: bool) -> list[int | None]:
     """``widths`` as a list: an int n means n ports of inherited width; a sequence gives each width."""
     if isinstance(widths, numbers.Integral) and not isinstance(widths, bool):
@@ -77,8 +88,7 @@ class Mux(Block):
         return {"y": sum(input_widths.values())}
 
     def lti(self):
-        n = self.output_width("y")
-        return _stateless_lti(np.eye(n))
+        return _stateless_lti(np.eye(_known_width(self, "y")))
 
 
 class Demux(Block):
@@ -116,8 +126,7 @@ class Demux(Block):
         return {name: w // n for name, port in self.outputs.items() if port.width is None}
 
     def lti(self):
-        n = self.input_width("u")
-        return _stateless_lti(np.eye(n))
+        return _stateless_lti(np.eye(_known_width(self, "u")))
 
 
 @njit(cache=True)
@@ -188,8 +197,9 @@ class Selector(Block):
 
     def selection_matrix(self) -> np.ndarray:
         """The matrix ``M`` with ``y = M u``."""
-        idx = self.pack_params(self.params, 1.0).astype(np.int64)
-        M = np.zeros((idx.size, self.input_width("u")))
+        width = _known_width(self, "u")
+        idx = self._normalized(self.params["indices"], width).astype(np.int64)
+        M = np.zeros((idx.size, width))
         M[np.arange(idx.size), idx] = 1.0
         return M
 

@@ -294,8 +294,8 @@ class Playback(Block):
 
     Parameters:
         data: the recording, shape (n, width) with n >= 1 rows; a 1-D array is one
-            channel, shape (n, 1). Changeable with ``set_param`` to another array
-            of the same shape.
+            channel, shape (n, 1). Finite or infinite values (parameters refuse NaN).
+            Changeable with ``set_param`` to another array of the same shape.
         at_end: ``"hold"`` or ``"stop"`` (fixed at construction).
     State ``row``: the index of the next row to play (capped at ``n``).
     """

@@ -33,7 +33,7 @@ import numba
 
 from .compiler import GHI, GLO, KIND, MODE, OFFSET, PHI, PLO, RATE, UHI, ULO, UPDATE_INLINE, XHI, XLO, YHI, YLO, Kind
 
-CODEGEN_VERSION = "3"
+CODEGEN_VERSION = "4"
 
 _loaded: dict[str, object] = {}
 
@@ -43,16 +43,57 @@ def cache_dir() -> Path:
     return Path(root)
 
 
-def _kernel_fingerprint(fn) -> str:
-    if fn is None:
-        return "none"
-    py = getattr(fn, "py_func", fn)
+def _source_hash(py) -> str:
     try:
         text = inspect.getsource(py)
     except (OSError, TypeError):
         code = py.__code__
         text = repr((code.co_code, code.co_consts, code.co_names))
-    return f"{py.__module__}.{py.__qualname__}:{hashlib.sha256(text.encode()).hexdigest()}"
+    return hashlib.sha256(text.encode()).hexdigest()
+
+
+def _names(code) -> set[str]:
+    names = set(code.co_names)
+    for const in code.co_consts:
+        if inspect.iscode(const):
+            names |= _names(const)
+    return names
+
+
+def _callees(py) -> list:
+    """The compiled functions ``py`` refers to by global name (``f`` or ``module.f``)."""
+    names = _names(py.__code__)
+    found = []
+    for name in sorted(names):
+        obj = py.__globals__.get(name)
+        if inspect.ismodule(obj):
+            found += [getattr(obj, attr) for attr in sorted(names) if hasattr(obj, attr)]
+        else:
+            found.append(obj)
+    return [f for f in found if isinstance(f, numba.core.dispatcher.Dispatcher)]
+
+
+def _kernel_fingerprint(fn) -> str:
+    """Module, name and source hash of a kernel and of every compiled function it calls.
+
+    numba's cache notices neither an edited callee nor an edited kernel of an
+    already cached loop; hashing the whole call tree into the loop's file name
+    means an edit anywhere gives a new file and a fresh compile.
+    """
+    if fn is None:
+        return "none"
+    seen: dict[str, str] = {}
+    stack = [getattr(fn, "py_func", fn)]
+    while stack:
+        py = stack.pop()
+        key = f"{py.__module__}.{py.__qualname__}"
+        if key in seen:
+            continue
+        seen[key] = _source_hash(py)
+        stack += [c.py_func for c in _callees(py)]
+    root = f"{getattr(fn, 'py_func', fn).__module__}.{getattr(fn, 'py_func', fn).__qualname__}"
+    tree = hashlib.sha256(repr(sorted(seen.items())).encode()).hexdigest()
+    return f"{root}:{tree}"
 
 
 def _views(indent: str) -> list[str]:

@@ -171,7 +171,10 @@ def _resolve_widths(blocks: list[FlatBlock], drivers) -> None:
                     port.width = out_port(src).width
                     changed = True
             if any(p.width is None for p in fb.block.outputs.values()):
-                widths = fb.block.infer_output_widths({n: p.width for n, p in fb.block.inputs.items()})
+                try:
+                    widths = fb.block.infer_output_widths({n: p.width for n, p in fb.block.inputs.items()})
+                except (ValueError, TypeError) as exc:
+                    raise DiagramError(f"block {fb.name!r} ({type(fb.block).__name__}): {exc}") from exc
                 for name, width in widths.items():
                     port = fb.block.outputs[name]
                     if port.width is None and width is not None:
@@ -328,7 +331,7 @@ def _assign_kinds(blocks: list[FlatBlock]) -> list[Kind]:
     for fb in blocks:
         output, update = kernels_of(fb.block)
         key = (_kernel_key(output), _kernel_key(update), bool(fb.block.can_stop))
-        keys.setdefault(key, (output, update, type(fb.block).__name__))
+        keys.setdefault(key, (output, update, f"{key[0].rsplit('.', 1)[-1]}|{key[1].rsplit('.', 1)[-1]}"))
         block_keys.append(key)
     kinds = []
     for i, key in enumerate(sorted(keys)):
@@ -385,6 +388,8 @@ def build_layout(diagram: Diagram) -> Layout:
 
     _resolve_widths(blocks, drivers)
     for fb in blocks:
+        fb.block._base_dt = diagram.dt
+        fb.block._effective_rate = fb.rate
         try:
             fb.block.configure(diagram.dt)
         except (ValueError, TypeError) as exc:
@@ -446,7 +451,9 @@ def build_layout(diagram: Diagram) -> Layout:
          fb.u.start, fb.u.stop, fb.gather.start, fb.gather.stop, update_mode(i, fb)]
         for i, fb in enumerate(blocks)
     ]
-    sched = np.ascontiguousarray(np.array(rows, dtype=np.int64).reshape(len(rows), N_COLUMNS))
+    if max((max(r) for r in rows), default=0) >= 2**31:
+        raise DiagramError("the diagram is too large for the schedule table (an offset passes 2**31)")
+    sched = np.ascontiguousarray(np.array(rows, dtype=np.int32).reshape(len(rows), N_COLUMNS))
     late = np.array([i for i, r in enumerate(rows) if r[MODE] == UPDATE_LATE], dtype=np.int64)
 
     for name, src in flat.exported_outputs.items():

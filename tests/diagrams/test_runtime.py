@@ -387,3 +387,31 @@ def test_diagrams_of_the_same_kinds_share_one_compiled_loop():
         return d
 
     assert chain(3).compile()._loop is chain(40).compile()._loop
+
+
+def test_block_in_a_slower_nested_diagram_uses_its_real_period():
+    child = Diagram(dt=0.01)
+    child.add("lp", FirstOrderLowPass(cutoff=5.0))
+    child.export_input("u", "lp.u", width=1)
+    child.export_output("y", "lp.y")
+    outer = Diagram(dt=0.001)
+    outer.add("one", Constant(1.0))
+    outer.add("slow", child)
+    outer.connect("one.y", "slow.u")
+    res = outer.compile().run(steps=25)
+    alpha = 1.0 - np.exp(-2 * np.pi * 5.0 * 0.01)
+    expected = 1.0 - (1.0 - alpha) ** (np.arange(25) // 10 + 1)
+    np.testing.assert_allclose(res["slow.y"][:, 0], expected, rtol=1e-14)
+
+
+def test_same_kernels_share_a_loop_whatever_the_class():
+    from blocks import Demux, Mux, Playback
+
+    def diagram(block):
+        d = Diagram(dt=0.01)
+        d.add("src", Playback(np.arange(5.0)))
+        d.add("b", block)
+        d.connect("src.y", "b.u1" if isinstance(block, Mux) else "b.u")
+        return d
+
+    assert diagram(Mux([1])).compile()._loop is diagram(Demux([1])).compile()._loop

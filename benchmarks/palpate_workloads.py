@@ -1,0 +1,37 @@
+"""W1 and W2 (``benchmarks.workloads``) as palpate diagrams."""
+
+from __future__ import annotations
+
+from blocks import PID, DiscreteStateSpace, FirstOrderLowPass, MovingAverage, Sine, Sum
+from diagrams import Diagram
+
+from . import workloads as W
+
+
+def w1_diagram() -> Diagram:
+    """PID position loop on the ZOH mass-spring-damper with a 40-tap moving average in the feedback."""
+    Ad, Bd, C, D = W.plant_discrete()
+    d = Diagram(dt=W.DT, name="W1")
+    d.add("ref", Sine(amplitude=1.0, frequency=W.F_REF))
+    d.add("err", Sum("+-"))
+    d.add("pid", PID(kp=W.KP, ki=W.KI, kd=W.KD, derivative_filter=W.NF, lower=W.UMIN, upper=W.UMAX))
+    d.add("plant", DiscreteStateSpace(Ad, Bd, C, D))
+    d.add("ma", MovingAverage(W.MA_TAPS))
+    d.connect("ref.y", "err.u1")
+    d.connect("ma.y", "err.u2")
+    d.connect("err.y", "pid.u")
+    d.connect("pid.y", "plant.u")
+    d.connect("plant.y", "ma.u")
+    return d
+
+
+def w2_diagram(n_blocks: int) -> tuple[Diagram, str]:
+    """A sine through a chain of ``n_blocks`` first-order low-pass blocks; returns (diagram, last output)."""
+    d = Diagram(dt=W.DT, name=f"W2-{n_blocks}")
+    d.add("src", Sine(amplitude=1.0, frequency=W.F_REF))
+    prev = "src.y"
+    for i in range(n_blocks):
+        d.add(f"lp{i}", FirstOrderLowPass(cutoff=W.FC))
+        d.connect(prev, f"lp{i}.u")
+        prev = f"lp{i}.y"
+    return d, prev

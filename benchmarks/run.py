@@ -1,0 +1,217 @@
+"""Run the engine benchmarks W1 and W2 and write benchmarks/RESULTS.md.
+
+    python -m benchmarks.run [--quick] [--no-peers]
+
+Every number is measured in this run: palpate's compiled diagram against the
+hand-fused @njit loop of the same computation and against the peers (bdsim,
+PathSim, python-control) where they are installed (`pip install -e ".[bench]"`).
+Compile times are measured in fresh processes: cold (empty cache folder) and
+again from the disk cache.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+from . import hand_fused as H
+from . import workloads as W
+from .palpate_workloads import w1_diagram, w2_diagram
+
+HERE = Path(__file__).resolve().parent
+ROOT = HERE.parent
+
+_COMPILE_SCRIPT = r"""
+import json, sys, time
+t0 = time.perf_counter()
+from benchmarks.palpate_workloads import w1_diagram, w2_diagram
+t_import = time.perf_counter() - t0
+which, n = sys.argv[1], int(sys.argv[2])
+d = w1_diagram() if which == "w1" else w2_diagram(n)[0]
+t0 = time.perf_counter()
+sim = d.compile(log=None)
+print(json.dumps({"import_s": t_import, "compile_s": time.perf_counter() - t0}))
+"""
+
+
+def compile_times(which: str, n: int = 0) -> dict:
+    """Compile time in a new process, cold (fresh cache folder) then from that disk cache."""
+    with tempfile.TemporaryDirectory() as cache:
+        env = dict(os.environ, PALPATE_CACHE_DIR=cache, NUMBA_CACHE_DIR=os.path.join(cache, "numba"))
+        out = {}
+        for label in ("cold", "cached"):
+            proc = subprocess.run([sys.executable, "-c", _COMPILE_SCRIPT, which, str(n)], cwd=ROOT, env=env,
+                                  capture_output=True, text=True, check=True)
+            out[label] = json.loads(proc.stdout.strip().splitlines()[-1])
+        return out
+
+
+def best_of(fn, repeats: int, budget_s: float = 5.0) -> float:
+    best, spent = np.inf, 0.0
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        fn()
+        dt = time.perf_counter() - t0
+        best, spent = min(best, dt), spent + dt
+        if spent > budget_s:
+            break
+    return best
+
+
+def palpate_w1(n_ticks: int) -> tuple[float, np.ndarray]:
+    sim = w1_diagram().compile(log=["plant.y"])
+
+    def once():
+        sim.reset()
+        return sim.run(steps=n_ticks)
+
+    t = best_of(once, 30)
+    return t, once()["plant.y"][:, 0]
+
+
+def palpate_w2(n_blocks: int, n_ticks: int) -> tuple[float, np.ndarray]:
+    d, last = w2_diagram(n_blocks)
+    sim = d.compile(log=[last])
+
+    def once():
+        sim.reset()
+        return sim.run(steps=n_ticks)
+
+    t = best_of(once, 10)
+    return t, once()[last][:, 0]
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--quick", action="store_true", help="fewer ticks for the slow peers, skip N=1000 peers")
+    ap.add_argument("--no-peers", action="store_true", help="palpate and the hand-fused loop only")
+    ap.add_argument("--out", type=Path, default=HERE / "RESULTS.md")
+    args = ap.parse_args(argv)
+
+    H.warmup()
+    lines = []
+    report = {}
+
+    # ---- W1
+    n = W.N_TICKS
+    t_hand = best_of(lambda: H.w1_hand_fused(n), 50)
+    ref = H.w1_hand_fused(n)
+    t_pal, y_pal = palpate_w1(n)
+    w1_compile = compile_times("w1")
+    report["w1"] = dict(hand_s=t_hand, palpate_s=t_pal, ratio=t_pal / t_hand,
+                        max_abs_diff=float(np.max(np.abs(y_pal - ref))), compile=w1_compile)
+    print(f"W1 hand-fused {1e3 * t_hand:.3f} ms, palpate {1e3 * t_pal:.3f} ms (x{t_pal / t_hand:.2f}), "
+          f"max|diff| {report['w1']['max_abs_diff']:.1e}, compile cold {w1_compile['cold']['compile_s']:.2f} s, "
+          f"cached {w1_compile['cached']['compile_s']:.2f} s")
+    peers_w1 = []
+    if not args.no_peers:
+        from .check_peers import measure_w1
+
+        peers_w1 = [r for r in measure_w1(n, repeats=2, budget_s=20.0) if r["impl"] not in ("hand_fused",)]
+
+    # ---- W2
+    w2 = []
+    for nb in W.W2_BLOCKS:
+        t_h = best_of(lambda: H.w2_hand_fused(nb, n), 20)
+        ref2 = H.w2_hand_fused(nb, n)
+        t_p, y_p = palpate_w2(nb, n)
+        row = dict(n_blocks=nb, hand_ns=1e9 * t_h / (nb * n), palpate_ns=1e9 * t_p / (nb * n),
+                   max_abs_diff=float(np.max(np.abs(y_p - ref2))))
+        row["ratio"] = row["palpate_ns"] / row["hand_ns"]
+        w2.append(row)
+        print(f"W2 N={nb}: hand {row['hand_ns']:.2f} ns/block-tick, palpate {row['palpate_ns']:.2f} (x{row['ratio']:.2f}), "
+              f"max|diff| {row['max_abs_diff']:.1e}")
+    w2_compile = compile_times("w2", 1000)
+    print(f"W2 N=1000 compile cold {w2_compile['cold']['compile_s']:.2f} s, cached {w2_compile['cached']['compile_s']:.2f} s")
+    peers_w2 = []
+    if not args.no_peers:
+        from .check_peers import W2_TICKS, measure_w2
+
+        ticks = W2_TICKS
+        for nb in W.W2_BLOCKS:
+            if args.quick and nb == 1000:
+                continue
+            peers_w2 += [r for r in measure_w2(nb, ticks=ticks, repeats=1, budget_s=20.0) if r["impl"] != "hand_fused"]
+
+    # ---- report
+    lines += [
+        "# Benchmarks",
+        "",
+        f"Measured {time.strftime('%Y-%m-%d')} on {platform.machine()}, {os.cpu_count()} cores, Python "
+        f"{platform.python_version()}, numpy {np.__version__}; `python -m benchmarks.run"
+        f"{' --quick' if args.quick else ''}`. All numbers of one table come from one run.",
+        "",
+        "## W1: PID loop on a mass-spring-damper with a 40-tap moving average, 10,000 ticks at 1 kHz",
+        "",
+        "| implementation | run [ms] | x hand-fused | max abs diff to hand-fused |",
+        "|---|---:|---:|---:|",
+        f"| hand-fused @njit | {1e3 * t_hand:.3f} | 1.00 | 0 |",
+        f"| **palpate** | {1e3 * t_pal:.3f} | {t_pal / t_hand:.2f} | {report['w1']['max_abs_diff']:.1e} |",
+    ]
+    for r in peers_w1:
+        scale = n / r["n_ticks"]
+        lines.append(f"| {r['impl']} | {1e3 * r['run_s'] * scale:.1f} | {r['run_s'] * scale / t_hand:.0f} | {r['max_abs']:.1e} |")
+    c = report["w1"]["compile"]
+    lines += [
+        "",
+        f"palpate compile in a new process: cold {c['cold']['compile_s']:.2f} s (target <= 3 s), "
+        f"from the disk cache {c['cached']['compile_s']:.2f} s (target <= 1 s); import {c['cached']['import_s']:.2f} s.",
+        f"Target run time <= 2x hand-fused: measured {t_pal / t_hand:.2f}x.",
+        "",
+        "## W2: a chain of N first-order low-pass blocks, 10,000 ticks",
+        "",
+        "| N | hand-fused [ns/block-tick] | palpate [ns/block-tick] | x hand-fused | max abs diff |",
+        "|---:|---:|---:|---:|---:|",
+    ]
+    for r in w2:
+        lines.append(f"| {r['n_blocks']} | {r['hand_ns']:.2f} | {r['palpate_ns']:.2f} | {r['ratio']:.2f} | {r['max_abs_diff']:.1e} |")
+    lines += [
+        "",
+        f"palpate compile for N = 1000 in a new process: cold {w2_compile['cold']['compile_s']:.2f} s (target <= 10 s), "
+        f"cached {w2_compile['cached']['compile_s']:.2f} s.",
+        "",
+    ]
+    if peers_w2:
+        lines += ["Peers on W2 (slow peers timed on fewer ticks; per block-tick cost):", "",
+                  "| peer | N | ticks | ns/block-tick | x hand-fused | max abs diff |", "|---|---:|---:|---:|---:|---:|"]
+        hand_by_n = {r["n_blocks"]: r["hand_ns"] for r in w2}
+        for r in peers_w2:
+            if "skipped" in r:
+                lines.append(f"| {r['impl']} | {r['n_blocks']} | - | skipped: {r['skipped']} | | |")
+                continue
+            ns = 1e9 * r["per_block_tick_s"]
+            lines.append(f"| {r['impl']} | {r['n_blocks']} | {r['n_ticks']} | {ns:.0f} | {ns / hand_by_n[r['n_blocks']]:.0f} | {r['max_abs']:.1e} |")
+        lines.append("")
+    text = "\n".join(lines) + "\n"
+    section = HERE / "results" / "engine.md"
+    section.parent.mkdir(exist_ok=True)
+    _atomic(section, text)
+    _assemble(args.out)
+    (HERE / "results" / "engine.json").write_text(json.dumps(dict(report, w2=w2, w2_compile=w2_compile), indent=2))
+    print(f"wrote {section} and {args.out}")
+    return 0
+
+
+def _atomic(path: Path, text: str) -> None:
+    tmp = path.with_suffix(path.suffix + ".tmp")
+    tmp.write_text(text)
+    tmp.replace(path)
+
+
+def _assemble(out: Path) -> None:
+    """RESULTS.md: every section in benchmarks/results/*.md, engine first."""
+    parts = sorted((HERE / "results").glob("*.md"), key=lambda p: (p.stem != "engine", p.stem))
+    _atomic(out, "\n".join(p.read_text() for p in parts))
+
+
+if __name__ == "__main__":
+    sys.exit(main())

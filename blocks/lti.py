@@ -1,0 +1,571 @@
+"""Linear time-invariant blocks: discrete and continuous state spaces and transfer functions.
+
+* :class:`DiscreteStateSpace` ``y[k] = C x[k] + D u[k]``, ``x[k+1] = A x[k] + B u[k]``
+  (equals ``scipy.signal.dlsim``).
+* :class:`DiscreteTransferFunction` a filter in powers of ``z^-1``, applied to each
+  channel (equals ``scipy.signal.lfilter(num, den, u, axis=0)``).
+* :class:`StateSpace` and :class:`TransferFunction` continuous systems, discretized
+  at the block's period when the diagram is compiled (and again on ``set_param``)
+  by the bilinear (Tustin) transform, optionally prewarped, or by a zero-order
+  hold: the systems of ``scipy.signal.cont2discrete(..., method="bilinear"|"zoh")``
+  and ``control.sample_system(..., method="tustin"|"zoh", prewarp_frequency=...)``.
+
+State spaces share one pair of kernels (one block kind), transfer functions
+another (direct form II transposed, the recursion of ``lfilter``). A block has
+direct feedthrough only where its discrete ``D`` is structurally nonzero, so a
+strictly proper plant (e.g. a ZOH-discretized mass-spring-damper) closes a loop
+without a delay.
+
+``lti()`` returns the discrete ``(A, B, C, D, dt)`` with ``dt`` the block's period
+in seconds (after a compile, or with ``lti(dt=base_period)``; before that a
+discrete block reports ``dt=True``). For state spaces the LTI state is the
+block's state ``x`` (the first ``n`` entries of its state vector; a scratch
+vector for the update follows it); for transfer functions it is the filter
+state ``z`` of every channel, channel by channel.
+"""
+
+from __future__ import annotations
+
+import numbers
+
+import numpy as np
+from numba import njit
+from scipy.linalg import expm
+
+from .base import Block, StateSpaceLTI, as_float_array
+from .filters import lti_period, require_period
+
+__all__ = ["DiscreteStateSpace", "DiscreteTransferFunction", "StateSpace", "TransferFunction"]
+
+METHODS = ("bilinear", "zoh")
+
+
+# -- validation --------------------------------------------------------------------------
+
+
+def _matrix(owner: str, field: str, value) -> np.ndarray:
+    arr = as_float_array(f"{owner} {field}", value)
+    if arr.ndim == 0:
+        arr = arr.reshape(1, 1)
+    if arr.ndim != 2:
+        raise ValueError(f"{owner} {field} must be a 2-D matrix, got shape {arr.shape}")
+    if not np.isfinite(arr).all():
+        raise ValueError(f"{owner} {field} must be finite")
+    return arr
+
+
+def check_state_space(owner: str, A, B, C, D=None):
+    """``(A, B, C, D)`` as float64 matrices with consistent shapes, or ValueError naming the field.
+
+    ``A`` is n x n, ``B`` n x m, ``C`` q x n, ``D`` q x m; ``D=None`` or a scalar 0 is
+    zeros(q, m); a scalar ``D`` broadcasts.
+    """
+    A = _matrix(owner, "A", A)
+    if A.shape[0] != A.shape[1]:
+        raise ValueError(f"{owner} A must be square, got shape {A.shape}")
+    n = A.shape[0]
+    B = _matrix(owner, "B", B)
+    if B.shape[0] != n:
+        raise ValueError(f"{owner} B must have {n} rows (A is {n}x{n}), got shape {B.shape}")
+    C = _matrix(owner, "C", C)
+    if C.shape[1] != n:
+        raise ValueError(f"{owner} C must have {n} columns (A is {n}x{n}), got shape {C.shape}")
+    q, m = C.shape[0], B.shape[1]
+    if D is None:
+        D = np.zeros((q, m))
+    else:
+        D0 = as_float_array(f"{owner} D", D)
+        D = np.full((q, m), float(D0)) if D0.ndim == 0 else _matrix(owner, "D", D0)
+    if D.shape != (q, m):
+        raise ValueError(f"{owner} D must have shape {(q, m)} (C has {q} rows, B {m} columns), got {D.shape}")
+    if not np.isfinite(D).all():
+        raise ValueError(f"{owner} D must be finite")
+    return A, B, C, D
+
+
+def _initial_state(owner: str, x0, n: int) -> np.ndarray:
+    if x0 is None:
+        return np.zeros(n)
+    x = np.atleast_1d(as_float_array(f"{owner} x0", x0)).ravel()
+    if x.size != n:
+        raise ValueError(f"{owner} x0 must have {n} entries (the order of A), got {x.size}")
+    return x
+
+
+def _markov_nonzero(A, B, C) -> bool:
+    """Whether any Markov parameter ``C A^k B`` (k < n) is nonzero: the system is not identically zero."""
+    M = B.copy()
+    for _ in range(max(1, A.shape[0])):
+        if np.any(C @ M != 0.0):
+            return True
+        M = A @ M
+    return False
+
+
+def _method(owner: str, method: str, prewarp) -> tuple[str, float]:
+    if method not in METHODS:
+        raise ValueError(f"{owner} method must be one of {METHODS}, got {method!r}")
+    if prewarp is None:
+        return method, 0.0
+    if method != "bilinear":
+        raise ValueError(f"{owner} prewarp applies to method='bilinear' only, got method={method!r}")
+    if isinstance(prewarp, bool) or not isinstance(prewarp, numbers.Real) or not np.isfinite(prewarp) or prewarp <= 0:
+        raise ValueError(f"{owner} prewarp must be a positive frequency in Hz, got {prewarp!r}")
+    return method, float(prewarp)
+
+
+def _warped_period(owner: str, T: float, prewarp_hz: float) -> float:
+    """The period whose plain bilinear transform is the prewarped one at ``T``."""
+    if prewarp_hz == 0.0:
+        return T
+    w = 2.0 * np.pi * prewarp_hz
+    if not w * T / 2.0 < np.pi / 2.0:
+        raise ValueError(
+            f"{owner} prewarp {prewarp_hz:g} Hz must be below the Nyquist frequency {0.5 / T:g} Hz "
+            f"of the block period {T:g} s"
+        )
+    return 2.0 * np.tan(w * T / 2.0) / w
+
+
+def discretize(A, B, C, D, T: float, method: str = "bilinear", prewarp_hz: float = 0.0):
+    """Discrete ``(Ad, Bd, Cd, Dd)`` of a continuous state space at period ``T`` seconds.
+
+    ``"zoh"``: ``[[Ad, Bd], [0, I]] = expm([[A, B], [0, 0]] T)``, ``Cd = C``, ``Dd = D``.
+    ``"bilinear"``: with ``M = I - A T'/2``, ``Ad = M^-1 (I + A T'/2)``,
+    ``Bd = M^-1 B T'``, ``Cd = C M^-1``, ``Dd = D + C Bd / 2`` (scipy's generalized
+    bilinear with alpha = 1/2), ``T' = T`` or, prewarped at ``f`` Hz (``w = 2 pi f``),
+    ``T' = 2 tan(w T/2) / w`` so that the response at ``f`` is exact.
+    """
+    n, m = B.shape
+    if method == "zoh":
+        M = np.zeros((n + m, n + m))
+        M[:n, :n] = A * T
+        M[:n, n:] = B * T
+        E = expm(M)
+        return E[:n, :n].copy(), E[:n, n:].copy(), C.copy(), D.copy()
+    Tw = _warped_period("StateSpace", T, prewarp_hz)
+    eye = np.eye(n)
+    M = eye - 0.5 * Tw * A
+    Ad = np.linalg.solve(M, eye + 0.5 * Tw * A)
+    Bd = np.linalg.solve(M, Tw * B)
+    Cd = np.linalg.solve(M.T, C.T).T
+    Dd = D + 0.5 * (C @ Bd)
+    return Ad, Bd, Cd, Dd
+
+
+# -- state-space kernels --------------------------------------------------------------
+# p = [feedthrough, A (n*n), B (n*m), C (q*n), D (q*m)], row-major;
+# x = [state (n), scratch (n)]; n = x.size // 2, m = u.size, q = y.size.
+
+
+@njit(cache=True)
+def _ss_output(k, x, u, p, y):
+    n = x.size // 2
+    m = u.size
+    q = y.size
+    c0 = 1 + n * n + n * m
+    d0 = c0 + q * n
+    for i in range(q):
+        acc = 0.0
+        for j in range(n):
+            acc += p[c0 + i * n + j] * x[j]
+        y[i] = acc
+    if p[0] != 0.0:
+        for i in range(q):
+            acc = y[i]
+            for j in range(m):
+                acc += p[d0 + i * m + j] * u[j]
+            y[i] = acc
+
+
+@njit(cache=True)
+def _ss_update(k, x, u, p):
+    n = x.size // 2
+    m = u.size
+    b0 = 1 + n * n
+    for i in range(n):
+        acc = 0.0
+        for j in range(n):
+            acc += p[1 + i * n + j] * x[j]
+        for j in range(m):
+            acc += p[b0 + i * m + j] * u[j]
+        x[n + i] = acc
+    for i in range(n):
+        x[i] = x[n + i]
+
+
+class _StateSpaceBlock(Block):
+    """Shared machinery: ports, state, kernel parameter layout, lti of a discrete (A, B, C, D)."""
+
+    output = staticmethod(_ss_output)
+    update = staticmethod(_ss_update)
+
+    def _declare(self, n: int, m: int, q: int, x0: np.ndarray, feedthrough: bool) -> None:
+        self._has_feedthrough = bool(feedthrough)
+        self.declare_input("u", m)
+        self.declare_output("y", q)
+        self.declare_state("x", x0)
+        self.declare_state("scratch", np.zeros(n))
+        if not feedthrough:
+            self.declare_feedthrough()
+
+    def _pack(self, Ad, Bd, Cd, Dd) -> np.ndarray:
+        if not self._has_feedthrough and np.any(Dd != 0.0):
+            raise ValueError(
+                f"{type(self).__name__} D became nonzero, but the block was built without direct feedthrough "
+                "(its D was zero); make a new block"
+            )
+        flag = 1.0 if self._has_feedthrough else 0.0
+        return np.concatenate([[flag], Ad.ravel(), Bd.ravel(), Cd.ravel(), Dd.ravel()]).astype(np.float64)
+
+    def discrete(self, dt: float | None = None):
+        """The discrete ``(A, B, C, D)`` the kernel runs; ``dt`` is the diagram's base period."""
+        raise NotImplementedError
+
+
+class DiscreteStateSpace(_StateSpaceBlock):
+    """``y[k] = C x[k] + D u[k]``, ``x[k+1] = A x[k] + B u[k]``, ``x[0] = x0`` (default 0).
+
+    Equals ``scipy.signal.dlsim((A, B, C, D, T), u, x0=x0)``. ``A`` n x n, ``B`` n x m,
+    ``C`` q x n, ``D`` q x m (``D=0`` for zeros). Ports: input ``u`` (width m),
+    output ``y`` (width q); direct feedthrough only if ``D`` has a nonzero entry.
+    Parameters ``A``, ``B``, ``C``, ``D`` (changeable by ``set_param``, same shapes;
+    ``D`` cannot become nonzero on a block built without feedthrough). States
+    ``x`` (n) and ``scratch`` (n, work space of the update). The matrices act on
+    the block's own samples (at ``rate=r`` one step is r base ticks).
+    ``lti()`` is exactly ``(A, B, C, D, T)``.
+    """
+
+    def __init__(self, A, B, C, D=0.0, x0=None, **kw):
+        super().__init__(**kw)
+        A, B, C, D = check_state_space("DiscreteStateSpace", A, B, C, D)
+        n, m, q = A.shape[0], B.shape[1], C.shape[0]
+        for name, value in (("A", A), ("B", B), ("C", C), ("D", D)):
+            self.declare_param(name, value)
+        self._declare(n, m, q, _initial_state("DiscreteStateSpace", x0, n), bool(np.any(D != 0.0)))
+
+    def pack_params(self, values, dt):
+        A, B, C, D = check_state_space("DiscreteStateSpace", values["A"], values["B"], values["C"], values["D"])
+        return self._pack(A, B, C, D)
+
+    def discrete(self, dt: float | None = None):
+        return tuple(self.params[n].copy() for n in "ABCD")
+
+    def lti(self, dt: float | None = None):
+        return StateSpaceLTI(*self.discrete(), lti_period(self, dt))
+
+
+class StateSpace(_StateSpaceBlock):
+    """A continuous ``x' = A x + B u``, ``y = C x + D u`` discretized at the block's period.
+
+    ``method="bilinear"`` (Tustin; ``prewarp`` a frequency in Hz where the
+    discrete frequency response is made exact) or ``"zoh"`` (zero-order hold on
+    the input: exact at the sample instants for piecewise-constant inputs). The
+    discrete system is :func:`discretize` at ``T`` = the block period, the same
+    as ``scipy.signal.cont2discrete((A, B, C, D), T, method)`` and
+    ``control.sample_system(ss, T, "tustin"|"zoh", prewarp_frequency=2 pi prewarp)``;
+    it is recomputed when the diagram is compiled or a parameter is set.
+
+    Ports: input ``u`` (width m), output ``y`` (width q). Direct feedthrough: with
+    ``"zoh"`` only if ``D`` is nonzero; with ``"bilinear"`` unless the system is
+    identically zero (``D = 0`` and every ``C A^k B = 0``). Parameters ``A``,
+    ``B``, ``C``, ``D`` (continuous, SI units of the model) and ``prewarp`` [Hz,
+    0 = none]. States ``x`` (the discrete state, ``x0`` at tick 0; with ``"zoh"``
+    it is the continuous state at the sample instants) and ``scratch``.
+    """
+
+    def __init__(self, A, B, C, D=0.0, method: str = "bilinear", prewarp: float | None = None, x0=None, **kw):
+        super().__init__(**kw)
+        A, B, C, D = check_state_space("StateSpace", A, B, C, D)
+        self.method, prewarp_hz = _method("StateSpace", method, prewarp)
+        n, m, q = A.shape[0], B.shape[1], C.shape[0]
+        for name, value in (("A", A), ("B", B), ("C", C), ("D", D)):
+            self.declare_param(name, value)
+        self.declare_param("prewarp", prewarp_hz)
+        if self.method == "zoh":
+            feedthrough = bool(np.any(D != 0.0))
+        else:
+            feedthrough = bool(np.any(D != 0.0)) or _markov_nonzero(A, B, C)
+        self._declare(n, m, q, _initial_state("StateSpace", x0, n), feedthrough)
+
+    def _discretize(self, values, T):
+        A, B, C, D = check_state_space("StateSpace", values["A"], values["B"], values["C"], values["D"])
+        prewarp = float(values["prewarp"])
+        if prewarp < 0 or (prewarp > 0 and self.method != "bilinear"):
+            raise ValueError(f"StateSpace prewarp must be 0 (none) or a positive frequency in Hz for bilinear, got {prewarp!r}")
+        if not self._has_feedthrough and (np.any(D != 0.0) or (self.method == "bilinear" and _markov_nonzero(A, B, C))):
+            raise ValueError(
+                "StateSpace: the new matrices give direct feedthrough (nonzero discrete D), but the block was "
+                "built without it; make a new block"
+            )
+        Ad, Bd, Cd, Dd = discretize(A, B, C, D, T, self.method, prewarp)
+        if not self._has_feedthrough:
+            Dd = np.zeros_like(Dd)     # D = 0 and every C A^k B = 0: the exact Dd is 0, drop rounding residue
+        return Ad, Bd, Cd, Dd
+
+    def pack_params(self, values, dt):
+        return self._pack(*self._discretize(values, self.period(dt)))
+
+    def discrete(self, dt: float | None = None):
+        return self._discretize(self.params, require_period(self, dt))
+
+    def lti(self, dt: float | None = None):
+        T = require_period(self, dt)
+        return StateSpaceLTI(*self._discretize(self.params, T), T)
+
+
+# -- transfer functions: direct form II transposed ----------------------------------------
+# p = [L, feedthrough, b0 .. bL, a1 .. aL] (normalized so a0 = 1);
+# x = z of each channel, channel-major: x[c * L + i], i = 0 .. L-1.
+
+
+@njit(cache=True)
+def _df2t_output(k, x, u, p, y):
+    L = int(p[0])
+    w = y.size
+    b0 = p[2]
+    for c in range(w):
+        acc = x[c * L] if L > 0 else 0.0
+        if p[1] != 0.0:
+            acc = b0 * u[c] + acc
+        y[c] = acc
+
+
+@njit(cache=True)
+def _df2t_update(k, x, u, p):
+    L = int(p[0])
+    if L == 0:
+        return
+    w = u.size
+    a0 = 3 + L
+    for c in range(w):
+        xc = u[c]
+        base = c * L
+        yc = p[2] * xc + x[base]
+        for i in range(L - 1):
+            x[base + i] = x[base + i + 1] + xc * p[3 + i] - yc * p[a0 + i]
+        x[base + L - 1] = xc * p[2 + L] - yc * p[a0 + L - 1]
+
+
+def _df2t_lti(b: np.ndarray, a: np.ndarray, w: int, T):
+    """Per-channel realization of the DF2T recursion (observer form), block-diagonal over w channels."""
+    L = b.size - 1
+    A1 = np.zeros((L, L))
+    A1[:, 0] = -a[1:]
+    A1[np.arange(L - 1), np.arange(1, L)] = 1.0
+    B1 = (b[1:] - a[1:] * b[0]).reshape(L, 1)
+    C1 = np.zeros((1, L))
+    if L:
+        C1[0, 0] = 1.0
+    eye = np.eye(w)
+    return StateSpaceLTI(np.kron(eye, A1), np.kron(eye, B1), np.kron(eye, C1), b[0] * eye, T)
+
+
+class _TransferFunctionBlock(Block):
+    """Shared machinery of the DF2T filters: ports, state, parameter layout, lti."""
+
+    output = staticmethod(_df2t_output)
+    update = staticmethod(_df2t_update)
+
+    def _declare(self, order: int, feedthrough: bool, width: int | None) -> None:
+        self.order = order
+        self._has_feedthrough = bool(feedthrough)
+        self.declare_input("u", width)
+        self.declare_output("y", width)
+        if not feedthrough:
+            self.declare_feedthrough()
+
+    def configure(self, dt):
+        self.declare_state("z", np.zeros(self.order * self.output_width("y")))
+
+    def _pack(self, b: np.ndarray, a: np.ndarray) -> np.ndarray:
+        if not self._has_feedthrough and b[0] != 0.0:
+            raise ValueError(
+                f"{type(self).__name__}: the new coefficients give direct feedthrough (b0 != 0), but the block "
+                "was built without it; make a new block"
+            )
+        L = b.size - 1
+        return np.concatenate([[float(L), 1.0 if self._has_feedthrough else 0.0], b, a[1:]]).astype(np.float64)
+
+    def coefficients(self, dt: float | None = None):
+        """The normalized ``(b, a)`` in powers of ``z^-1`` (``a[0] = 1``, equal lengths) the kernel runs."""
+        raise NotImplementedError
+
+    def lti(self, dt: float | None = None):
+        w = self.outputs["y"].width
+        if w is None:
+            raise ValueError(f"{type(self).__name__}.lti(): the width is inherited and not known yet; compile first or give width=")
+        b, a = self.coefficients(dt)
+        return _df2t_lti(b, a, w, self._lti_dt(dt))
+
+    def _lti_dt(self, dt):
+        return lti_period(self, dt)
+
+
+def _polynomial(owner: str, field: str, value) -> np.ndarray:
+    arr = np.atleast_1d(as_float_array(f"{owner} {field}", value))
+    if arr.ndim != 1 or arr.size == 0:
+        raise ValueError(f"{owner} {field} must be a non-empty 1-D sequence of coefficients, got shape {arr.shape}")
+    if not np.isfinite(arr).all():
+        raise ValueError(f"{owner} {field} must be finite")
+    return arr
+
+
+def _check_lfilter(num, den):
+    b = _polynomial("DiscreteTransferFunction", "num", num)
+    a = _polynomial("DiscreteTransferFunction", "den", den)
+    if a[0] == 0.0:
+        raise ValueError(f"DiscreteTransferFunction den[0] must be nonzero (it normalizes the filter), got den={a.tolist()}")
+    L = max(a.size, b.size)
+    bb, aa = np.zeros(L), np.zeros(L)
+    bb[: b.size] = b / a[0]
+    aa[: a.size] = a / a[0]
+    return bb, aa
+
+
+class DiscreteTransferFunction(_TransferFunctionBlock):
+    """A digital filter in powers of ``z^-1``, applied to each channel: ``scipy.signal.lfilter``.
+
+    ``H(z) = (num[0] + num[1] z^-1 + ... ) / (den[0] + den[1] z^-1 + ...)``, i.e.
+    ``den[0] y[k] = num[0] u[k] + num[1] u[k-1] + ... - den[1] y[k-1] - ...`` with
+    zero initial conditions: ``y`` equals ``lfilter(num, den, u, axis=0)`` for a
+    signal of any width (every channel filtered independently by the same
+    filter). Note the convention is lfilter's (coefficients of ``z^-1``, shorter
+    one padded at the end), not python-control's (descending powers of ``z``):
+    ``num=[0, 1], den=[1, -a]`` is ``z^-1 / (1 - a z^-1) = 1 / (z - a)``.
+
+    Ports: input ``u``, output ``y``, any width (inherited unless ``width``
+    fixes it); direct feedthrough only if ``num[0] != 0``. Parameters ``num``,
+    ``den`` (changeable by ``set_param`` with the same lengths). State ``z``: the
+    DF2T delays of each channel (``max(len(num), len(den)) - 1`` per channel).
+    """
+
+    def __init__(self, num, den, width: int | None = None, **kw):
+        super().__init__(**kw)
+        b, a = _check_lfilter(num, den)
+        self.declare_param("num", _polynomial("DiscreteTransferFunction", "num", num))
+        self.declare_param("den", _polynomial("DiscreteTransferFunction", "den", den))
+        self._declare(b.size - 1, b[0] != 0.0, width)
+
+    def pack_params(self, values, dt):
+        return self._pack(*_check_lfilter(values["num"], values["den"]))
+
+    def coefficients(self, dt: float | None = None):
+        return _check_lfilter(self.params["num"], self.params["den"])
+
+
+def _check_continuous_tf(num, den):
+    b = _polynomial("TransferFunction", "num", num)
+    a = _polynomial("TransferFunction", "den", den)
+    if a[0] == 0.0:
+        raise ValueError(f"TransferFunction den[0] (the leading coefficient) must be nonzero, got den={a.tolist()}")
+    nz = np.flatnonzero(b)
+    b = b[nz[0]:] if nz.size else np.zeros(1)
+    if b.size > a.size:
+        raise ValueError(
+            f"TransferFunction num has degree {b.size - 1} above the degree {a.size - 1} of den: "
+            "the transfer function is improper (not causal)"
+        )
+    bb = np.zeros(a.size)
+    bb[a.size - b.size:] = b
+    return bb / a[0], a / a[0]
+
+
+def _companion(b: np.ndarray, a: np.ndarray):
+    """Controllable canonical realization of ``b(s)/a(s)`` (equal lengths, a[0] = 1)."""
+    n = a.size - 1
+    A = np.zeros((n, n))
+    if n:
+        A[0, :] = -a[1:]
+        A[np.arange(1, n), np.arange(n - 1)] = 1.0
+    B = np.zeros((n, 1))
+    if n:
+        B[0, 0] = 1.0
+    C = (b[1:] - b[0] * a[1:]).reshape(1, n)
+    D = np.array([[b[0]]])
+    return A, B, C, D
+
+
+def _poly_power(p: np.ndarray, k: int) -> np.ndarray:
+    out = np.ones(1)
+    for _ in range(k):
+        out = np.convolve(out, p)
+    return out
+
+
+def _bilinear_tf(b: np.ndarray, a: np.ndarray, c: float):
+    """Substitute ``s = c (z - 1)/(z + 1)`` in ``b(s)/a(s)``; coefficients in descending powers of z."""
+    n = a.size - 1
+    zm, zp = np.array([1.0, -1.0]), np.array([1.0, 1.0])
+
+    def sub(poly):
+        out = np.zeros(n + 1)
+        for i, coef in enumerate(poly):      # coef of s^(n - i)
+            j = n - i
+            out += coef * c ** j * np.convolve(_poly_power(zm, j), _poly_power(zp, n - j))
+        return out
+
+    nb, na = sub(b), sub(a)
+    return nb / na[0], na / na[0]
+
+
+def _zoh_tf(b: np.ndarray, a: np.ndarray, T: float):
+    A, B, C, D = _companion(b, a)
+    Ad, Bd, Cd, Dd = discretize(A, B, C, D, T, "zoh")
+    den = np.poly(Ad) if A.size else np.ones(1)
+    num = (np.poly(Ad - Bd @ Cd) if A.size else np.ones(1)) + (Dd[0, 0] - 1.0) * den
+    num = np.real(num)
+    den = np.real(den)
+    if b[0] == 0.0:
+        num[0] = 0.0
+    return num, den
+
+
+class TransferFunction(_TransferFunctionBlock):
+    """A continuous ``num(s)/den(s)`` (descending powers of s) discretized at the block's period.
+
+    Applied to each channel of a signal of any width. ``method="bilinear"``
+    substitutes ``s = (2/T)(z - 1)/(z + 1)`` (with ``prewarp`` f Hz, ``w = 2 pi f``:
+    ``s = (w / tan(w T / 2)) (z - 1)/(z + 1)``, exact at f); ``"zoh"`` is the
+    zero-order-hold equivalent (exact step response at the sample instants).
+    The discrete filter is the one of ``scipy.signal.cont2discrete((num, den), T,
+    method)`` and ``control.sample_system(tf, T, "tustin"|"zoh",
+    prewarp_frequency=2 pi prewarp)``, run as a DF2T recursion; it is recomputed
+    when the diagram is compiled or a parameter is set.
+
+    ``den[0]`` must be nonzero and the function proper (``deg num <= deg den``;
+    leading zeros of num are ignored). Ports: input ``u``, output ``y``, any width
+    (inherited unless ``width``). Direct feedthrough: with ``"zoh"`` only if
+    ``deg num == deg den``; with ``"bilinear"`` unless ``num`` is zero.
+    Parameters ``num``, ``den``, ``prewarp`` [Hz, 0 = none]. State ``z``.
+    """
+
+    def __init__(self, num, den, method: str = "bilinear", prewarp: float | None = None,
+                 width: int | None = None, **kw):
+        super().__init__(**kw)
+        b, a = _check_continuous_tf(num, den)
+        self.method, prewarp_hz = _method("TransferFunction", method, prewarp)
+        self.declare_param("num", _polynomial("TransferFunction", "num", num))
+        self.declare_param("den", _polynomial("TransferFunction", "den", den))
+        self.declare_param("prewarp", prewarp_hz)
+        feedthrough = b[0] != 0.0 if self.method == "zoh" else bool(np.any(b != 0.0))
+        self._declare(a.size - 1, feedthrough, width)
+
+    def _coefficients(self, values, T):
+        b, a = _check_continuous_tf(values["num"], values["den"])
+        prewarp = float(values["prewarp"])
+        if prewarp < 0 or (prewarp > 0 and self.method != "bilinear"):
+            raise ValueError(f"TransferFunction prewarp must be 0 (none) or a positive frequency in Hz for bilinear, got {prewarp!r}")
+        if self.method == "zoh":
+            return _zoh_tf(b, a, T)
+        Tw = _warped_period("TransferFunction", T, prewarp)
+        return _bilinear_tf(b, a, 2.0 / Tw)
+
+    def pack_params(self, values, dt):
+        return self._pack(*self._coefficients(values, self.period(dt)))
+
+    def coefficients(self, dt: float | None = None):
+        return self._coefficients(self.params, require_period(self, dt))
+
+    def _lti_dt(self, dt):
+        return require_period(self, dt)

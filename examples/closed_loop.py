@@ -1,0 +1,29 @@
+"""The README's twenty-line controller: PID position control of a mass-spring-damper."""
+
+import numpy as np
+
+from blocks import PID, MovingAverage, Sine, StateSpace, Sum
+from diagrams import Diagram
+
+
+def main() -> float:
+    d = Diagram(dt=1e-3)
+    d.add("ref", Sine(amplitude=0.01, frequency=1.0))
+    d.add("err", Sum("+-"))
+    d.add("pid", PID(kp=200.0, ki=400.0, kd=10.0, derivative_filter=100.0))
+    d.add("plant", StateSpace([[0, 1], [-200, -4]], [[0], [2]], [[1, 0]], [[0]], method="zoh"))
+    d.add("filt", MovingAverage(40))
+    d.connect("ref.y", "err.u1")
+    d.connect("filt.y", "err.u2")
+    d.connect("err.y", "pid.u")
+    d.connect("pid.y", "plant.u")
+    d.connect("plant.y", "filt.u")
+    sim = d.compile()
+    res = sim.run(duration=10.0)
+    worst = float(np.abs(res["plant.y"] - res["ref.y"])[2000:].max())
+    print(f"max tracking error after 2 s: {1e3 * worst:.3f} mm (the 40-tap filter's 19.5 ms delay alone costs 1.2 mm)")
+    return worst
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,417 @@
+"""Recursive least squares and the impedance estimator, against independent references.
+
+References: batch numpy.linalg.lstsq on the stacked (weighted) equations,
+filterpy's KalmanFilter used as RLS (F = I, Q = 0, R = W^-1; fading memory
+alpha^2 = 1/lambda for forgetting), and data of the continuous model
+f = K p + B p' + M p'' with analytic derivatives.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from filterpy.kalman import KalmanFilter
+from numba import njit
+
+from blocks.estimation import RLS_SKIPPED_NONFINITE, RLS_UPDATED, rls_update
+from blocks.impedance import impedance_regressor_into
+
+T = 1e-3
+K_TRUE = np.array([[600.0, 80.0, -40.0], [80.0, 400.0, 30.0], [-40.0, 30.0, 900.0]])
+B_TRUE = np.array([[3.0, 0.5, -0.2], [0.5, 2.0, 0.3], [-0.2, 0.3, 4.0]])
+M_TRUE = np.array([[0.02, 0.003, -0.002], [0.003, 0.015, 0.001], [-0.002, 0.001, 0.03]])
+MULTI_FREQUENCIES = [[1.0, 3.7, 9.1, 21.3, 47.0], [1.3, 4.9, 11.7, 27.1, 43.0], [0.7, 6.1, 14.3, 33.0, 50.0]]
+MULTI_AMPLITUDES = [[5e-5, 3e-5, 2e-5, 1e-5, 1e-5]] * 3
+LOWER = [(0, 0), (1, 0), (2, 0), (1, 1), (2, 1), (2, 2)]
+
+
+def random_problem(n_steps, n_params, n_outputs, seed, noise=0.1):
+    rng = np.random.default_rng(seed)
+    theta_true = rng.standard_normal(n_params) * 3
+    h = rng.standard_normal((n_steps, n_outputs, n_params))
+    w = rng.uniform(0.5, 2.0, (n_steps, n_outputs))
+    z = np.einsum("kij,j->ki", h, theta_true) + noise * rng.standard_normal((n_steps, n_outputs)) / np.sqrt(w)
+    return h, z, w
+
+
+def run_rls(h, z, w, P0, lam=1.0, p_cap=None):
+    n_params = h.shape[2]
+    theta = np.zeros(n_params)
+    P = P0.copy()
+    g = np.zeros(n_params)
+    innovation = np.zeros(h.shape[1])
+    cap = np.full(n_params, np.inf) if p_cap is None else p_cap
+    for k in range(h.shape[0]):
+        flag = rls_update(theta, P, h[k], z[k], w[k], lam, cap, g, innovation)
+        assert flag == RLS_UPDATED
+    return theta, P
+
+
+def test_rls_equals_batch_weighted_least_squares():
+    h, z, w = random_problem(400, 7, 3, seed=1)
+    theta, P = run_rls(h, z, w, 1e8 * np.eye(7))
+    sqrt_w = np.sqrt(w).reshape(-1)
+    H = h.reshape(-1, 7) * sqrt_w[:, None]
+    batch = np.linalg.lstsq(H, z.reshape(-1) * sqrt_w, rcond=None)[0]
+    np.testing.assert_allclose(theta, batch, rtol=1e-6, atol=1e-6 * np.abs(batch).max())
+    np.testing.assert_allclose(P, np.linalg.inv(H.T @ H), rtol=1e-6, atol=1e-9 * np.abs(P).max())
+    assert np.array_equal(P, P.T)
+
+
+@pytest.mark.parametrize("lam", [1.0, 0.98])
+def test_rls_equals_filterpy_kalman_filter_as_rls(lam):
+    h, z, w = random_problem(300, 5, 2, seed=2)
+    P0 = np.diag([10.0, 20.0, 5.0, 100.0, 1.0])
+    kf = KalmanFilter(dim_x=5, dim_z=2)
+    kf.x = np.zeros((5, 1))
+    kf.P = P0.copy()
+    kf.F = np.eye(5)
+    kf.Q = np.zeros((5, 5))
+    kf.alpha = 1.0 / np.sqrt(lam)
+    theta = np.zeros(5)
+    P = P0.copy()
+    g, innovation = np.zeros(5), np.zeros(2)
+    cap = np.full(5, np.inf)
+    for k in range(h.shape[0]):
+        kf.predict()
+        kf.update(z[k][:, None], R=np.diag(1.0 / w[k]), H=h[k])
+        rls_update(theta, P, h[k], z[k], w[k], lam, cap, g, innovation)
+        np.testing.assert_allclose(innovation, kf.y.ravel(), rtol=1e-8, atol=1e-10)
+    np.testing.assert_allclose(theta, kf.x.ravel(), rtol=1e-9, atol=1e-12)
+    np.testing.assert_allclose(P, kf.P, rtol=1e-8, atol=1e-12 * np.abs(P).max())
+
+
+def test_forgetting_equals_exponentially_weighted_batch():
+    lam = 0.97
+    h, z, w = random_problem(200, 4, 2, seed=3)
+    n = h.shape[0]
+    theta, _ = run_rls(h, z, w, 1e9 * np.eye(4), lam=lam)
+    age_weight = lam ** (n - 1 - np.arange(n))
+    sqrt_w = np.sqrt(w * age_weight[:, None]).reshape(-1)
+    batch = np.linalg.lstsq(h.reshape(-1, 4) * sqrt_w[:, None], z.reshape(-1) * sqrt_w, rcond=None)[0]
+    np.testing.assert_allclose(theta, batch, rtol=1e-6)
+
+
+def test_nonfinite_measurements_are_skipped_and_flagged():
+    h, z, w = random_problem(3, 4, 2, seed=4)
+    theta = np.array([1.0, 2.0, 3.0, 4.0])
+    P = np.eye(4) * 5.0
+    g, innovation = np.zeros(4), np.full(2, -7.0)
+    cap = np.full(4, np.inf)
+    for bad in ("z", "h", "w"):
+        hh, zz, ww = h[0].copy(), z[0].copy(), w[0].copy()
+        {"z": zz, "h": hh, "w": ww}[bad].flat[1] = np.nan if bad != "w" else np.inf
+        theta_before, P_before = theta.copy(), P.copy()
+        assert rls_update(theta, P, hh, zz, ww, 0.9, cap, g, innovation) == RLS_SKIPPED_NONFINITE
+        np.testing.assert_array_equal(theta, theta_before)
+        np.testing.assert_array_equal(P, P_before)
+        np.testing.assert_array_equal(innovation, [-7.0, -7.0])
+
+
+def test_zero_weight_rows_carry_no_information():
+    h, z, w = random_problem(50, 3, 2, seed=5)
+    w[:, 1] = 0.0
+    z[:, 1] = 1e6
+    theta, P = run_rls(h, z, w, 1e8 * np.eye(3))
+    theta_first_rows, _ = run_rls(h[:, :1], z[:, :1], w[:, :1], 1e8 * np.eye(3))
+    np.testing.assert_allclose(theta, theta_first_rows, rtol=1e-12)
+
+
+# -- long run with poor excitation ---------------------------------------------------
+
+
+@njit(cache=True)
+def poorly_excited_run(n_steps, lam, p_cap, P0, seed):
+    """18-parameter impedance RLS, one 1 Hz sine on x only; returns (P, theta, max diag seen)."""
+    np.random.seed(seed)
+    theta = np.zeros(18)
+    P = P0.copy()
+    h = np.zeros((3, 18))
+    g = np.zeros(18)
+    innovation = np.zeros(3)
+    z = np.zeros(3)
+    w = np.full(3, 1.0 / (16 * 0.01**2))
+    q_true = np.zeros(18)
+    q_true[0], q_true[3], q_true[5] = 600.0, 400.0, 900.0
+    p = np.zeros((3, 3))
+    max_diag = 0.0
+    for k in range(n_steps):
+        p[2, :] = p[1, :]
+        p[1, :] = p[0, :]
+        p[0, 0] = 5e-5 * np.sin(2 * np.pi * 1.0 * k * T)
+        impedance_regressor_into(p[0], p[1], p[2], T, h)
+        for i in range(3):
+            acc = 0.0
+            for j in range(18):
+                acc += h[i, j] * q_true[j]
+            z[i] = acc + 0.04 * np.random.standard_normal()
+        rls_update(theta, P, h, z, w, lam, p_cap, g, innovation)
+        for j in range(18):
+            if not P[j, j] <= max_diag:
+                max_diag = P[j, j]
+    return P, theta, max_diag
+
+
+def test_million_poorly_excited_updates_keep_P_symmetric_positive_definite():
+    prior = np.repeat([1e5**2, 1e3**2, 0.1**2], 6)
+    P0 = np.diag(prior)
+    P, theta, max_diag = poorly_excited_run(1_000_000, 0.99, prior.copy(), P0, 7)
+    assert np.array_equal(P, P.T)
+    assert np.all(np.isfinite(theta)) and np.all(np.isfinite(P))
+    np.linalg.cholesky(P)
+    assert np.linalg.eigvalsh(P).min() > 0
+    assert np.all(np.diag(P) <= prior * (1 + 1e-12))
+    assert max_diag <= prior.max() * (1 + 1e-12)
+    assert abs(theta[0] - 600.0) < 4 * np.sqrt(P[0, 0])
+
+
+def test_without_the_cap_forgetting_winds_up():
+    prior = np.repeat([1e5**2, 1e3**2, 0.1**2], 6)
+    _, _, max_diag = poorly_excited_run(100_000, 0.99, np.full(18, np.inf), np.diag(prior), 7)
+    assert not max_diag < 1e100
+
+
+def test_long_run_without_forgetting_stays_positive_definite():
+    prior = np.repeat([1e5**2, 1e3**2, 0.1**2], 6)
+    P, theta, _ = poorly_excited_run(300_000, 1.0, prior.copy(), np.diag(prior), 8)
+    assert np.array_equal(P, P.T)
+    np.linalg.cholesky(P)
+    assert np.all(np.isfinite(theta))
+    assert abs(theta[0] - 600.0) < 4 * np.sqrt(P[0, 0])
+
+
+# -- the blocks inside compiled diagrams ---------------------------------------------------
+
+from blocks import Block, Playback, Sine  # noqa: E402
+from blocks.estimation import RLS, ImpedanceEstimator  # noqa: E402
+from blocks.impedance import ImpedanceModel  # noqa: E402
+from diagrams import Diagram, DiagramError  # noqa: E402
+
+
+@njit(cache=True)
+def _nan_at_output(k, x, u, p, y):
+    bad = False
+    for j in range(p.size):
+        if k == p[j]:
+            bad = True
+    for i in range(y.size):
+        y[i] = np.nan if bad else u[i]
+
+
+class NaNAt(Block):
+    """Passes its input through, except at the given ticks, where it outputs NaN."""
+
+    output = staticmethod(_nan_at_output)
+
+    def __init__(self, ticks, **kw):
+        super().__init__(**kw)
+        self.declare_param("ticks", np.asarray(ticks, dtype=float))
+        self.declare_input("u")
+        self.declare_output("y")
+
+
+def test_rls_block_in_a_diagram_equals_lstsq_and_counts_nan_samples():
+    h, z, w = random_problem(300, 6, 2, seed=9)
+    bad_ticks = [10, 11, 150]
+    d = Diagram(dt=0.01)
+    d.add("h", Playback(h.reshape(300, 12)))
+    d.add("z", Playback(z))
+    d.add("holes", NaNAt(bad_ticks))
+    d.add("rls", RLS(6, 2, initial_covariance=1e8, weights=[1.0, 2.0]))
+    d.connect("h.y", "rls.h")
+    d.connect("z.y", "holes.u")
+    d.connect("holes.y", "rls.z")
+    res = d.compile(log=["rls.theta", "rls.skipped", "rls.P_diag"]).run(steps=301)
+    keep = np.setdiff1d(np.arange(300), bad_ticks)
+    sqrt_w = np.sqrt(np.tile([1.0, 2.0], (keep.size, 1))).reshape(-1)
+    H = h[keep].reshape(-1, 6) * sqrt_w[:, None]
+    batch = np.linalg.lstsq(H, z[keep].reshape(-1) * sqrt_w, rcond=None)[0]
+    np.testing.assert_allclose(res["rls.theta"][-1], batch, rtol=1e-6)
+    np.testing.assert_allclose(res["rls.P_diag"][-1], np.diag(np.linalg.inv(H.T @ H)), rtol=1e-6)
+    assert res["rls.skipped"][-1, 0] == 3
+    assert res["rls.skipped"][12, 0] == 2
+
+
+def excitation(frequencies, amplitudes, duration=20.0, seed=0):
+    rng = np.random.default_rng(seed)
+    t = np.arange(int(round(duration / T))) * T
+    p, dp, ddp = (np.zeros((t.size, 3)) for _ in range(3))
+    for axis in range(3):
+        freqs = frequencies[axis]
+        phases = np.zeros(1) if len(freqs) == 1 else rng.uniform(0, 2 * np.pi, len(freqs))
+        for f, a, ph in zip(freqs, amplitudes[axis], phases):
+            w = 2 * np.pi * f
+            p[:, axis] += a * np.sin(w * t + ph)
+            dp[:, axis] += a * w * np.cos(w * t + ph)
+            ddp[:, axis] -= a * w * w * np.sin(w * t + ph)
+    return p, dp, ddp
+
+
+def estimator_diagram(p, f, nan_ticks=(-1,), **estimator_kw):
+    """Playback(p) -> est.p, Playback(f) -> NaNAt(nan_ticks) -> est.f (one set of kinds for every test)."""
+    d = Diagram(dt=T)
+    d.add("pos", Playback(p))
+    d.add("force", Playback(f))
+    d.add("holes", NaNAt(nan_ticks))
+    d.add("est", ImpedanceEstimator(T, **estimator_kw))
+    d.connect("pos.y", "est.p")
+    d.connect("force.y", "holes.u")
+    d.connect("holes.y", "est.f")
+    return d
+
+
+def relative_error(estimate, truth):
+    return np.abs(estimate - truth).max() / np.abs(truth).max()
+
+
+def kron_regression(p):
+    """Stacked q-regressor built independently: psi^T = phi^T kron I3 (Eq. 7), the symmetry map
+    of Eq. (8)-(9), and x = J q of Eq. (B3)."""
+    kept = [1, 2, 3, 5, 6, 9, 10, 11, 12, 14, 15, 18, 19, 20, 21, 23, 24, 27]
+    twin = {9 * n + 4: 9 * n + 2 for n in range(3)} | {9 * n + 7: 9 * n + 3 for n in range(3)}
+    twin |= {9 * n + 8: 9 * n + 6 for n in range(3)}
+    S = np.zeros((27, 18))
+    for i in range(1, 28):
+        S[i - 1, kept.index(twin.get(i, i))] = 1.0
+    J = np.zeros((18, 18))
+    for i in range(6):
+        J[i, [i, 6 + i, 12 + i]] = [1.0, 2.0 / T, 4.0 / T**2]
+        J[6 + i, [i, 12 + i]] = [2.0, -8.0 / T**2]
+        J[12 + i, [i, 6 + i, 12 + i]] = [1.0, -2.0 / T, 4.0 / T**2]
+    phi = np.hstack([p[2:], p[1:-1], p[:-2]])
+    psi_T = np.einsum("ka,ij->kiaj", phi, np.eye(3)).reshape(-1, 3, 27)
+    return (psi_T @ S @ J).reshape(-1, 18)
+
+
+def test_estimator_recovers_K_from_the_impedance_model_driven_by_sines():
+    d = Diagram(dt=T)
+    d.add("exc", Sine(amplitude=5e-5, frequency=[0.8, 0.9, 1.0]))
+    d.add("env", ImpedanceModel(K_TRUE, B_TRUE, M_TRUE))
+    d.add("est", ImpedanceEstimator(T))
+    d.connect("exc.y", "env.p", "est.p")
+    d.connect("env.f", "est.f")
+    res = d.compile(log=["est.K", "est.B", "est.converged", "est.M_std", "est.updates"]).run(duration=20.0)
+    K = res["est.K"][-1].reshape(3, 3)
+    assert np.array_equal(K, K.T)
+    assert relative_error(K, K_TRUE) < 0.005
+    assert relative_error(res["est.B"][-1].reshape(3, 3), B_TRUE) < 0.01
+    assert res["est.converged"][-1, 0] == 1.0
+    first = np.argmax(res["est.converged"][:, 0] > 0)
+    assert 2000 <= first <= 5000
+    assert np.all(res["est.M_std"][-1].reshape(3, 3).diagonal() > 0.99 * 0.1)
+    assert res["est.updates"][-1, 0] == 20000 - 1 - 2
+
+
+@pytest.mark.parametrize("noise_std", [0.003, 0.01])
+def test_estimator_on_continuous_model_data_matches_batch_reference(noise_std):
+    p, dp, ddp = excitation(MULTI_FREQUENCIES, MULTI_AMPLITUDES)
+    rng = np.random.default_rng(20)
+    f = p @ K_TRUE.T + dp @ B_TRUE.T + ddp @ M_TRUE.T + noise_std * rng.standard_normal(p.shape)
+    res = estimator_diagram(p, f, force_noise_std=noise_std).compile(log=["est.K", "est.B", "est.M"]).run(steps=p.shape[0] + 1)
+    K, B, M = (res[f"est.{n}"][-1].reshape(3, 3) for n in "KBM")
+    assert relative_error(K, K_TRUE) < 0.05
+    assert relative_error(B, B_TRUE) < 0.05
+    assert relative_error(M, M_TRUE) < 0.05
+    w = 1.0 / (16 * noise_std**2)
+    prior = np.repeat([1e5, 1e3, 0.1], 6)
+    A = np.vstack([kron_regression(p) * np.sqrt(w), np.diag(1.0 / prior)])
+    b = np.concatenate([(f[2:] + 2 * f[1:-1] + f[:-2]).reshape(-1) * np.sqrt(w), np.zeros(18)])
+    q = np.linalg.lstsq(A, b, rcond=None)[0]
+    lower = [(0, 0), (1, 0), (2, 0), (1, 1), (2, 1), (2, 2)]
+    for n, est in enumerate((K, B, M)):
+        reference = np.array([est[r, c] for r, c in lower])
+        np.testing.assert_allclose(reference, q[6 * n : 6 * n + 6], rtol=1e-6, atol=1e-7 * np.abs(q[6 * n : 6 * n + 6]).max())
+
+
+def test_estimator_standard_deviations_match_the_spread_over_noise_draws():
+    p, dp, ddp = excitation(MULTI_FREQUENCIES, MULTI_AMPLITUDES, duration=10.0)
+    f0 = p @ K_TRUE.T + dp @ B_TRUE.T + ddp @ M_TRUE.T
+    rng = np.random.default_rng(21)
+    sim = estimator_diagram(p, f0, force_noise_std=0.01).compile(log=None)
+    names = ["est.K", "est.B", "est.M", "est.K_std", "est.B_std", "est.M_std"]
+    draws, reported = [], []
+    for _ in range(30):
+        sim.reset()
+        sim.set_param("force.data", f0 + 0.01 * rng.standard_normal(p.shape))
+        sim.run(steps=p.shape[0] + 1, log=None)
+        values = [sim.read(n) for n in names]
+        draws.append(np.concatenate(values[:3]))
+        reported.append(np.concatenate(values[3:]))
+    ratio = np.std(draws, axis=0, ddof=1) / np.mean(reported, axis=0)
+    assert np.all((ratio > 0.65) & (ratio < 1.35)), ratio.reshape(3, 9).round(2)
+
+
+def test_estimator_skips_and_counts_nan_samples():
+    p, dp, ddp = excitation(MULTI_FREQUENCIES, MULTI_AMPLITUDES, duration=5.0)
+    f = p @ K_TRUE.T + dp @ B_TRUE.T + ddp @ M_TRUE.T
+    d = estimator_diagram(p, f, nan_ticks=[100, 2000, 2001, 4000])
+    res = d.compile(log=["est.K", "est.skipped", "est.updates"]).run(steps=p.shape[0] + 1)
+    assert res["est.skipped"][-1, 0] == 4
+    # 4 NaN samples cut the record into 4 runs; each run spends 2 samples on history
+    assert res["est.updates"][-1, 0] == p.shape[0] - 4 - 4 * 2
+    assert np.all(np.isfinite(res["est.K"]))
+    assert relative_error(res["est.K"][-1].reshape(3, 3), K_TRUE) < 0.01
+
+
+def test_estimator_reset_input_restarts_the_estimate():
+    p, dp, ddp = excitation(MULTI_FREQUENCIES, MULTI_AMPLITUDES, duration=4.0)
+    f = p @ K_TRUE.T + dp @ B_TRUE.T + ddp @ M_TRUE.T
+    reset = np.zeros((p.shape[0], 1))
+    reset[2000] = 1.0
+    d = estimator_diagram(p, 3 * f, with_reset=True)
+    d.add("reset", Playback(reset))
+    d.connect("reset.y", "est.reset")
+    sim = d.compile(log=["est.K", "est.updates"])
+    sim.set_param("force.data", np.where(np.arange(p.shape[0])[:, None] < 2000, f, 3 * f))
+    res = sim.run(steps=p.shape[0] + 1)
+    assert res["est.updates"][2001, 0] == 0
+    assert res["est.updates"][-1, 0] == p.shape[0] - 2000 - 2
+    assert relative_error(res["est.K"][1999].reshape(3, 3), K_TRUE) < 0.01
+    assert relative_error(res["est.K"][-1].reshape(3, 3), 3 * K_TRUE) < 0.01
+
+
+@pytest.mark.parametrize(
+    "kwargs, match",
+    [
+        (dict(T=0.0), "T .sample period"),
+        (dict(T=np.nan), "T .sample period"),
+        (dict(rate=2), "give T, not rate"),
+        (dict(force_noise_std=-0.01), "force_noise_std"),
+        (dict(prior_std=(1.0, 2.0)), "prior_std"),
+        (dict(forgetting=1.5), "forgetting must be in"),
+        (dict(initial=(np.eye(3), np.eye(3))), "initial must be"),
+        (dict(initial=(np.arange(9.0).reshape(3, 3), 0.0, 0.0)), "initial K must be symmetric"),
+        (dict(covariance_cap=np.ones(5)), "covariance_cap must have 1 or 18"),
+    ],
+)
+def test_estimator_rejects_bad_input(kwargs, match):
+    args = dict(T=T)
+    args.update(kwargs)
+    with pytest.raises(ValueError, match=match):
+        ImpedanceEstimator(**args)
+
+
+@pytest.mark.parametrize(
+    "kwargs, match",
+    [
+        (dict(n_params=0), "n_params must be a positive integer"),
+        (dict(n_outputs=2.5), "n_outputs must be a positive integer"),
+        (dict(initial_covariance=-np.eye(3)), "positive definite"),
+        (dict(initial_covariance=np.ones((2, 2))), "initial_covariance must be a scalar"),
+        (dict(weights=[1.0, -1.0]), "weights must be non-negative"),
+        (dict(forgetting=0.0), "forgetting must be in"),
+        (dict(initial_estimate=[1.0, 2.0]), "initial_estimate must have 1 or 3"),
+    ],
+)
+def test_rls_block_rejects_bad_input(kwargs, match):
+    args = dict(n_params=3, n_outputs=2)
+    args.update(kwargs)
+    with pytest.raises(ValueError, match=match):
+        RLS(**args)
+
+
+def test_estimator_period_must_fit_the_diagram():
+    d = estimator_diagram(np.zeros((10, 3)), np.zeros((10, 3)))
+    d.blocks["est"] = ImpedanceEstimator(1.5 * T)
+    with pytest.raises(DiagramError, match="not an integer multiple"):
+        d.compile()
