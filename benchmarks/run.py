@@ -36,9 +36,9 @@ t0 = time.perf_counter()
 from benchmarks.palpate_workloads import w1_diagram, w2_diagram
 t_import = time.perf_counter() - t0
 which, n = sys.argv[1], int(sys.argv[2])
-d = w1_diagram() if which == "w1" else w2_diagram(n)[0]
+d = w1_diagram() if which.startswith("w1") else w2_diagram(n)[0]
 t0 = time.perf_counter()
-sim = d.compile(log=None)
+sim = d.compile(log=None, specialize=which == "w1-specialized")
 print(json.dumps({"import_s": t_import, "compile_s": time.perf_counter() - t0}))
 """
 
@@ -67,8 +67,8 @@ def best_of(fn, repeats: int, budget_s: float = 5.0) -> float:
     return best
 
 
-def palpate_w1(n_ticks: int) -> tuple[float, np.ndarray]:
-    sim = w1_diagram().compile(log=["plant.y"])
+def palpate_w1(n_ticks: int, specialize: bool = False) -> tuple[float, np.ndarray]:
+    sim = w1_diagram().compile(log=["plant.y"], specialize=specialize)
 
     def once():
         sim.reset()
@@ -106,17 +106,23 @@ def main(argv=None) -> int:
     t_hand = best_of(lambda: H.w1_hand_fused(n), 50)
     ref = H.w1_hand_fused(n)
     t_pal, y_pal = palpate_w1(n)
+    t_spec, y_spec = palpate_w1(n, specialize=True)
     w1_compile = compile_times("w1")
-    report["w1"] = dict(hand_s=t_hand, palpate_s=t_pal, ratio=t_pal / t_hand,
-                        max_abs_diff=float(np.max(np.abs(y_pal - ref))), compile=w1_compile)
+    w1_spec_compile = compile_times("w1-specialized")
+    report["w1"] = dict(hand_s=t_hand, palpate_s=t_pal, ratio=t_pal / t_hand, specialized_s=t_spec,
+                        specialized_ratio=t_spec / t_hand, max_abs_diff=float(np.max(np.abs(y_pal - ref))),
+                        specialized_max_abs_diff=float(np.max(np.abs(y_spec - ref))),
+                        compile=w1_compile, specialized_compile=w1_spec_compile)
     print(f"W1 hand-fused {1e3 * t_hand:.3f} ms, palpate {1e3 * t_pal:.3f} ms (x{t_pal / t_hand:.2f}), "
-          f"max|diff| {report['w1']['max_abs_diff']:.1e}, compile cold {w1_compile['cold']['compile_s']:.2f} s, "
-          f"cached {w1_compile['cached']['compile_s']:.2f} s")
+          f"specialized {1e3 * t_spec:.3f} ms (x{t_spec / t_hand:.2f}), "
+          f"compile cold {w1_compile['cold']['compile_s']:.2f} s / {w1_spec_compile['cold']['compile_s']:.2f} s, "
+          f"cached {w1_compile['cached']['compile_s']:.2f} s / {w1_spec_compile['cached']['compile_s']:.2f} s")
     peers_w1 = []
     if not args.no_peers:
         from .check_peers import measure_w1
 
-        peers_w1 = [r for r in measure_w1(n, repeats=2, budget_s=20.0) if r["impl"] not in ("hand_fused",)]
+        peers_w1 = [r for r in measure_w1(n, repeats=2, budget_s=20.0)
+                    if r["impl"] not in ("hand_fused", "reference", "reference-closed-loop")]
 
     # ---- W2
     w2 = []
@@ -140,7 +146,8 @@ def main(argv=None) -> int:
         for nb in W.W2_BLOCKS:
             if args.quick and nb == 1000:
                 continue
-            peers_w2 += [r for r in measure_w2(nb, ticks=ticks, repeats=1, budget_s=20.0) if r["impl"] != "hand_fused"]
+            peers_w2 += [r for r in measure_w2(nb, ticks=ticks, repeats=1, budget_s=20.0)
+                         if r["impl"] not in ("hand_fused", "reference")]
 
     # ---- report
     lines += [
@@ -155,17 +162,27 @@ def main(argv=None) -> int:
         "| implementation | run [ms] | x hand-fused | max abs diff to hand-fused |",
         "|---|---:|---:|---:|",
         f"| hand-fused @njit | {1e3 * t_hand:.3f} | 1.00 | 0 |",
-        f"| **palpate** | {1e3 * t_pal:.3f} | {t_pal / t_hand:.2f} | {report['w1']['max_abs_diff']:.1e} |",
+        f"| **palpate**, shared table loop (default) | {1e3 * t_pal:.3f} | {t_pal / t_hand:.2f} | {report['w1']['max_abs_diff']:.1e} |",
+        f"| **palpate**, `compile(specialize=True)` | {1e3 * t_spec:.3f} | {t_spec / t_hand:.2f} | "
+        f"{report['w1']['specialized_max_abs_diff']:.1e} |",
     ]
     for r in peers_w1:
         scale = n / r["n_ticks"]
         lines.append(f"| {r['impl']} | {1e3 * r['run_s'] * scale:.1f} | {r['run_s'] * scale / t_hand:.0f} | {r['max_abs']:.1e} |")
-    c = report["w1"]["compile"]
+    c, cs = report["w1"]["compile"], report["w1"]["specialized_compile"]
     lines += [
         "",
-        f"palpate compile in a new process: cold {c['cold']['compile_s']:.2f} s (target <= 3 s), "
-        f"from the disk cache {c['cached']['compile_s']:.2f} s (target <= 1 s); import {c['cached']['import_s']:.2f} s.",
-        f"Target run time <= 2x hand-fused: measured {t_pal / t_hand:.2f}x.",
+        "Peers run the same equations; their rows are scaled to 10,000 ticks when timed on fewer.",
+        "",
+        f"palpate compile in a new process (targets: cold <= 3 s, from the disk cache <= 1 s): table loop "
+        f"cold {c['cold']['compile_s']:.2f} s, cached {c['cached']['compile_s']:.2f} s; specialized cold "
+        f"{cs['cold']['compile_s']:.2f} s, cached {cs['cached']['compile_s']:.2f} s; import {c['cached']['import_s']:.2f} s.",
+        f"Target run time <= 2x hand-fused: the specialized loop meets it ({t_spec / t_hand:.2f}x); the shared "
+        f"table loop misses it ({t_pal / t_hand:.2f}x). Why: in the table loop every block's offsets and sizes are "
+        "data, so each kernel's loops run with unknown trip counts over views LLVM cannot prove disjoint, and "
+        "the five blocks' few flops each are dwarfed by loads, stores and dispatch; baking the layout into the "
+        "code lets LLVM unroll and keep values in registers. The table loop is the default because one compile "
+        "serves every diagram of the same block kinds (the test suite compiles a handful of loops, not hundreds).",
         "",
         "## W2: a chain of N first-order low-pass blocks, 10,000 ticks",
         "",

@@ -488,11 +488,12 @@ def _declared_input_width(blocks: list[FlatBlock], target: tuple[str, str]) -> i
     return None
 
 
-def compile_diagram(diagram: Diagram, log="all", log_every: int = 1, progress: bool | None = None):
+def compile_diagram(diagram: Diagram, log="all", log_every: int = 1, progress: bool | None = None,
+                    specialize: bool = False):
     from .runtime import Simulator
 
     layout = build_layout(diagram)
-    return Simulator(layout, log=log, log_every=log_every, progress=progress)
+    return Simulator(layout, log=log, log_every=log_every, progress=progress, specialize=specialize)
 
 
 __all__ = ["build_layout", "compile_diagram", "kernels_of", "Layout", "FlatBlock", "Kind"]

@@ -146,17 +146,22 @@ class Diagram:
         self._check_port(ref, want_input=False)
         self.exported_outputs[name] = ref
 
-    def compile(self, log="all", log_every: int = 1, progress: bool | None = None):
+    def compile(self, log="all", log_every: int = 1, progress: bool | None = None, specialize: bool = False):
         """Validate, lay out and compile the diagram; returns a :class:`~diagrams.runtime.Simulator`.
 
         log: ``"all"`` (every output), ``None`` (nothing) or a list of signal names
             (``"block.port"``, exported output names) to record during ``run``.
         log_every: record one sample every this many ticks.
-        progress: show a progress bar for runs longer than about two seconds (None: when interactive).
+        progress: show a progress bar on runs longer than about two seconds (default True).
+        specialize: compile a loop for this diagram's exact layout instead of the loop
+            shared by every diagram of the same block kinds. About twice as fast for
+            small diagrams, but its compile time grows with the number of blocks
+            (about 2 s for 5 blocks, cold) and every layout compiles anew: use it for
+            a small diagram that runs long or many times. Both are cached on disk.
         """
         from .compiler import compile_diagram
 
-        return compile_diagram(self, log=log, log_every=log_every, progress=progress)
+        return compile_diagram(self, log=log, log_every=log_every, progress=progress, specialize=specialize)
 
     # -- queries ----------------------------------------------------------------
 

@@ -35,10 +35,12 @@ class Simulator:
         stopped_by: the block that stopped the last run or step early, or None.
     """
 
-    def __init__(self, layout: Layout, log="all", log_every: int = 1, progress: bool | None = None):
+    def __init__(self, layout: Layout, log="all", log_every: int = 1, progress: bool | None = None,
+                 specialize: bool = False):
         self.layout = layout
         self.dt = layout.dt
-        self._loop = load_loop(layout.kinds)
+        self.specialized = bool(specialize)
+        self._loop = load_loop(layout.kinds, layout if specialize else None)
         self._values = {fb.name: {n: v.copy() for n, v in fb.block.params.items()} for fb in layout.blocks}
         self.P = layout.p0.copy()
         self._aliases = dict(layout.nested_outputs)

@@ -4,27 +4,15 @@ import numpy as np
 import pytest
 
 from blocks.computed_torque import ComputedTorque, error_impulse_norms, tracking_error_bound, tracking_error_estimate
-from blocks.filters import Decimate, MovingAverage
-from blocks.sources import Constant, Playback, Sine
+from blocks.sources import Constant, Sine
+from tests.padding import pad
 from diagrams import Diagram
 from plants.robot import CartesianRobot
-from plants.sensor import ForceSensor
 
 
 def padded_diagram(dt: float) -> Diagram:
-    """Same as in tests/plants/test_robot.py: one idle block of every kind, so all diagrams share a loop."""
-    d = Diagram(dt)
-    d.add("pad_src", Playback(np.zeros((1, 3))))
-    idle = {
-        "pad_const": Constant(np.zeros(3)), "pad_sine": Sine(np.zeros(3)),
-        "pad_robot": CartesianRobot(1.0), "pad_ct": ComputedTorque(1.0, 1.0, 1.0, rate=1),
-        "pad_sensor": ForceSensor(rate=1), "pad_ma": MovingAverage(2), "pad_dec": Decimate(2),
-    }
-    for name, block in idle.items():
-        d.add(name, block)
-        for port in block.inputs:
-            d.connect("pad_src.y", f"{name}.{port}")
-    return d
+    """A new diagram padded to the 'plants' test group's block kinds (tests/padding.py)."""
+    return pad(Diagram(dt), 'plants')
 
 
 def law(m, kp, kd, b, fc, eps, pd, vd, ad, p, v, fx, vc):

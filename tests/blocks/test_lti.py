@@ -6,11 +6,9 @@ import pytest
 import scipy.signal
 from hypothesis import HealthCheck, given, settings, strategies as st
 
-from blocks.control import PID, DiscreteIntegrator
-from blocks.filters import Decimate, FirstOrderLowPass, MovingAverage, UnitDelay
 from blocks.lti import DiscreteStateSpace, DiscreteTransferFunction, StateSpace, TransferFunction
-from blocks.math import Sum
 from blocks.sources import Playback
+from tests.padding import pad
 from diagrams import Diagram, DiagramError
 
 DT = 0.01
@@ -18,23 +16,8 @@ SETTINGS = settings(max_examples=30, deadline=None, suppress_health_check=[Healt
 
 
 def compile_padded(d: Diagram, **kw):
-    """Compile ``d`` after adding one idle block of every kind tests/blocks/test_{filters,lti,control}.py use.
-
-    Every diagram of the three files then has the same set of block kinds, so they
-    share one compiled loop (one numba compile, disk-cached) instead of one per
-    combination. Keep this list identical in the three files.
-    """
-    d.add("pad_src", Playback(np.zeros((1, 1))))
-    idle = {
-        "pad_delay": UnitDelay(), "pad_lp": FirstOrderLowPass(1.0), "pad_ma": MovingAverage(2),
-        "pad_dec": Decimate(2), "pad_ss": DiscreteStateSpace(0.5, 1.0, 1.0), "pad_tf": DiscreteTransferFunction([1.0], [1.0]),
-        "pad_pid": PID(), "pad_int": DiscreteIntegrator(), "pad_sum": Sum("++"),
-    }
-    for name, block in idle.items():
-        d.add(name, block)
-        for port in block.inputs:
-            d.connect("pad_src.y", f"{name}.{port}")
-    return d.compile(**kw)
+    """Compile ``d`` padded to the 'linear' test group's block kinds (tests/padding.py)."""
+    return pad(d, 'linear').compile(**kw)
 
 
 def run_block(block, u, dt=DT, steps=None):

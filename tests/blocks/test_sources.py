@@ -7,34 +7,14 @@ import pytest
 import scipy.integrate
 import scipy.signal
 
-from blocks.math import Gain, Product, Saturation, Sum
-from blocks.routing import Mux, Selector
 from blocks.sources import Chirp, Constant, Playback, Sine, Step
+from tests.padding import pad
 from diagrams import Diagram
 
 
 def padded_diagram(dt: float) -> Diagram:
-    """A new diagram holding one idle block of every kind the block tests use.
-
-    Every diagram in tests/blocks/test_{sources,math,routing}.py starts from this,
-    so they all have the same set of block kinds and share one compiled loop (one
-    numba compile, disk-cached) rather than compiling one per combination of
-    kinds. The idle blocks are named ``pad_*`` and connect to nothing under test;
-    they come first so that each kind's display name in the generated loop (the
-    class of its first block) is the same in every diagram.
-    """
-    d = Diagram(dt)
-    d.add("pad_src", Playback(np.zeros((1, 1))))
-    idle = {
-        "pad_const": Constant(0.0), "pad_step": Step(), "pad_sine": Sine(), "pad_chirp": Chirp(),
-        "pad_prod": Product(2), "pad_sat": Saturation(0.0, 1.0), "pad_mux": Mux(1), "pad_sel": Selector([0]),
-        "pad_gain": Gain(1.0), "pad_mgain": Gain([[1.0]]), "pad_sum": Sum("++"),
-    }
-    for name, block in idle.items():
-        d.add(name, block)
-        for port in block.inputs:
-            d.connect("pad_src.y", f"{name}.{port}")
-    return d
+    """A new diagram padded to the 'sources' test group's block kinds (tests/padding.py)."""
+    return pad(Diagram(dt), 'sources')
 
 
 def run_one(block, steps, dt=0.01, name="b"):

@@ -3,33 +3,15 @@
 import numpy as np
 import pytest
 
-from blocks.computed_torque import ComputedTorque
-from blocks.filters import Decimate, MovingAverage
-from blocks.sources import Constant, Playback, Sine
+from blocks.sources import Constant
+from tests.padding import pad
 from diagrams import Diagram
 from plants.robot import CartesianRobot
-from plants.sensor import ForceSensor
 
 
 def padded_diagram(dt: float) -> Diagram:
-    """A diagram holding one idle block of every kind the robot, sensor and controller tests use.
-
-    The same helper (same blocks, same order) opens tests/plants/test_robot.py,
-    tests/plants/test_sensor.py and tests/blocks/test_computed_torque.py, so all of
-    their diagrams share one compiled (disk-cached) loop.
-    """
-    d = Diagram(dt)
-    d.add("pad_src", Playback(np.zeros((1, 3))))
-    idle = {
-        "pad_const": Constant(np.zeros(3)), "pad_sine": Sine(np.zeros(3)),
-        "pad_robot": CartesianRobot(1.0), "pad_ct": ComputedTorque(1.0, 1.0, 1.0, rate=1),
-        "pad_sensor": ForceSensor(rate=1), "pad_ma": MovingAverage(2), "pad_dec": Decimate(2),
-    }
-    for name, block in idle.items():
-        d.add(name, block)
-        for port in block.inputs:
-            d.connect("pad_src.y", f"{name}.{port}")
-    return d
+    """A new diagram padded to the 'plants' test group's block kinds (tests/padding.py)."""
+    return pad(Diagram(dt), 'plants')
 
 
 def run_robot(robot, f, f_ext=(0.0, 0.0, 0.0), steps=1000, dt=1e-3):
