@@ -16,7 +16,7 @@ from blocks import PID, MovingAverage, Sine, StateSpace, Sum
 from diagrams import Diagram
 
 MASS, DAMPING, STIFFNESS = 0.5, 2.0, 100.0
-KP, KI, KD, NF = 200.0, 400.0, 10.0, 100.0
+KP, KI, KD, NF = 200.0, 5000.0, 15.0, 200.0
 
 
 def tracking_diagram(dt: float = 1e-3, taps: int = 40) -> Diagram:
@@ -53,7 +53,8 @@ def run_demo(out: Path, duration: float = 10.0) -> dict:
     res = sim.run(duration=duration)
     run_s = time.perf_counter() - t0
     ref, pos = res["ref.y"][:, 0], res["plant.y"][:, 0]
-    settled = res.t >= 2.0
+    settle = min(2.0, duration / 2)
+    settled = res.t >= settle
     err = pos[settled] - ref[settled]
 
     fig, (ax1, ax2) = plt.subplots(2, 1, figsize=(8, 6), sharex=True)
@@ -89,7 +90,7 @@ def run_demo(out: Path, duration: float = 10.0) -> dict:
         f"  ticks run            {summary['ticks']}",
         f"  compile              {compile_s:.2f} s",
         f"  run                  {1e3 * run_s:.2f} ms ({summary['real_time_factor']:.0f}x real time)",
-        f"  tracking error (t>2s) rms {summary['tracking_rms_error_mm']:.3f} mm, max {summary['tracking_max_error_mm']:.3f} mm",
+        f"  tracking error (t>{settle:g}s) rms {summary['tracking_rms_error_mm']:.3f} mm, max {summary['tracking_max_error_mm']:.3f} mm",
         f"  plot                 {png}",
     ]
     write_text_atomically(out / "summary.txt", "\n".join(lines) + "\n")

@@ -6,11 +6,12 @@ from blocks import PID, MovingAverage, Sine, StateSpace, Sum
 from diagrams import Diagram
 
 
-def main() -> float:
+def main():
+    """Run 10 s; returns the results (position and reference in m)."""
     d = Diagram(dt=1e-3)
     d.add("ref", Sine(amplitude=0.01, frequency=1.0))
     d.add("err", Sum("+-"))
-    d.add("pid", PID(kp=200.0, ki=400.0, kd=10.0, derivative_filter=100.0))
+    d.add("pid", PID(kp=200.0, ki=5000.0, kd=15.0, derivative_filter=200.0))
     d.add("plant", StateSpace([[0, 1], [-200, -4]], [[0], [2]], [[1, 0]], [[0]], method="zoh"))
     d.add("filt", MovingAverage(40))
     d.connect("ref.y", "err.u1")
@@ -21,8 +22,8 @@ def main() -> float:
     sim = d.compile()
     res = sim.run(duration=10.0)
     worst = float(np.abs(res["plant.y"] - res["ref.y"])[2000:].max())
-    print(f"max tracking error after 2 s: {1e3 * worst:.3f} mm (the 40-tap filter's 19.5 ms delay alone costs 1.2 mm)")
-    return worst
+    print(f"max tracking error after 2 s: {1e3 * worst:.3f} mm of a 10 mm sine")
+    return res
 
 
 if __name__ == "__main__":

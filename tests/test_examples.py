@@ -3,6 +3,7 @@
 import importlib.util
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
@@ -19,13 +20,13 @@ def test_custom_block_matches_closed_form():
     assert _load("custom_block").main() < 1e-12
 
 
-def test_closed_loop_error_is_bounded_by_the_filter_delay():
-    # The 40-tap moving average delays the feedback by 19.5 ms; on a 10 mm, 1 Hz
-    # sine that alone is an error amplitude of 2 pi f A tau ~ 1.2 mm. A well-tuned
-    # loop stays within a few times that; an unstable or wrongly wired one does not.
-    worst = _load("closed_loop").main()
-    delay_error = 2 * 3.141592653589793 * 1.0 * 0.01 * 0.0195
-    assert delay_error < worst < 4 * delay_error
+def test_closed_loop_equals_the_plain_python_w1_loop_scaled():
+    # The example is the benchmark workload W1 (same plant, gains, filter) with a
+    # 10 mm instead of a 1 m reference: by linearity, 0.01 times W1's trajectory.
+    from benchmarks.hand_fused import w1_reference
+
+    res = _load("closed_loop").main()
+    np.testing.assert_allclose(res["plant.y"][:, 0], 0.01 * w1_reference(len(res)), rtol=0, atol=1e-14)
 
 
 def test_custom_block_rejects_bad_leak():

@@ -415,3 +415,20 @@ def test_same_kernels_share_a_loop_whatever_the_class():
         return d
 
     assert diagram(Mux([1])).compile()._loop is diagram(Demux([1])).compile()._loop
+
+
+def test_long_runs_show_a_progress_bar_and_run_in_chunks(monkeypatch, capsys):
+    import diagrams.runtime as runtime
+
+    monkeypatch.setattr(runtime, "_PROGRESS_AFTER_S", 0.0)
+    monkeypatch.setattr(runtime, "_CHUNK_S", 1e-4)
+    d = Diagram(dt=0.001)
+    d.add("clock", TickCounter())
+    sim = d.compile()
+    calls = []
+    advance = sim._advance
+    monkeypatch.setattr(sim, "_advance", lambda n, *a: (calls.append(n), advance(n, *a)))
+    res = sim.run(steps=30000, progress=True)
+    np.testing.assert_array_equal(res["clock.y"][:, 0], np.arange(30000))
+    assert len(calls) > 2 and sum(calls) == 30000
+    assert "tick" in capsys.readouterr().err
