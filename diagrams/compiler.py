@@ -344,7 +344,10 @@ def _assign_kinds(blocks: list[FlatBlock]) -> list[Kind]:
 
 
 def _flat_param(fb: FlatBlock, values: dict[str, np.ndarray], dt: float) -> np.ndarray:
-    packed = fb.block.pack_params(values, dt)
+    try:
+        packed = fb.block.pack_params(values, dt)
+    except (ValueError, TypeError) as exc:
+        raise DiagramError(f"block {fb.name!r} ({type(fb.block).__name__}): {exc}") from exc
     packed = np.ascontiguousarray(packed, dtype=np.float64)
     if packed.ndim != 1:
         raise DiagramError(f"{type(fb.block).__name__}.pack_params must return a 1-D array, got shape {packed.shape}")

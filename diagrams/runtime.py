@@ -46,6 +46,9 @@ class Simulator:
         self._aliases = dict(layout.nested_outputs)
         self._aliases.update(layout.exported_outputs)
         self._aliases.update({name: f"{name}.y" for name in layout.exported_inputs})
+        if isinstance(log_every, bool) or not isinstance(log_every, (int, np.integer)) or log_every < 1:
+            raise DiagramError(f"log_every must be a positive integer, got {log_every!r}")
+        self._log_columns(log)
         self._log_default = (log, log_every)
         self.progress = True if progress is None else bool(progress)
         self._no_log = np.zeros(0, dtype=np.int64)

@@ -197,3 +197,12 @@ def test_unknown_signal_and_param_names():
         sim.run()
     with pytest.raises(DiagramError, match="steps must be a non-negative integer"):
         sim.run(steps=-1)
+
+
+def test_logging_unknown_signal_is_refused_at_compile():
+    d = Diagram(dt=0.01)
+    d.add("src", Constant(1.0))
+    with pytest.raises(DiagramError, match=r"unknown signal 'src\.z'"):
+        d.compile(log=["src.z"])
+    with pytest.raises(DiagramError, match="log_every must be a positive integer"):
+        d.compile(log_every=0)
