@@ -33,7 +33,7 @@ import numba
 
 from .compiler import GHI, GLO, KIND, MODE, OFFSET, PHI, PLO, RATE, UHI, ULO, UPDATE_INLINE, XHI, XLO, YHI, YLO, Kind
 
-CODEGEN_VERSION = "4"
+CODEGEN_VERSION = "5"
 
 _loaded: dict[str, object] = {}
 
@@ -143,6 +143,7 @@ def generate_source(kinds: list[Kind]) -> str:
         "    n_log = log_idx.shape[0]",
         "    max_rows = LOG.shape[0]",
         "    row = status[1]",
+        "    next_log = (k0 + log_every - 1) // log_every * log_every",
         "    for k in range(k0, k0 + n_ticks):",
         "        stop = -1",
         "        for i in range(n_blocks):",
@@ -160,11 +161,13 @@ def generate_source(kinds: list[Kind]) -> str:
             lines.append("                if inline:")
             lines += _update_call(kind, " " * 20)
     lines += [
-        "        if n_log > 0 and k % log_every == 0 and row < max_rows:",
-        "            for j in range(n_log):",
-        "                LOG[row, j] = S[log_idx[j]]",
-        "            row += 1",
-        "            status[1] = row",
+        "        if k == next_log:",
+        "            next_log += log_every",
+        "            if n_log > 0 and row < max_rows:",
+        "                for j in range(n_log):",
+        "                    LOG[row, j] = S[log_idx[j]]",
+        "                row += 1",
+        "                status[1] = row",
         "        for m in range(n_late):",
         "            i = late[m]",
         *_gate(" " * 12),
@@ -209,6 +212,7 @@ def generate_specialized_source(layout) -> str:
         "    n_log = log_idx.shape[0]",
         "    max_rows = LOG.shape[0]",
         "    row = status[1]",
+        "    next_log = (k0 + log_every - 1) // log_every * log_every",
         "    for k in range(k0, k0 + n_ticks):",
         "        stop = -1",
     ]
@@ -243,11 +247,13 @@ def generate_specialized_source(layout) -> str:
     for i in range(sched.shape[0]):
         body += block(i, True, int(sched[i, MODE]) == UPDATE_INLINE)
     body += [
-        "        if n_log > 0 and k % log_every == 0 and row < max_rows:",
-        "            for j in range(n_log):",
-        "                LOG[row, j] = S[log_idx[j]]",
-        "            row += 1",
-        "            status[1] = row",
+        "        if k == next_log:",
+        "            next_log += log_every",
+        "            if n_log > 0 and row < max_rows:",
+        "                for j in range(n_log):",
+        "                    LOG[row, j] = S[log_idx[j]]",
+        "                row += 1",
+        "                status[1] = row",
     ]
     for i in layout.late:
         body += block(int(i), False, True)
