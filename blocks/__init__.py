@@ -2,14 +2,19 @@
 
 from .base import Block, Port, StateSpaceLTI
 from .computed_torque import ComputedTorque
-from .control import PID, DiscreteIntegrator
+from .control import (
+    PID, DiscreteIntegrator, HybridForceMotion, constraint_projection, motion_projection, surface_bases,
+    tangent_frame,
+)
 from .estimation import RLS, ImpedanceEstimator
 from .filters import Decimate, FirstOrderLowPass, MovingAverage, UnitDelay
 from .impedance import ImpedanceModel
 from .lti import DiscreteStateSpace, DiscreteTransferFunction, StateSpace, TransferFunction
 from .math import Gain, Product, Saturation, Sum
+from .paths import CycloidPath, RasterPath, plane_area
 from .routing import Demux, Mux, Selector
 from .sources import Chirp, Constant, Playback, Sine, Step
+from .supervisory import Machine, StateMachine
 
 __all__ = [
     "Block", "Port", "StateSpaceLTI",
@@ -20,4 +25,7 @@ __all__ = [
     "DiscreteStateSpace", "DiscreteTransferFunction", "StateSpace", "TransferFunction",
     "PID", "DiscreteIntegrator", "ComputedTorque",
     "ImpedanceModel", "RLS", "ImpedanceEstimator",
+    "HybridForceMotion", "constraint_projection", "motion_projection", "tangent_frame", "surface_bases",
+    "RasterPath", "CycloidPath", "plane_area",
+    "Machine", "StateMachine",
 ]

@@ -1,4 +1,5 @@
-"""Controllers: discrete PID with derivative filter and anti-windup, discrete integrator.
+"""Controllers: discrete PID with derivative filter and anti-windup, discrete integrator,
+projection matrices (paper Eqs. 1-2) and hybrid force-motion control (paper Fig. 1).
 
 Both work element-wise on a signal of any width; every gain and limit is a
 scalar or one value per channel (a vector fixes the width, otherwise it is
@@ -7,7 +8,8 @@ block's rate (or its ``sample_time``), recomputed into the kernel coefficients
 on compile and on every ``set_param``.
 
 Layout of this module: shared helpers, then one section per block (kernels,
-then the class). Hybrid force-motion and admittance control go below.
+then the class): PID, discrete integrator, then the projection matrices and
+the hybrid force-motion controller. Admittance control goes below.
 """
 
 from __future__ import annotations
@@ -21,7 +23,11 @@ from numba import njit
 from .base import Block, StateSpaceLTI, as_float_array
 from .filters import require_period
 
-__all__ = ["PID", "DiscreteIntegrator"]
+__all__ = [
+    "PID", "DiscreteIntegrator",
+    "constraint_projection", "motion_projection", "tangent_frame", "surface_bases",
+    "HybridForceMotion", "FORCE_KP", "FORCE_KI", "FORCE_KV", "HYBRID_MODES",
+]
 
 
 # -- shared helpers ------------------------------------------------------------------------
@@ -321,3 +327,414 @@ class DiscreteIntegrator(Block):
         c = {"forward": 0.0, "backward": 1.0, "trapezoidal": 0.5}[self.method] * KT
         eye = np.eye(w)
         return StateSpaceLTI(eye.copy(), np.diag(KT), eye.copy(), np.diag(c), T)
+
+
+# -- projection matrices (paper Eqs. 1-2) ------------------------------------------------
+
+RANK_TOLERANCE = 1e-9
+"""A basis is rank-deficient when its smallest singular value is at most this times its largest."""
+
+
+def _full_rank_basis(field: str, basis) -> np.ndarray:
+    """``basis`` as an (n, r) float array with r linearly independent columns, or a ValueError naming ``field``."""
+    try:
+        arr = np.array(basis, dtype=np.float64)
+    except (TypeError, ValueError) as exc:
+        raise ValueError(f"{field} must be a numeric matrix, got {basis!r}") from exc
+    if arr.ndim == 1:
+        arr = arr.reshape(-1, 1)
+    if arr.ndim != 2 or arr.shape[1] < 1 or arr.shape[0] < arr.shape[1]:
+        raise ValueError(
+            f"{field} must be an n x r matrix of r <= n basis columns (a 6 x r screw basis), got shape {arr.shape}"
+        )
+    if not np.isfinite(arr).all():
+        raise ValueError(f"{field} must be finite (no NaN or inf), got {arr.tolist()}")
+    sv = np.linalg.svd(arr, compute_uv=False)
+    if sv[0] == 0.0 or sv[-1] <= RANK_TOLERANCE * sv[0]:
+        rank = int(np.sum(sv > RANK_TOLERANCE * sv[0])) if sv[0] > 0 else 0
+        raise ValueError(
+            f"{field} is rank-deficient: its {arr.shape[1]} columns span only rank {rank} "
+            f"(singular values {np.array2string(sv, precision=3)}); the columns must be linearly independent"
+        )
+    return arr
+
+
+def _projector(basis: np.ndarray) -> np.ndarray:
+    omega = basis @ np.linalg.solve(basis.T @ basis, basis.T)
+    return 0.5 * (omega + omega.T)
+
+
+def constraint_projection(N) -> np.ndarray:
+    """``Omega = N (N^T N)^-1 N^T`` of Eq. (1): the projection onto the constrained (force-controlled) space.
+
+    ``N`` is an n x r matrix of r linearly independent constraint wrench screws
+    (n = 6, force preceding moment, for the paper's screws; n = 3 for the
+    translational part alone); a 1-D vector is one column. Omega is symmetric,
+    idempotent, of rank r, and ``Omega N = N``. Raises ValueError (naming ``N``)
+    for a non-numeric, non-finite or rank-deficient basis (smallest singular
+    value at most ``RANK_TOLERANCE`` times the largest).
+    """
+    return _projector(_full_rank_basis("N", N))
+
+
+def motion_projection(T) -> np.ndarray:
+    """``Omega_bar = T (T^T T)^-1 T^T`` of Eq. (1): the projection onto the free (motion-controlled) space.
+
+    ``T`` is an n x (n - r) matrix of linearly independent twist screws (linear
+    velocity preceding angular velocity). When the columns of T span the
+    orthogonal complement of those of N (as for the bases of Eq. (2)),
+    ``Omega_bar = I - Omega``. Raises ValueError (naming ``T``) for a
+    rank-deficient basis.
+    """
+    return _projector(_full_rank_basis("T", T))
+
+
+def tangent_frame(normal) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Orthonormal right-handed frame ``(u, v, w)`` with ``w`` along ``normal`` (Sec. 4.2).
+
+    Exactly: ``w = normal / |normal|``; ``u = (e_y x w) / |e_y x w|``, the unit
+    vector perpendicular to w in the world x-z plane (towards +x when
+    ``w_z > 0``), or, when ``|w_y| > 0.999`` (w within 2.6 degrees of the y
+    axis), the unit projection of e_x onto the plane perpendicular to w;
+    ``v = w x u``, so ``u x v = w``. As u has no y component, the points
+    ``o + u_c u + v_c v`` of a line of constant ``v_c`` all have the same
+    world y: raster lines along u run along world x. Raises ValueError (naming
+    ``normal``) for anything but 3 finite numbers of nonzero length.
+    """
+    w = _unit_normal(normal)
+    if abs(w[1]) <= 0.999:
+        u = np.cross([0.0, 1.0, 0.0], w)
+    else:
+        u = np.array([1.0, 0.0, 0.0]) - w[0] * w
+    u /= np.linalg.norm(u)
+    v = np.cross(w, u)
+    return u, v, w
+
+
+def _unit_normal(normal) -> np.ndarray:
+    try:
+        n = np.array(normal, dtype=np.float64).reshape(-1)
+    except (TypeError, ValueError) as exc:
+        raise ValueError(f"normal must be 3 numbers, got {normal!r}") from exc
+    if n.size != 3 or not np.isfinite(n).all():
+        raise ValueError(f"normal must be 3 finite numbers, got {np.asarray(normal).tolist()}")
+    length = float(np.linalg.norm(n))
+    if not length > 1e-12:
+        raise ValueError(f"normal must have a nonzero length, got {n.tolist()}")
+    return n / length
+
+
+def surface_bases(normal) -> tuple[np.ndarray, np.ndarray]:
+    """The wrench basis ``N`` (6 x 1) and twist basis ``T`` (6 x 5) of Eq. (2) for a surface normal.
+
+    With ``(u, v, w) = tangent_frame(normal)``::
+
+        N = [w; 0],   T = [[u, v, 0, 0, 0], [0, 0, u, v, w]]
+
+    (a pure force along the normal is constrained; the two tangential
+    translations and all three rotations are free). Columns are orthonormal,
+    so ``constraint_projection(N) + motion_projection(T) = I``.
+    """
+    u, v, w = tangent_frame(normal)
+    z = np.zeros(3)
+    N = np.concatenate([w, z]).reshape(6, 1)
+    T = np.column_stack([np.concatenate([u, z]), np.concatenate([v, z]),
+                         np.concatenate([z, u]), np.concatenate([z, v]), np.concatenate([z, w])])
+    return N, T
+
+
+# -- hybrid force-motion control (paper Fig. 1) -------------------------------------------
+
+FORCE_KP = 0.05
+"""Proportional gain of the force loop, N of command per N of filtered force error."""
+FORCE_KI = 2.0
+"""Integral gain of the force loop, 1/s (N of command per N s of error)."""
+FORCE_KV = 10.0
+"""Velocity damping along the constrained direction, 1/s (times the mass: 5 N s/m at 0.5 kg)."""
+
+APPROACH, FORCE_CONTROL, RETRACT = 0, 1, 2
+HYBRID_MODES = {APPROACH: "approach", FORCE_CONTROL: "force control", RETRACT: "retract"}
+"""The supervisor's modes, as the ``mode`` output reports them."""
+
+# u = [p_d(3), v_d(3), a_d(3), p(3), v(3), f_sensed(3)]
+# p = [m(3), kp, kd, b(3), Fc(3), eps, w(3), Omega_bar(9), F_d, kpf, kif T, kvf, i_max, f_max, v_app, v_ret,
+#      contact threshold, release threshold, T]
+# x = [mode, integral, retractions, w_ref, w_ref valid]
+# y = [f(3), mode, normal_force, motion_force(3), scanning]
+_HP_MASS, _HP_KP, _HP_KD, _HP_VISC, _HP_COUL, _HP_EPS, _HP_W, _HP_OMB = 0, 3, 4, 5, 8, 11, 12, 15
+_HP_FD, _HP_FKP, _HP_FKIT, _HP_FKV, _HP_IMAX, _HP_FMAX, _HP_VAPP, _HP_VRET, _HP_ON, _HP_OFF, _HP_T = range(24, 35)
+
+
+@njit(cache=True)
+def _hybrid_output(k, x, u, p, y):
+    wf = 0.0
+    vw = 0.0
+    pw = 0.0
+    mw = 0.0
+    for i in range(3):
+        w = p[_HP_W + i]
+        wf += w * u[15 + i]
+        vw += w * u[12 + i]
+        pw += w * u[9 + i]
+        mw += p[_HP_MASS + i] * w * w
+    kp = p[_HP_KP]
+    kd = p[_HP_KD]
+    mode = int(x[0])
+    ref = x[3] if x[4] != 0.0 else pw
+    if mode == FORCE_CONTROL:
+        e = p[_HP_FD] - wf
+        fw = -(p[_HP_FD] + p[_HP_FKP] * e + x[1]) - mw * p[_HP_FKV] * vw
+    elif mode == APPROACH:
+        fw = mw * (kp * (ref - pw) + kd * (-p[_HP_VAPP] - vw))
+    else:
+        fw = mw * (kp * (ref - pw) + kd * (p[_HP_VRET] - vw))
+    eps = p[_HP_EPS]
+    for i in range(3):
+        a_free = 0.0
+        f_free = 0.0
+        for j in range(3):
+            om = p[_HP_OMB + 3 * i + j]
+            a_free += om * (u[6 + j] + kd * (u[3 + j] - u[12 + j]) + kp * (u[j] - u[9 + j]))
+            f_free += om * u[15 + j]
+        vi = u[12 + i]
+        if eps > 0.0:
+            s = vi / eps
+            if s > 1.0:
+                s = 1.0
+            elif s < -1.0:
+                s = -1.0
+        elif vi > 0.0:
+            s = 1.0
+        elif vi < 0.0:
+            s = -1.0
+        else:
+            s = 0.0
+        y[i] = (p[_HP_MASS + i] * a_free + fw * p[_HP_W + i]
+                + p[_HP_VISC + i] * vi + p[_HP_COUL + i] * s)
+        y[5 + i] = f_free
+    y[3] = x[0]
+    y[4] = wf
+    y[8] = 1.0 if mode == FORCE_CONTROL else 0.0
+
+
+@njit(cache=True)
+def _hybrid_update(k, x, u, p):
+    wf = p[_HP_W] * u[15] + p[_HP_W + 1] * u[16] + p[_HP_W + 2] * u[17]
+    pw = p[_HP_W] * u[9] + p[_HP_W + 1] * u[10] + p[_HP_W + 2] * u[11]
+    if x[4] == 0.0:
+        x[3] = pw
+        x[4] = 1.0
+    mode = int(x[0])
+    if mode == FORCE_CONTROL:
+        if wf > p[_HP_FMAX]:
+            x[0] = float(RETRACT)
+            x[1] = 0.0
+            x[2] += 1.0
+            x[3] = pw
+        else:
+            i = x[1] + p[_HP_FKIT] * (p[_HP_FD] - wf)
+            lim = p[_HP_IMAX]
+            if i > lim:
+                i = lim
+            elif i < -lim:
+                i = -lim
+            x[1] = i
+    elif mode == APPROACH:
+        if wf >= p[_HP_ON]:
+            x[0] = float(FORCE_CONTROL)
+            x[1] = 0.0
+        else:
+            x[3] -= p[_HP_VAPP] * p[_HP_T]
+    elif wf <= p[_HP_OFF]:
+        x[0] = float(APPROACH)
+        x[3] = pw
+    else:
+        x[3] += p[_HP_VRET] * p[_HP_T]
+
+
+class HybridForceMotion(Block):
+    """Hybrid force-motion control with inverse-dynamics compensation (paper Fig. 1, Eqs. 1-2).
+
+    A 3-axis Cartesian robot (``plants.CartesianRobot``) with an a-priori surface
+    normal ``n``: ``(u, v, w) = tangent_frame(n)``, N and T of Eq. (2), and their
+    translational projections ``W = Omega[:3, :3] = w w^T`` (force space) and
+    ``W_bar = Omega_bar[:3, :3] = I - W`` (motion space). All SI: m, m/s, m/s^2, N, s.
+
+    Exactly, at each of the block's ticks (1 kHz by default), with ``f`` the
+    input ``f_sensed``, the filtered force sensor reading (the contact force *on* the probe),
+    ``f_w = w . f`` (the normal force the probe applies, > 0 pressing),
+    ``v_w = w . v`` and ``m_w = w^T M w``::
+
+        a_m  = a_d + kd (v_d - v) + kp (p_d - p)                      motion law
+        F_w  = -(F_d + kpf e + i) - m_w kvf v_w,  e = F_d - f_w       force control (PI, feedforward, damping)
+             =  m_w (kp (r - p_w) + kd (-v_approach - v_w))           approach
+             =  m_w (kp (r - p_w) + kd (+v_retract - v_w))            retract
+        cmd  = M W_bar a_m + F_w w + b v + Fc sat(v / eps)            combined, inverse dynamics
+
+    with ``p_w = w . p`` and ``r`` (state ``w_ref``) a reference along w that
+    descends at ``approach_speed`` while approaching and rises at
+    ``retract_speed`` while retracting (set to ``p_w`` when either starts, and
+    at the first tick).
+    ``M = diag(mass)``; ``b v + Fc sat(v / eps)`` cancels the robot's viscous
+    and Coulomb friction like :class:`blocks.ComputedTorque` (on the measured
+    velocity; ``sat`` is ``sgn`` for ``eps = 0``). The force in the motion space
+    (the normal force's tangential part, friction) is not compensated: the
+    motion loop rejects it as a disturbance, which is the effect of Fig. 2.
+
+    Supervisor (state ``mode``, transitions in ``update``, on the filtered force
+    of the same tick, so a new mode acts from the next tick):
+
+    * approach (0): ``r <- r - approach_speed T``: the probe descends along -w under
+      the motion law's stiffness while the motion space holds the path; -> force
+      control when ``f_w >= contact_fraction F_d`` (integrator reset to 0).
+    * force control (1): ``i <- clip(i + kif T e, -integral_limit, integral_limit)``
+      (T the block period); -> retract when ``f_w > force_limit`` (integrator reset,
+      ``retractions`` + 1).
+    * retract (2): ``r <- r + retract_speed T``; -> approach when
+      ``f_w <= release_fraction F_d`` (``r <- p_w``).
+
+    Loss of contact in force control does not change the mode: the feedforward
+    and the clamped integrator push the probe back down at no more than
+    ``(F_d + kpf F_d + integral_limit) / (m_w kvf)``.
+
+    Ports (inputs all width 3): ``p_d``, ``v_d``, ``a_d`` (the desired motion, only
+    its motion-space part acts), ``p``, ``v`` (the robot state), ``f_sensed`` (N, the
+    filtered force on the probe). Outputs: ``f`` (3, N, actuator command), ``mode`` (1),
+    ``normal_force`` (1, N, ``f_w``), ``motion_force`` (3, N, ``W_bar f``: the
+    force error in the motion space, whose desired value is 0), ``scanning``
+    (1, 1.0 in force control: gates a path). ``mode`` and ``scanning`` come from
+    the state (no feedthrough); every input feeds ``f``; ``f_sensed`` feeds
+    ``normal_force`` and ``motion_force``.
+
+    Parameters (all changeable with ``set_param`` between runs):
+        mass (kg, 1 or 3 > 0), kp (1/s^2), kd (1/s): the motion law, like ComputedTorque;
+        viscous (N s/m, 1 or 3), coulomb (N, 1 or 3), coulomb_smoothing (m/s): friction model;
+        normal: the a-priori surface normal (3, any nonzero length; constant in the
+            local frame, as in the paper);
+        force: F_d, the desired normal force, N (> 0; the paper's 0.075);
+        force_kp (N/N), force_ki (1/s), force_kv (1/s): the force loop
+            (None: the module's ``FORCE_KP``, ``FORCE_KI``, ``FORCE_KV`` when the block is made);
+        integral_limit: N (>= 0); force_limit: N (> force; the paper stayed under 0.15);
+        approach_speed, retract_speed: m/s (> 0);
+        contact_fraction (in (0, 1]) and release_fraction (in [0, contact_fraction)).
+    State: ``mode`` (initial ``APPROACH`` or ``initial_mode``), ``integral`` (N),
+    ``retractions`` (count), ``w_ref`` (m) and ``w_ref_valid`` (0 until the first tick).
+
+    Default force gains (``FORCE_KP = 0.05``, ``FORCE_KI = 2 /s``, ``FORCE_KV = 10 /s``),
+    chosen for 0.5 kg axes, 1 N s/m tissue damping and the paper's sensor chain
+    (``diagrams.sensing``: 18.4 ms group delay, ~14 Hz low-pass, plus the 0.5 ms
+    hold): over contact stiffness 10-5000 N/m the force loop ``(kpf + kif / s) G(s) H(s)``,
+    ``G = (k + c s) / (m s^2 + (c + m kvf) s + k)``, ``H`` the chain's two moving
+    averages and the hold, has a phase margin of at least about 50 degrees and a
+    gain margin of about 11 dB (smallest at 5000 N/m, where the contact
+    resonates at about 16 Hz; simulated through the whole chain, that loop turns
+    unstable between 3 and 4 times these gains). The damping is kept low because
+    it opposes the normal motion a scan needs on a curved surface (a force error
+    ``m kvf v_w`` that only the integrator removes); the loop crosses over at
+    about 1-3 rad/s: slow, but stable over the whole range. Change the three
+    module-level defaults (or the parameters, per run) to retune.
+    """
+
+    output = staticmethod(_hybrid_output)
+    update = staticmethod(_hybrid_update)
+
+    INPUTS = ("p_d", "v_d", "a_d", "p", "v", "f_sensed")
+
+    def __init__(self, mass, kp, kd, normal=(0.0, 0.0, 1.0), force=0.075, force_kp=None, force_ki=None,
+                 force_kv=None, integral_limit=0.15, force_limit=0.15, approach_speed=1e-3, retract_speed=2e-3,
+                 contact_fraction=0.5, release_fraction=0.25, viscous=0.0, coulomb=0.0, coulomb_smoothing=1e-3,
+                 initial_mode: int = APPROACH, *, rate=None, offset=0, sample_time=None):
+        if rate is None and sample_time is None:
+            sample_time = 1e-3
+        super().__init__(rate=1 if rate is None else rate, offset=offset, sample_time=sample_time)
+        if initial_mode not in HYBRID_MODES:
+            raise ValueError(f"HybridForceMotion initial_mode must be one of {HYBRID_MODES}, got {initial_mode!r}")
+        values = dict(mass=mass, kp=kp, kd=kd, normal=normal, force=force,
+                      force_kp=FORCE_KP if force_kp is None else force_kp,
+                      force_ki=FORCE_KI if force_ki is None else force_ki,
+                      force_kv=FORCE_KV if force_kv is None else force_kv,
+                      integral_limit=integral_limit, force_limit=force_limit,
+                      approach_speed=approach_speed, retract_speed=retract_speed, contact_fraction=contact_fraction,
+                      release_fraction=release_fraction, viscous=viscous, coulomb=coulomb,
+                      coulomb_smoothing=coulomb_smoothing)
+        checked = self._check(values)
+        for name, value in checked.items():
+            self.declare_param(name, value)
+        for name in self.INPUTS:
+            self.declare_input(name, 3)
+        self.declare_output("f", 3)
+        self.declare_output("mode", 1)
+        self.declare_output("normal_force", 1)
+        self.declare_output("motion_force", 3)
+        self.declare_output("scanning", 1)
+        self.declare_feedthrough(*[(name, "f") for name in self.INPUTS],
+                                 ("f_sensed", "normal_force"), ("f_sensed", "motion_force"))
+        self.declare_state("mode", float(initial_mode))
+        self.declare_state("integral", 0.0)
+        self.declare_state("retractions", 0.0)
+        self.declare_state("w_ref", 0.0)
+        self.declare_state("w_ref_valid", 0.0)
+
+    @staticmethod
+    def _check(values) -> dict[str, np.ndarray]:
+        owner = "HybridForceMotion"
+
+        def per_axis(field, positive=False):
+            arr = np.atleast_1d(as_float_array(f"{owner} {field}", values[field])).reshape(-1)
+            if arr.size not in (1, 3) or not np.isfinite(arr).all():
+                raise ValueError(f"{owner} {field} must be one or 3 finite numbers (x, y, z), got {arr.tolist()}")
+            arr = np.broadcast_to(arr, 3).astype(np.float64).copy()
+            if (arr <= 0).any() if positive else (arr < 0).any():
+                sign = "positive" if positive else "non-negative"
+                raise ValueError(f"{owner} {field} must be {sign}, got {arr.tolist()}")
+            return arr
+
+        def scalar(field, lo=0.0, lo_open=False, hi=math.inf, hi_open=False):
+            arr = as_float_array(f"{owner} {field}", values[field])
+            if arr.size != 1:
+                raise ValueError(f"{owner} {field} must be a scalar, got shape {arr.shape}")
+            v = float(arr.reshape(-1)[0])
+            low_bad = v <= lo if lo_open else v < lo
+            high_bad = v >= hi if hi_open else v > hi
+            if not math.isfinite(v) or low_bad or high_bad:
+                interval = f"{'(' if lo_open else '['}{lo:g}, {hi:g}{')' if hi_open else ']'}"
+                raise ValueError(f"{owner} {field} must be a finite number in {interval}, got {v!r}")
+            return np.array(v)
+
+        out = {"mass": per_axis("mass", positive=True), "kp": scalar("kp"), "kd": scalar("kd")}
+        try:
+            _unit_normal(values["normal"])
+        except ValueError as exc:
+            raise ValueError(f"{owner} {exc}") from None
+        out["normal"] = np.array(values["normal"], dtype=np.float64).reshape(3)
+        out["force"] = scalar("force", lo_open=True)
+        for field in ("force_kp", "force_ki", "force_kv", "integral_limit"):
+            out[field] = scalar(field)
+        out["force_limit"] = scalar("force_limit", lo=float(out["force"]), lo_open=True)
+        out["approach_speed"] = scalar("approach_speed", lo_open=True)
+        out["retract_speed"] = scalar("retract_speed", lo_open=True)
+        out["contact_fraction"] = scalar("contact_fraction", lo_open=True, hi=1.0)
+        out["release_fraction"] = scalar("release_fraction", hi=float(out["contact_fraction"]), hi_open=True)
+        out["viscous"] = per_axis("viscous")
+        out["coulomb"] = per_axis("coulomb")
+        out["coulomb_smoothing"] = scalar("coulomb_smoothing")
+        return out
+
+    def projections(self, normal=None) -> tuple[np.ndarray, np.ndarray]:
+        """``(W, W_bar)``: the translational 3 x 3 blocks of Omega and Omega_bar (default normal: the parameter)."""
+        N, T = surface_bases(self.params["normal"] if normal is None else normal)
+        return constraint_projection(N)[:3, :3], motion_projection(T)[:3, :3]
+
+    def pack_params(self, values, dt):
+        c = self._check(values)
+        _, w_bar = self.projections(c["normal"])
+        w = _unit_normal(c["normal"])
+        F_d = float(c["force"])
+        T = self.period(dt)
+        return np.concatenate([
+            c["mass"], [float(c["kp"]), float(c["kd"])], c["viscous"], c["coulomb"], [float(c["coulomb_smoothing"])],
+            w, w_bar.reshape(-1),
+            [F_d, float(c["force_kp"]), float(c["force_ki"]) * T, float(c["force_kv"]), float(c["integral_limit"]),
+             float(c["force_limit"]), float(c["approach_speed"]), float(c["retract_speed"]),
+             float(c["contact_fraction"]) * F_d, float(c["release_fraction"]) * F_d, T],
+        ])

@@ -46,13 +46,13 @@ class Simulator:
         self._aliases = dict(layout.nested_outputs)
         self._aliases.update(layout.exported_outputs)
         self._aliases.update({name: f"{name}.y" for name in layout.exported_inputs})
+        self._no_log = np.zeros(0, dtype=np.int64)
+        self._no_rows = np.zeros((0, 0))
         if isinstance(log_every, bool) or not isinstance(log_every, (int, np.integer)) or log_every < 1:
             raise DiagramError(f"log_every must be a positive integer, got {log_every!r}")
         self._log_columns(log)
         self._log_default = (log, log_every)
         self.progress = True if progress is None else bool(progress)
-        self._no_log = np.zeros(0, dtype=np.int64)
-        self._no_rows = np.zeros((0, 0))
         self.reset()
         self._call(0, 0, self._no_log, self._no_rows, 1)
 

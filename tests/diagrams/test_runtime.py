@@ -432,3 +432,11 @@ def test_long_runs_show_a_progress_bar_and_run_in_chunks(monkeypatch, capsys):
     np.testing.assert_array_equal(res["clock.y"][:, 0], np.arange(30000))
     assert len(calls) > 2 and sum(calls) == 30000
     assert "tick" in capsys.readouterr().err
+
+
+def test_compile_with_no_logging():
+    d = Diagram(dt=0.01)
+    d.add("c", TickCounter())
+    sim = d.compile(log=None)
+    assert len(sim.run(steps=5)) == 0
+    assert sim.read("c.y")[0] == 4.0

@@ -1,0 +1,29 @@
+"""The paper's assembled experiments.
+
+Shape scanning (Sec. 4.2, 5.1) with its surface fit; palpation of one point
+and the kernel search of stiffness (Sec. 4.3.2, 5.2, Algorithm 1) with the
+Fig. 6 and Fig. 11 studies.
+"""
+
+from .kernel_search import (
+    KernelSearchResult, fig6_study, kernel_search, plot_fig6, plot_kernel_search, random_criterion_field,
+    ratio_gradients, stiffness_volume,
+)
+from .palpation import (
+    PalpationResult, PalpationSettings, Palpator, local_frame, palpate, palpation_diagram, palpation_machine,
+)
+from .shape import ShapeScanResult, direction_asymmetry, pattern_study, shape_diagram, shape_scan
+from .stiffness_map import (
+    fig11_study, phantom_field, phantom_tissue, plot_fig11, run_stiffness_map, segment, two_means_threshold,
+)
+from .surface_fit import gridfit
+
+__all__ = [
+    "shape_scan", "shape_diagram", "ShapeScanResult", "pattern_study", "direction_asymmetry", "gridfit",
+    "palpate", "Palpator", "PalpationResult", "PalpationSettings", "palpation_machine", "palpation_diagram",
+    "local_frame",
+    "kernel_search", "KernelSearchResult", "stiffness_volume", "ratio_gradients", "random_criterion_field",
+    "fig6_study", "plot_fig6", "plot_kernel_search",
+    "fig11_study", "run_stiffness_map", "segment", "phantom_field", "phantom_tissue", "plot_fig11",
+    "two_means_threshold",
+]

@@ -1,0 +1,481 @@
+"""Palpation of one point (paper Sec. 4.3, 5.2): one compiled diagram, reused for every node.
+
+:class:`Palpator` builds and compiles, once per tissue, the diagram ::
+
+    origin --+                       +--> tissue.f --> sensor_chain (5 kHz -> 1 kHz) ----> f (world)
+             |                       |                                                      |
+    robot.p -+-> Sum -> tissue.p ----+                                                      v
+    robot.p ----> the same moving-average chain (40 @ 5 kHz, sample 1:5, 30 @ 1 kHz) -> p_f  Mux(f, p_f, p)
+    robot.v ----> tissue.v                                                                  |  R^T (x3)
+                                                                                            v
+              +--------------------- StateMachine "sm" (1 kHz, local frame u, v, w) <-------+
+              |  cmd (p_d, v_d, a_d) --> R (x3) --> ComputedTorque (1 kHz) --> robot.f
+              |  est_p = p_f - p0, est_f = f - f0, reset ------> ImpedanceEstimator (1 kHz)
+              +<---------------- K, B, M, K_std, converged, updates -----------+
+
+The robot's state is relative to the node's start point ``origin`` (translation
+invariance of the Cartesian robot: its position in the world is ``origin +
+robot.p``), so ``reset()`` puts the probe back at the start point of whichever
+node is next; a node changes only parameters -- ``origin.value``, the rotations
+``rot_in.gain`` / ``rot_out.gain`` of the local frame and the sensor's noise seed
+-- never the compiled code.
+
+Local frame: ``w`` = the unit surface normal (out of the tissue), ``u`` = the world
+x axis projected on the tangent plane (the y axis if x is within 10 deg of w),
+``v = w x u``; R = [u v w] maps local to world.
+
+The sequence (modes of the state machine; every number is a parameter of ``sm``)
+--------------------------------------------------------------------------------
+``approach``  start ``standoff`` above the point; ``p_d = -v_a t w``. Contact when the
+              filtered normal force ``f . w > contact_force``: latch the position,
+              go to ``press``. No contact within ``(standoff + max_travel) / v_a``:
+              ``retract``, status *no contact*.
+``press``     continue the ramp until ``p_d . w`` is ``depth`` below the contact position.
+``settle``    hold ``target`` for ``settle`` s (filters and tissue settle); then latch the
+              filtered position p0 and force f0 (the preload), go to ``excite``.
+``excite``    ``p_d = target + (A sin(2 pi f_u t), A sin(2 pi f_v t), A sin(2 pi f_w t))``
+              in (u, v, w), ``A = amplitude / 2`` (amplitude is peak to peak), with
+              velocity and acceleration feedforward; the estimator gets the
+              deviations ``p_f - p0`` and ``f - f0`` (both through the same filter, so
+              the sensor chain's 18.4 ms delay cancels) and is held in reset in every
+              other mode. Leave when the estimator reports ``converged`` and at least
+              ``excite_min`` s have passed (status *ok*), or after ``excite_max`` s
+              (status *no convergence*); K, B, M, their stds and the sample count are
+              latched into registers on the way out.
+``retract``   ramp back along +w at ``retract_speed`` for ``retract_time`` s, then ``done``
+              (terminal: the run stops).
+Force limit: in approach, press, settle and excite, ``|f| > force_limit`` goes to
+``retract`` with status *force limit* (checked first).
+
+Durations (defaults; the paper's excitation ran longer, these keep a node
+around 2-3 s of simulated time): approach 0.5 s from 1 mm at 2 mm/s, press
+0.1 s (0.2 mm), settle 0.3 s, excitation 1.0 s minimum (two 0.5 s convergence
+windows) to 4 s maximum, retract 0.2 s. The estimate always comes from the
+simulated, filtered sensor data through the RLS of the ImpedanceEstimator.
+
+What the estimate sees on a ``plants.Tissue``: along the normal the contact
+law's stiffness ``k_n`` (and its damping); tangentially only friction, which
+below the friction velocity is viscous: tangential K is about 0 and V =
+s1 s2 s3 (Eq. 18) is then dominated by the two small tangential singular
+values (see ``plants.tissue``). The normal component ``K_nn = w^T K w`` is the
+robust stiffness measure on this plant.
+"""
+
+from __future__ import annotations
+
+import copy
+import math
+import time
+from dataclasses import asdict, dataclass, field
+
+import numpy as np
+
+from blocks import (
+    ComputedTorque,
+    Constant,
+    Decimate,
+    Demux,
+    Gain,
+    MovingAverage,
+    Mux,
+    Sum,
+)
+from blocks.estimation import ImpedanceEstimator
+from blocks.supervisory import Machine, StateMachine, concat
+from plants.robot import CartesianRobot
+from plants.tissue import Tissue
+
+from ..diagram import Diagram
+from ..sensing import (
+    DECIMATION,
+    FAST_TAPS,
+    SAMPLE_PERIOD,
+    SLOW_TAPS,
+    predicted_noise_std,
+    sensor_chain,
+)
+
+__all__ = ["Palpator", "PalpationResult", "PalpationSettings", "palpate", "palpation_machine",
+           "palpation_diagram", "local_frame", "STATUS"]
+
+DT = SAMPLE_PERIOD  # 0.2 ms, the sensor's 5 kHz
+CONTROL_PERIOD = 1e-3
+STATUS = {0: "ok", 1: "no contact", 2: "force limit", 3: "no convergence", 4: "timeout"}
+MODES = ("approach", "press", "settle", "excite", "retract", "done")
+
+
+@dataclass(frozen=True)
+class PalpationSettings:
+    """Every setting of a palpation; SI units. The timing values are state-machine parameters.
+
+    standoff: start distance above the point along the normal, m.
+    approach_speed: m/s. max_travel: how far below the point the approach may go
+        before giving up (no contact), m.
+    contact_force: filtered normal force that detects contact, N.
+    depth: indentation commanded beyond the detected contact, m.
+    settle: hold time before excitation, s.
+    excite_min, excite_max: s; the estimate is accepted once converged after
+        excite_min; at excite_max the node fails with *no convergence*.
+    retract_speed: m/s; retract_time: s.
+    force_limit: |f| above which the node is abandoned, N.
+    robot_mass (kg), robot_viscous (N s/m), robot_coulomb (N): the Cartesian robot.
+    bandwidth: natural frequency of the computed-torque error dynamics, Hz
+        (critically damped; 40 Hz gives a position-loop stiffness m (2 pi 40)^2
+        = 19 kN/m at 0.3 kg, 5x the phantom's hard material).
+    sensor_noise, sensor_resolution: ForceSensor noise std and quantization, N.
+    convergence_window (s), change_tol, std_tol: the ImpedanceEstimator's rule
+        (change_tol 3 %: the tangential entries, friction only, wander by about 1 %
+        of K_nn between 0.5 s windows, so 1-2 % rarely converges).
+
+    Measured with these defaults (flat and 11 deg tilted homogeneous tissue, 10
+    noise seeds each): K_nn within 2 % of k for 1.5, 2.2 and 3.8 N/mm, all
+    converged, excitation 1.35-1.9 s on average; at 0.3 N/mm (forces near the
+    1/160 N quantization) it rarely converges and errs up to 5 %. On the phantom:
+    2.75 s of simulated time per node on average; nodes on the material boundary
+    (k_n changing under the probe) run to excite_max without converging.
+    """
+
+    standoff: float = 1.0e-3
+    approach_speed: float = 2.0e-3
+    max_travel: float = 3.0e-3
+    contact_force: float = 0.03
+    depth: float = 0.2e-3
+    settle: float = 0.3
+    excite_min: float = 1.0
+    excite_max: float = 4.0
+    retract_speed: float = 5.0e-3
+    retract_time: float = 0.2
+    force_limit: float = 3.0
+    robot_mass: float = 0.3
+    robot_viscous: float = 2.0
+    robot_coulomb: float = 0.05
+    bandwidth: float = 40.0
+    sensor_noise: float = 1.0 / 160.0
+    sensor_resolution: float = 1.0 / 160.0
+    convergence_window: float = 0.5
+    change_tol: float = 0.03
+    std_tol: float = 0.02
+
+    def __post_init__(self):
+        for name, value in asdict(self).items():
+            if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
+                raise ValueError(f"PalpationSettings.{name} must be a positive finite number, got {value!r}")
+        if self.excite_max < self.excite_min:
+            raise ValueError(f"PalpationSettings.excite_max ({self.excite_max}) must be >= excite_min ({self.excite_min})")
+
+    @property
+    def max_duration(self) -> float:
+        """An upper bound on one palpation's simulated time, s."""
+        approach = (self.standoff + self.max_travel) / self.approach_speed
+        return approach + self.depth / self.approach_speed + self.settle + self.excite_max + self.retract_time + 0.1
+
+
+TIMING_PARAMS = ("standoff", "approach_speed", "max_travel", "contact_force", "depth", "settle", "excite_min",
+                 "excite_max", "retract_speed", "retract_time", "force_limit")
+
+
+def local_frame(normal) -> np.ndarray:
+    """R = [u v w] (columns, world coordinates) with w the unit normal; see the module docstring."""
+    n = np.asarray(normal, dtype=np.float64).reshape(-1)
+    if n.shape != (3,) or not np.all(np.isfinite(n)) or np.linalg.norm(n) == 0:
+        raise ValueError(f"normal must be a finite nonzero 3-vector, got {normal!r}")
+    w = n / np.linalg.norm(n)
+    ref = np.array([1.0, 0.0, 0.0]) if abs(w[0]) < math.cos(math.radians(10)) else np.array([0.0, 1.0, 0.0])
+    u = ref - (ref @ w) * w
+    u /= np.linalg.norm(u)
+    v = np.cross(w, u)
+    return np.column_stack([u, v, w])
+
+
+def palpation_machine(settings: PalpationSettings = PalpationSettings(), amplitude: float = 0.1e-3,
+                      frequencies=(0.8, 0.9, 1.0)) -> Machine:
+    """The palpation sequence as a :class:`~blocks.supervisory.Machine` (local frame u, v, w).
+
+    Inputs: ``local`` (9) = [f (filtered force), p_f (filtered position), p (position)]
+    in the local frame, N and m; ``est`` (38) = [K, B, M, K_std (9 each), converged,
+    updates] of the estimator. Outputs: ``cmd`` (9) = [p_d, v_d, a_d] local,
+    ``est_p``, ``est_f`` (3 each), ``reset`` (1). Registers: ``contact``, ``ramp``,
+    ``target``, ``p0``, ``f0`` (3 each), ``K``, ``B``, ``M``, ``K_std`` (9 each),
+    ``status``, ``converged``, ``updates`` (1 each). Parameters: the timing fields
+    of :class:`PalpationSettings` and ``amplitude`` (peak to peak, m).
+    """
+    freqs = tuple(float(f) for f in frequencies)
+    if len(freqs) != 3 or not all(math.isfinite(f) and f > 0 for f in freqs):
+        raise ValueError(f"frequencies must be three positive frequencies in Hz (u, v, w), got {frequencies!r}")
+    if not (math.isfinite(amplitude) and amplitude > 0):
+        raise ValueError(f"amplitude must be a positive peak-to-peak amplitude in m, got {amplitude!r}")
+    params = {name: getattr(settings, name) for name in TIMING_PARAMS}
+    params["amplitude"] = float(amplitude)
+    m = Machine(
+        modes=MODES, initial="approach",
+        inputs={"local": 9, "est": 38},
+        outputs={"cmd": 9, "est_p": 3, "est_f": 3, "reset": 1},
+        registers={"contact": 3, "ramp": 3, "target": 3, "p0": 3, "f0": 3, "K": 9, "B": 9, "M": 9, "K_std": 9,
+                   "status": 1, "converged": 1, "updates": 1},
+        params=params, frequencies=freqs, terminal=("done",),
+    )
+    P = m.param
+    local, est = m.input("local"), m.input("est")
+    f, pf, p = local[0:3], local[3:6], local[6:9]
+    t, dwell = m.time, m.dwell
+    zero3 = m.const(np.zeros(3))
+    w_hat = np.array([0.0, 0.0, 1.0])
+    va, vr = P("approach_speed"), P("retract_speed")
+    approach_pos = m.const(w_hat) * (-1.0 * va * t)
+    ramp = m.register("ramp")
+    target = m.register("target")
+    A = 0.5 * P("amplitude")
+    sines = concat(*[m.sin(i) for i in range(3)]) * A
+    vel = concat(*[m.omega(i) * m.cos(i) for i in range(3)]) * A
+    acc = concat(*[(-1.0 * m.omega(i) * m.omega(i)) * m.sin(i) for i in range(3)]) * A
+    excite_pos = target + sines
+    press_pos = ramp + m.const(w_hat) * (-1.0 * va * t)
+    latch_estimate = {"K": est[0:9], "B": est[9:18], "M": est[18:27], "K_std": est[27:36],
+                      "converged": est[36], "updates": est[37]}
+    too_hard = f.norm() > P("force_limit")
+
+    # force limit first, in every mode with contact possible
+    for mode, position in (("approach", approach_pos), ("press", press_pos), ("settle", target),
+                           ("excite", excite_pos)):
+        latch = {"status": 2.0, "ramp": position}
+        if mode == "excite":
+            latch.update(latch_estimate)
+        m.transition(mode, "retract", when=too_hard, latch=latch, name=f"{mode}: force limit")
+    m.transition("approach", "press", when=f.dot(w_hat) > P("contact_force"),
+                 latch={"contact": p, "ramp": approach_pos}, name="contact")
+    m.transition("approach", "retract", when=dwell >= (P("standoff") + P("max_travel")) / va,
+                 latch={"status": 1.0, "ramp": approach_pos}, name="no contact")
+    m.transition("press", "settle",
+                 when=press_pos.dot(w_hat) <= m.register("contact").dot(w_hat) - P("depth"),
+                 latch={"target": concat(ramp[0], ramp[1], m.register("contact")[2] - P("depth"))}, name="pressed")
+    m.transition("settle", "excite", when=dwell >= P("settle"), latch={"p0": pf, "f0": f}, name="settled")
+    m.transition("excite", "retract", when=(est[36] > 0.5) & (dwell >= P("excite_min")),
+                 latch={"status": 0.0, "ramp": excite_pos, **latch_estimate}, name="converged")
+    m.transition("excite", "retract", when=dwell >= P("excite_max"),
+                 latch={"status": 3.0, "ramp": excite_pos, **latch_estimate}, name="no convergence")
+    m.transition("retract", "done", when=dwell >= P("retract_time"), name="retracted")
+
+    m.output("*", cmd=concat(ramp, zero3, zero3), est_p=zero3, est_f=zero3, reset=1.0)
+    m.output("approach", cmd=concat(approach_pos, m.const(w_hat) * (-1.0 * va), zero3))
+    m.output("press", cmd=concat(press_pos, m.const(w_hat) * (-1.0 * va), zero3))
+    m.output("settle", cmd=concat(target, zero3, zero3))
+    m.output("excite", cmd=concat(excite_pos, vel, acc), est_p=pf - m.register("p0"),
+             est_f=m.register("f0") - f, reset=0.0)
+    m.output("retract", cmd=concat(ramp + m.const(w_hat) * (vr * t), m.const(w_hat) * vr, zero3))
+    return m
+
+
+def _blockdiag(R: np.ndarray, n: int) -> np.ndarray:
+    return np.kron(np.eye(n), R)
+
+
+def palpation_diagram(tissue: Tissue, settings: PalpationSettings = PalpationSettings(), amplitude=0.1e-3,
+                      frequencies=(0.8, 0.9, 1.0), seed: int = 0) -> Diagram:
+    """The palpation diagram of the module docstring on ``Diagram(dt=2e-4)`` (a copy of ``tissue`` inside).
+
+    Blocks: ``robot``, ``origin``, ``world``, ``tissue``, ``chain`` (nested sensor
+    chain), ``pf_fast``, ``pf_dec``, ``pf_slow`` (position filter), ``mux_in``,
+    ``rot_in``, ``sm``, ``rot_out``, ``split``, ``ct``, ``f_extra``, ``est``,
+    ``mux_est``. Reused by other explorations (the cleft follower) as a template.
+    """
+    if not isinstance(tissue, Tissue):
+        raise ValueError(f"tissue must be a plants.Tissue, got {type(tissue).__name__}")
+    s = settings
+    d = Diagram(dt=DT, name="palpation")
+    d.add("robot", CartesianRobot(mass=s.robot_mass, viscous=s.robot_viscous, coulomb=s.robot_coulomb))
+    d.add("origin", Constant(np.zeros(3)))
+    d.add("world", Sum("++", width=3))
+    d.add("tissue", copy.deepcopy(tissue))
+    d.add("chain", sensor_chain(noise_std=s.sensor_noise, resolution=s.sensor_resolution, seed=seed))
+    d.add("pf_fast", MovingAverage(FAST_TAPS, sample_time=DT))
+    d.add("pf_dec", Decimate(DECIMATION, mode="sample", sample_time=DT))
+    d.add("pf_slow", MovingAverage(SLOW_TAPS, sample_time=DT * DECIMATION))
+    d.add("mux_in", Mux([3, 3, 3], sample_time=CONTROL_PERIOD))
+    d.add("rot_in", Gain(np.eye(9), sample_time=CONTROL_PERIOD))
+    d.add("sm", StateMachine(palpation_machine(s, amplitude, frequencies), sample_time=CONTROL_PERIOD))
+    d.add("rot_out", Gain(np.eye(9), sample_time=CONTROL_PERIOD))
+    d.add("split", Demux([3, 3, 3], sample_time=CONTROL_PERIOD))
+    d.add("ct", ComputedTorque.critically_damped(s.robot_mass, s.bandwidth, viscous=s.robot_viscous,
+                                                 coulomb=s.robot_coulomb, sample_time=CONTROL_PERIOD))
+    d.add("f_extra", Constant(np.zeros(3)))
+    noise = float(np.max(predicted_noise_std(s.sensor_noise, s.sensor_resolution)))
+    d.add("est", ImpedanceEstimator(CONTROL_PERIOD, force_noise_std=noise, with_reset=True,
+                                    convergence_window=s.convergence_window, change_tol=s.change_tol,
+                                    std_tol=s.std_tol))
+    d.add("mux_est", Mux([9, 9, 9, 9, 1, 1], sample_time=CONTROL_PERIOD))
+
+    d.connect("robot.p", "world.u1", "pf_fast.u", "mux_in.u3", "ct.p")
+    d.connect("origin.y", "world.u2")
+    d.connect("world.y", "tissue.p")
+    d.connect("robot.v", "tissue.v", "ct.v")
+    d.connect("tissue.f", "chain.f", "robot.f_ext")
+    d.connect("chain.f_filtered", "mux_in.u1")
+    d.connect("pf_fast.y", "pf_dec.u")
+    d.connect("pf_dec.y", "pf_slow.u")
+    d.connect("pf_slow.y", "mux_in.u2")
+    d.connect("mux_in.y", "rot_in.u")
+    d.connect("rot_in.y", "sm.local")
+    d.connect("sm.cmd", "rot_out.u")
+    d.connect("rot_out.y", "split.u")
+    d.connect("split.y1", "ct.p_d")
+    d.connect("split.y2", "ct.v_d")
+    d.connect("split.y3", "ct.a_d")
+    d.connect("f_extra.y", "ct.f_extra")
+    d.connect("ct.f", "robot.f")
+    d.connect("sm.est_p", "est.p")
+    d.connect("sm.est_f", "est.f")
+    d.connect("sm.reset", "est.reset")
+    for i, name in enumerate(("K", "B", "M", "K_std", "converged", "updates")):
+        d.connect(f"est.{name}", f"mux_est.u{i + 1}")
+    d.connect("mux_est.y", "sm.est")
+    return d
+
+
+@dataclass
+class PalpationResult:
+    """One palpation. Stiffness in N/m, damping N s/m, mass kg, in the world frame unless ``_local``.
+
+    V: Eq. (18), c_m = 1, (N/m)^3. K_nn: the normal stiffness ``w^T K w``.
+    duration: simulated s from the start of the approach to the end of the retraction.
+    failed: True unless status is "ok"; status one of ``STATUS``' values.
+    phases: entry time (s) of every mode reached.
+    """
+
+    point: np.ndarray
+    normal: np.ndarray
+    frame: np.ndarray
+    K: np.ndarray
+    B: np.ndarray
+    M: np.ndarray
+    K_local: np.ndarray
+    K_std_local: np.ndarray
+    V: float
+    K_nn: float
+    duration: float
+    status: str
+    failed: bool
+    updates: int
+    contact_depth: float
+    phases: dict = field(default_factory=dict)
+    wall_time: float = 0.0
+    log: object = None
+
+
+class Palpator:
+    """Palpates points of one tissue with one compiled palpation diagram.
+
+    ``palpator(point, normal)`` runs a palpation (a :class:`PalpationResult`);
+    ``palpator.palpate(point, normal, seed=None, log=None)`` also logs signals.
+    Compiled once here; every node only sets parameters and resets.
+
+    Args:
+        tissue: a ``plants.Tissue`` (copied into the diagram).
+        amplitude: peak-to-peak excitation, m (default 0.1 mm, the paper's).
+        frequencies: Hz on the local u, v, w axes (default 0.8, 0.9, 1.0, the paper's).
+        settings: :class:`PalpationSettings`.
+        specialize: compile the loop for this layout (faster runs; see ``Diagram.compile``).
+        seed: first sensor-noise seed; node n uses ``seed + n`` unless given.
+    """
+
+    def __init__(self, tissue: Tissue, amplitude: float = 0.1e-3, frequencies=(0.8, 0.9, 1.0),
+                 settings: PalpationSettings | None = None, specialize: bool = True, seed: int = 0):
+        self.settings = PalpationSettings() if settings is None else settings
+        self.diagram = palpation_diagram(tissue, self.settings, amplitude, frequencies, seed)
+        self.tissue = tissue
+        started = time.perf_counter()
+        self.sim = self.diagram.compile(log=[], progress=False, specialize=specialize)  # log=None trips the engine (see report)
+        self.compile_time = time.perf_counter() - started
+        self.sm = self.diagram.blocks["sm"]
+        self.seed = int(seed)
+        self.count = 0
+        self.amplitude = float(amplitude)
+        self.frequencies = tuple(float(f) for f in frequencies)
+
+    def set_excitation(self, amplitude=None, frequencies=None) -> None:
+        """Change the excitation without recompiling."""
+        if amplitude is not None:
+            if not (math.isfinite(amplitude) and amplitude > 0):
+                raise ValueError(f"amplitude must be a positive peak-to-peak amplitude in m, got {amplitude!r}")
+            self.sim.set_param("sm.amplitude", float(amplitude))
+            self.amplitude = float(amplitude)
+        if frequencies is not None:
+            freqs = np.asarray(frequencies, dtype=np.float64)
+            if freqs.shape != (3,) or not np.all(np.isfinite(freqs) & (freqs > 0)):
+                raise ValueError(f"frequencies must be three positive frequencies in Hz, got {frequencies!r}")
+            self.sim.set_param("sm.frequencies", freqs)
+            self.frequencies = tuple(freqs.tolist())
+
+    def set_timing(self, **values) -> None:
+        """Change timing parameters of the sequence (names of :class:`PalpationSettings`) without recompiling."""
+        for name, value in values.items():
+            if name not in TIMING_PARAMS:
+                raise ValueError(f"set_timing: {name!r} is not a timing parameter; they are {TIMING_PARAMS}")
+            if not (math.isfinite(value) and value > 0):
+                raise ValueError(f"set_timing: {name} must be positive and finite, got {value!r}")
+            self.sim.set_param(f"sm.{name}", float(value))
+        self.settings = PalpationSettings(**{**asdict(self.settings), **values})
+
+    def __call__(self, point, normal) -> PalpationResult:
+        return self.palpate(point, normal)
+
+    def palpate(self, point, normal, seed: int | None = None, log=None) -> PalpationResult:
+        """Palpate ``point`` (m, on the surface) along ``normal``; ``log`` as in ``run``."""
+        point = np.asarray(point, dtype=np.float64).reshape(-1)
+        if point.shape != (3,) or not np.all(np.isfinite(point)):
+            raise ValueError(f"point must be a finite 3-vector in m, got {point!r}")
+        R = local_frame(normal)
+        w = R[:, 2]
+        sim = self.sim
+        sim.set_param("origin.value", point + self.settings.standoff * w)
+        sim.set_param("rot_in.gain", _blockdiag(R.T, 3))
+        sim.set_param("rot_out.gain", _blockdiag(R, 3))
+        sim.set_param("chain.sensor.seed", float(self.seed + self.count if seed is None else seed))
+        self.count += 1
+        sim.reset()
+        started = time.perf_counter()
+        res = sim.run(duration=self.settings.max_duration, log=log, progress=False)
+        wall = time.perf_counter() - started
+        state = sim.get_state("sm")
+        regs = self.sm.registers_of(state)
+        stopped = sim.stopped_by == "sm"
+        code = int(round(float(regs["status"][0]))) if stopped else 4
+        K_local = regs["K"].reshape(3, 3)
+        entry = state["entry_times"]
+        phases = {mode: float(entry[i]) for i, mode in enumerate(self.sm.modes) if entry[i] >= 0}
+        K = R @ K_local @ R.T
+        B = R @ regs["B"].reshape(3, 3) @ R.T
+        M = R @ regs["M"].reshape(3, 3) @ R.T
+        from .kernel_search import stiffness_volume
+
+        contact = regs["contact"]
+        depth = -float(contact[2]) - self.settings.standoff if "press" in phases else math.nan
+        return PalpationResult(
+            point=point, normal=w, frame=R, K=K, B=B, M=M, K_local=K_local,
+            K_std_local=regs["K_std"].reshape(3, 3), V=stiffness_volume(K), K_nn=float(K_local[2, 2]),
+            duration=float(phases.get("done", sim.k * sim.dt)), status=STATUS[code], failed=code != 0,
+            updates=int(regs["updates"][0]), contact_depth=depth,
+            phases=phases, wall_time=wall, log=res if log is not None else None,
+        )
+
+
+_PALPATORS: dict = {}
+
+
+def palpate(tissue: Tissue, point, normal, amplitude: float = 0.1e-3, frequencies=(0.8, 0.9, 1.0),
+            settings: PalpationSettings | None = None, seed: int | None = None, log=None) -> PalpationResult:
+    """Palpate one point of ``tissue`` (see the module docstring); returns a :class:`PalpationResult`.
+
+    The compiled diagram is kept per tissue and settings and reused by later calls
+    (amplitude and frequencies are set as parameters, not compiled in).
+    """
+    if not isinstance(tissue, Tissue):
+        raise ValueError(f"tissue must be a plants.Tissue, got {type(tissue).__name__}")
+    settings = PalpationSettings() if settings is None else settings
+    key = (id(tissue), settings)
+    entry = _PALPATORS.get(key)
+    if entry is None or entry[0] is not tissue:
+        entry = (tissue, Palpator(tissue, amplitude, frequencies, settings))
+        _PALPATORS[key] = entry
+    palpator = entry[1]
+    palpator.set_excitation(amplitude, frequencies)
+    return palpator.palpate(point, normal, seed=seed, log=log)

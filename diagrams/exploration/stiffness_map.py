@@ -1,0 +1,325 @@
+"""Fig. 11: a kernel-search stiffness map of the two-material phantom, its segmentation, and a full raster.
+
+The study (paper Sec. 5.2): the 16 x 16 mm phantom of ``plants.phantoms.stiffness_phantom``
+(Shore A 41 below a sinusoidal boundary, Shore A 27 above; normal stiffness 3.77
+and 2.17 N/mm at the 6.5 mm probe) is explored by :func:`kernel_search`; the map
+of the normal stiffness K_zz (Fig. 11a), the in-plane cross-sections of the
+stiffness ellipsoids with the node order (Fig. 11b), the ratio searched R_s
+(the paper: 85 %), and the segmentation of the two materials against the true
+boundary are compared with a full raster at the finest step.
+
+Two ways to get a node's stiffness:
+
+* ``mode="physical"``: every node is palpated by the compiled palpation diagram
+  (``diagrams.exploration.palpation``) on a ``plants.Tissue`` of the phantom; the
+  estimate comes from the simulated sensor data through the RLS. On this plant
+  the tangential response is friction only, so V = s1 s2 s3 (Eq. 18) of an
+  estimate is dominated by two near-zero tangential singular values; the search
+  criterion is therefore the normal stiffness ``K_nn`` (N/m), and V is reported.
+* ``mode="function"`` (fast path): the node's K is read from the phantom's own
+  stiffness map (``tensor=True``: diag(2/3 k, 2/3 k, k), Mindlin's tangential
+  stiffness), optionally with relative Gaussian noise; the criterion can be V.
+
+Segmentation (exact rules): the threshold between the materials is the
+two-means split of the explored nodes' criterion values (start at the mean,
+iterate ``t = (mean below t + mean above t) / 2`` to a fixed point), or a given
+one. A node is *hard* when its value exceeds it. The estimated hard region is
+the set of points of a fine evaluation grid (``resolution``, default 0.05 mm)
+whose interpolated value exceeds the threshold: ``"nearest"`` explored node
+(the Voronoi cells of the nodes) or ``"linear"`` (barycentric on the Delaunay
+triangulation of the nodes; nearest outside their hull). Reported: the
+symmetric-difference area between the estimated and the true hard region
+(``phantom.is_hard`` on the same grid; mm^2 and as a fraction of the true hard
+area), the misclassified-node rate of the explored nodes (own value against
+the truth at the node) and of the full-resolution grid nodes (interpolated
+value against the truth), and the largest distance of a misclassified grid
+point from the true boundary.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from plants.phantoms import StiffnessPhantom, stiffness_phantom
+from plants.tissue import Tissue
+
+from .kernel_search import KernelSearchResult, kernel_search, stiffness_volume
+
+__all__ = [
+    "phantom_tissue", "phantom_field", "two_means_threshold", "Segmentation", "segment",
+    "StiffnessMapRun", "run_stiffness_map", "fig11_study", "plot_fig11", "MM",
+]
+
+MM = 1e-3
+
+
+def phantom_tissue(phantom: StiffnessPhantom | None = None, friction: float = 0.1) -> Tissue:
+    """A Kelvin-Voigt ``plants.Tissue`` of the phantom (flat, z = 0)."""
+    ph = stiffness_phantom() if phantom is None else phantom
+    return Tissue(ph.surface, ph.stiffness, friction=friction)
+
+
+def phantom_field(phantom: StiffnessPhantom, relative_noise: float = 0.0, seed: int = 0):
+    """The fast path: ``f(x, y)`` -> K (3x3, N/m) from the phantom's stiffness map (its tensor there).
+
+    With ``relative_noise`` > 0 every entry is multiplied by ``1 + N(0, relative_noise^2)``
+    (symmetrically), a stand-in for estimation error.
+    """
+    if not relative_noise >= 0:
+        raise ValueError(f"relative_noise must be >= 0, got {relative_noise!r}")
+    rng = np.random.default_rng(seed)
+
+    def f(x, y):
+        K = np.asarray(phantom.stiffness.tensor(x, y), dtype=np.float64).reshape(3, 3)
+        if relative_noise > 0:
+            E = rng.standard_normal((3, 3)) * relative_noise
+            K = K * (1.0 + 0.5 * (E + E.T))
+        return K
+
+    return f
+
+
+def two_means_threshold(values) -> float:
+    """The two-means split of ``values`` (see the module docstring); NaNs ignored."""
+    v = np.asarray(values, dtype=np.float64)
+    v = v[np.isfinite(v)]
+    if v.size == 0:
+        raise ValueError("two_means_threshold needs at least one finite value")
+    t = float(v.mean())
+    for _ in range(100):
+        lo, hi = v[v <= t], v[v > t]
+        if lo.size == 0 or hi.size == 0:
+            return t
+        new = 0.5 * (lo.mean() + hi.mean())
+        if new == t:
+            break
+        t = float(new)
+    return t
+
+
+@dataclass
+class Segmentation:
+    """Segmentation of an exploration against the true boundary (see the module docstring).
+
+    Areas in m^2; rates are fractions; ``estimated_hard`` and ``true_hard`` are
+    boolean images on ``grid`` (rows along y).
+    """
+
+    threshold: float
+    method: str
+    symmetric_difference_area: float
+    symmetric_difference_fraction: float
+    node_misclassification: float
+    grid_misclassification: float
+    max_error_distance: float
+    estimated_hard: np.ndarray
+    true_hard: np.ndarray
+    grid: tuple
+
+    def summary(self) -> str:
+        return (f"{self.method}: sym. diff. {self.symmetric_difference_area / MM**2:.2f} mm^2 "
+                f"({100 * self.symmetric_difference_fraction:.1f} % of the hard area), misclassified nodes "
+                f"{100 * self.node_misclassification:.1f} % explored / {100 * self.grid_misclassification:.1f} % "
+                f"of the full grid, worst {self.max_error_distance / MM:.2f} mm from the boundary")
+
+
+def _interpolate(points, values, qx, qy, method):
+    from scipy.interpolate import LinearNDInterpolator
+    from scipy.spatial import cKDTree
+
+    q = np.column_stack([qx.ravel(), qy.ravel()])
+    tree = cKDTree(points)
+    nearest = values[tree.query(q)[1]]
+    if method == "nearest":
+        return nearest.reshape(qx.shape)
+    if method != "linear":
+        raise ValueError(f"method must be 'nearest' or 'linear', got {method!r}")
+    lin = LinearNDInterpolator(points, values)(q)
+    out = np.where(np.isfinite(lin), lin, nearest)
+    return out.reshape(qx.shape)
+
+
+def _distance_to_boundary(phantom: StiffnessPhantom, x, y) -> np.ndarray:
+    xs = np.linspace(phantom.bounds[0] - 2 * MM, phantom.bounds[1] + 2 * MM, 2001)
+    curve = np.column_stack([xs, phantom.boundary_y(xs)])
+    from scipy.spatial import cKDTree
+
+    return cKDTree(curve).query(np.column_stack([np.ravel(x), np.ravel(y)]))[0].reshape(np.shape(x))
+
+
+def segment(result: KernelSearchResult, phantom: StiffnessPhantom, threshold: float | None = None,
+            method: str = "nearest", resolution: float = 0.05 * MM) -> Segmentation:
+    """Segment the explored nodes into hard and soft and compare with the phantom's truth."""
+    ok = np.isfinite(result.criterion)
+    if ok.sum() < 3:
+        raise ValueError("segment needs at least three successful nodes")
+    pts = result.positions[ok]
+    vals = result.criterion[ok]
+    t = two_means_threshold(vals) if threshold is None else float(threshold)
+    node_truth = phantom.is_hard(pts[:, 0], pts[:, 1])
+    node_rate = float(np.mean((vals > t) != node_truth))
+    x0, x1, y0, y1 = result.area
+    gx = np.arange(x0, x1 + 0.5 * resolution, resolution)
+    gy = np.arange(y0, y1 + 0.5 * resolution, resolution)
+    qx, qy = np.meshgrid(gx, gy)
+    est = _interpolate(pts, vals, qx, qy, method) > t
+    truth = phantom.is_hard(qx, qy)
+    cell = resolution * resolution
+    wrong = est != truth
+    sym = float(wrong.sum() * cell)
+    fx, fy = result.full_grid()
+    fqx, fqy = np.meshgrid(fx, fy)
+    grid_rate = float(np.mean((_interpolate(pts, vals, fqx, fqy, method) > t) != phantom.is_hard(fqx, fqy)))
+    worst = float(_distance_to_boundary(phantom, qx[wrong], qy[wrong]).max()) if wrong.any() else 0.0
+    return Segmentation(t, method, sym, sym / phantom.hard_area, node_rate, grid_rate, worst, est, truth, (gx, gy))
+
+
+@dataclass
+class StiffnessMapRun:
+    """One exploration of the phantom and its segmentations."""
+
+    label: str
+    mode: str
+    criterion: str
+    result: KernelSearchResult
+    segmentations: dict = field(default_factory=dict)
+    wall_time: float = 0.0
+    compile_time: float = 0.0
+
+    @property
+    def n_nodes(self) -> int:
+        return self.result.n_nodes
+
+    def K_nn_error(self, phantom: StiffnessPhantom, margin: float = 0.5 * MM) -> float:
+        """Largest relative error of K_zz against the map at nodes farther than ``margin`` from the boundary."""
+        pos = self.result.positions
+        far = _distance_to_boundary(phantom, pos[:, 0], pos[:, 1]) > margin
+        far &= np.isfinite(self.result.criterion)
+        true = np.array([phantom.stiffness.along(x, y) for x, y in pos[far]]).ravel()
+        return float(np.max(np.abs(self.result.K[far, 2, 2] - true) / true)) if far.any() else float("nan")
+
+
+def run_stiffness_map(phantom: StiffnessPhantom, step_min: float, step_max: float, eps: float,
+                      mode: str = "physical", criterion: str = "K_nn", palpator=None, relative_noise: float = 0.0,
+                      seed: int = 0, label: str | None = None, methods=("nearest", "linear")) -> StiffnessMapRun:
+    """Kernel search of ``phantom.bounds`` and its segmentations (``step_max = step_min`` is the full raster)."""
+    started = time.perf_counter()
+    compile_time = 0.0
+    if mode == "physical":
+        if palpator is None:
+            from .palpation import Palpator
+
+            palpator = Palpator(phantom_tissue(phantom))
+            compile_time = palpator.compile_time
+        field_ = phantom_tissue(phantom)
+        res = kernel_search(field_, phantom.bounds, step_min, step_max, eps, palpate=palpator, criterion=criterion)
+    elif mode == "function":
+        res = kernel_search(phantom_field(phantom, relative_noise, seed), phantom.bounds, step_min, step_max, eps,
+                            criterion=criterion)
+    else:
+        raise ValueError(f"mode must be 'physical' or 'function', got {mode!r}")
+    run = StiffnessMapRun(label or f"{mode} {criterion} {step_max / MM:g}->{step_min / MM:g} mm", mode,
+                          criterion if isinstance(criterion, str) else "custom", res,
+                          wall_time=time.perf_counter() - started, compile_time=compile_time)
+    for method in methods:
+        run.segmentations[method] = segment(res, phantom, method=method)
+    return run
+
+
+def fig11_study(step_min: float = 1.0 * MM, step_max: float = 4.0 * MM, physical: bool = True, palpator=None,
+                eps_fraction: float = 0.5, seed: int = 0) -> dict:
+    """The Fig. 11 runs: kernel search and full raster, physical and fast path. Returns a dict of runs.
+
+    eps is ``eps_fraction`` of the contrast between the materials: for K_nn
+    ``(k_hard - k_soft)``, for V ``(V_hard - V_soft)`` of the tensor phantom.
+    Keys: ``"ks_function_V"``, ``"raster_function_V"`` (tensor phantom, V),
+    ``"ks_function_Knn"``, and with ``physical``: ``"ks_physical"``,
+    ``"raster_physical"`` (K_nn) and ``"ks_physical_V"`` (V of the estimates).
+    """
+    ph_scalar = stiffness_phantom()
+    ph_tensor = stiffness_phantom(tensor=True)
+    eps_k = eps_fraction * (ph_scalar.hard_stiffness - ph_scalar.soft_stiffness)
+    v_hard = stiffness_volume(np.diag([2 / 3, 2 / 3, 1.0]) * ph_tensor.hard_stiffness)
+    v_soft = stiffness_volume(np.diag([2 / 3, 2 / 3, 1.0]) * ph_tensor.soft_stiffness)
+    eps_v = eps_fraction * (v_hard - v_soft)
+    runs = {
+        "ks_function_V": run_stiffness_map(ph_tensor, step_min, step_max, eps_v, "function", "V",
+                                           label="kernel search, fast path, V (Eq. 18)"),
+        "raster_function_V": run_stiffness_map(ph_tensor, step_min, step_min, eps_v, "function", "V",
+                                               label="full raster, fast path, V"),
+        "ks_function_Knn": run_stiffness_map(ph_scalar, step_min, step_max, eps_k, "function", "K_nn",
+                                             label="kernel search, fast path, K_nn"),
+    }
+    if physical:
+        if palpator is None:
+            from .palpation import Palpator
+
+            palpator = Palpator(phantom_tissue(ph_scalar), seed=seed)
+        runs["ks_physical"] = run_stiffness_map(ph_scalar, step_min, step_max, eps_k, "physical", "K_nn",
+                                                palpator=palpator, label="kernel search, palpated, K_nn")
+        runs["raster_physical"] = run_stiffness_map(ph_scalar, step_min, step_min, eps_k, "physical", "K_nn",
+                                                    palpator=palpator, label="full raster, palpated, K_nn")
+        runs["ks_physical_V"] = run_stiffness_map(ph_scalar, step_min, step_max, eps_v, "physical", "V",
+                                                  palpator=palpator, label="kernel search, palpated, V")
+        runs["ks_physical"].compile_time = palpator.compile_time
+    runs["_eps"] = {"K_nn": eps_k, "V": eps_v}
+    return runs
+
+
+def plot_fig11(run: StiffnessMapRun, phantom: StiffnessPhantom, path=None, ellipse_scale: float | None = None,
+               numbers: bool = True):
+    """Fig. 11: (a) the K_zz map (N/mm) with the true boundary, (b) in-plane ellipsoid cross-sections with node order."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    from matplotlib.patches import Ellipse
+
+    res = run.result
+    x0, x1, y0, y1 = res.area
+    fig, (ax_a, ax_b) = plt.subplots(1, 2, figsize=(11.5, 5.2))
+    gx = np.linspace(x0, x1, 161)
+    gy = np.linspace(y0, y1, 161)
+    qx, qy = np.meshgrid(gx, gy)
+    ok = np.all(np.isfinite(res.K.reshape(-1, 9)), axis=1) & np.isfinite(res.criterion)
+    kzz = _interpolate(res.positions[ok], res.K[ok, 2, 2], qx, qy, "linear")
+    extent = np.array([x0, x1, y0, y1]) / MM
+    im = ax_a.imshow(kzz / 1e3, origin="lower", extent=extent, cmap="viridis")
+    fig.colorbar(im, ax=ax_a, label="$K_{zz}$ [N/mm]")
+    bx = np.linspace(x0, x1, 400)
+    for ax in (ax_a, ax_b):
+        ax.plot(bx / MM, phantom.boundary_y(bx) / MM, "w--" if ax is ax_a else "k--", lw=1.2)
+        ax.set_xlim(extent[0] - 0.6, extent[1] + 0.6)
+        ax.set_ylim(extent[2] - 0.6, extent[3] + 0.6)
+        ax.set_aspect("equal")
+        ax.set_xlabel("x [mm]")
+        ax.set_ylabel("y [mm]")
+    ax_a.plot(res.positions[:, 0] / MM, res.positions[:, 1] / MM, "w.", ms=3)
+    ax_a.set_title(f"(a) $K_{{zz}}$, {res.n_nodes} nodes, $R_s$ = {100 * res.ratio_searched:.0f} %", fontsize=10)
+    truth = phantom.is_hard(qx, qy)
+    # the paper's shading: light = Shore A 41 (hard), dark = Shore A 27 (soft)
+    ax_b.imshow(np.where(truth, 0.12, 0.45), origin="lower", extent=extent, cmap="Greys", vmin=0, vmax=1)
+    ax_b.plot(res.positions[:, 0] / MM, res.positions[:, 1] / MM, "-", color="0.4", lw=0.5)
+    sv = []
+    for K in res.K:
+        Kp = K[:2, :2]
+        sv.append(np.linalg.svd(Kp, compute_uv=False).max() if np.all(np.isfinite(Kp)) else 0.0)
+    scale = ellipse_scale or (0.45 * res.step_min / MM / max(max(sv), 1e-12))
+    for k, (pos, K) in enumerate(zip(res.positions, res.K, strict=True)):
+        if not np.all(np.isfinite(K)):
+            continue
+        U, s, _ = np.linalg.svd(K[:2, :2])
+        angle = np.degrees(np.arctan2(U[1, 0], U[0, 0]))
+        ax_b.add_patch(Ellipse(pos / MM, 2 * s[0] * scale, 2 * s[1] * scale, angle=angle, fill=False,
+                               color="tab:red" if res.levels[k] else "tab:blue", lw=0.8))
+        if numbers:
+            ax_b.text(pos[0] / MM + 0.12, pos[1] / MM + 0.12, str(k + 1), fontsize=5.5)
+    ax_b.set_title(f"(b) in-plane stiffness ellipses, node order (1 mm = {1 / scale:.3g} N/m)", fontsize=10)
+    fig.suptitle(run.label, fontsize=11)
+    fig.tight_layout()
+    if path is not None:
+        fig.savefig(path, dpi=130)
+    return fig
