@@ -2,8 +2,14 @@
 
 Shape scanning (Sec. 4.2, 5.1) with its surface fit; palpation of one point
 and the kernel search of stiffness (Sec. 4.3.2, 5.2, Algorithm 1) with the
-Fig. 6 and Fig. 11 studies.
+Fig. 6 and Fig. 11 studies; the stability of the hybrid controller's force
+loop against the environment's stiffness.
 """
+
+from .force_loop import (
+    FAST_FORCE_KI, FAST_FORCE_KP, FORCE_KI, FORCE_KP, NORMAL_DAMPING, critical_stiffness, force_controller,
+    margin_sweep,
+)
 
 from .kernel_search import (
     KernelSearchResult, fig6_study, kernel_search, plot_fig6, plot_kernel_search, random_criterion_field,
@@ -26,4 +32,6 @@ __all__ = [
     "fig6_study", "plot_fig6", "plot_kernel_search",
     "fig11_study", "run_stiffness_map", "segment", "phantom_field", "phantom_tissue", "plot_fig11",
     "two_means_threshold",
+    "force_controller", "margin_sweep", "critical_stiffness",
+    "FORCE_KP", "FORCE_KI", "NORMAL_DAMPING", "FAST_FORCE_KP", "FAST_FORCE_KI",
 ]

@@ -1,0 +1,26 @@
+"""Frequency and stability analysis of diagrams through python-control.
+
+* :mod:`.export`: LTI blocks as ``control.StateSpace`` / ``control.TransferFunction``
+  (:func:`block_system`, :func:`export`, :func:`lti_blocks`).
+* :mod:`.linearize`: a diagram between ports as a named discrete ``control.StateSpace``,
+  exact from the blocks' ``lti()`` or by finite differences of the compiled kernels
+  (:func:`linearize`); multirate paths lifted to a common period on request.
+* :mod:`.response`: :func:`frequency_response`, :func:`margins` and :func:`poles` as
+  plain data, plotted by python-control.
+* :mod:`.ports` and :mod:`.jacobian`: how ports are named and found on paths, and
+  the finite differences of one block's kernels.
+
+python-control is imported only here: ``import diagrams`` stays light.
+"""
+
+from .export import block_system, export, lti_blocks, transfer_function
+from .jacobian import FD_STEP, block_jacobian
+from .linearize import LinearizationInfo, linearize
+from .ports import signal_label
+from .response import FrequencyResponse, Margins, Poles, evaluate, frequency_response, margins, poles
+
+__all__ = [
+    "block_system", "export", "lti_blocks", "transfer_function",
+    "linearize", "LinearizationInfo", "signal_label", "FD_STEP", "block_jacobian",
+    "frequency_response", "margins", "poles", "evaluate", "FrequencyResponse", "Margins", "Poles",
+]

@@ -1,0 +1,416 @@
+"""The 1 kHz force loop of hybrid force-motion control in contact, and its stability against stiffness.
+
+The structure (paper Fig. 1, after Khatib's operational-space formulation, on a
+flat surface whose normal is the robot's z axis, so the projections Omega and
+Omega-bar select z and x, y)::
+
+    setpoint f_d --+--> error = f_d - f_n --> PI (kd = 0) --+--> command = f_d + PI --> to_axis (0, 0, -command)
+                   |                                         |                                  |
+                   +-----------------------------------------+                                  | f_extra
+                                                                                                v
+    hold (start position) -------------------------------------------------> ComputedTorque, 1 kHz:
+                                                                             f = m (kp (p_d - p) - kd v) + b v + f_extra
+                                                                                                |
+    f_n = z of f_filtered <-- sensor chain <-- Tissue (5 kHz) <-- CartesianRobot (5 kHz) <------+
+    (feeds the error)         (5 kHz sensor, 40-tap MA, decimation by 5, 30-tap MA at 1 kHz)
+
+* Free directions (x, y): computed-torque position control holding the start
+  position (critically damped at :data:`TANGENT_BANDWIDTH_HZ`).
+* Constrained direction (z, the normal): the PI on the filtered force error
+  *commands a force*: the actuator force along -z is the setpoint (feedforward)
+  plus the PI's output, added to the computed torque as its ``f_extra``.
+  The computed torque's position gain along z is 0 (motion control is projected
+  out of the force space) and its velocity gain is ``normal_damping / mass``:
+  the velocity damping of the force space (Khatib's ``-Lambda k_v x'``), which
+  also sets the free-space approach speed ``f_d / normal_damping`` (15 mm/s for
+  0.075 N and 5 N s/m). The robot's viscous friction is compensated by the
+  computed torque's model (``b v``), so along z the contact sees
+  ``m z'' = -(f_d + PI) - D z' + f_n`` with ``D = normal_damping``.
+
+So the contact force follows the setpoint at DC for any stiffness (feedforward,
+``f_n = f_d``); what stiffness changes is the contact resonance
+``sqrt(k / m)`` with damping ``(D + c) / (2 sqrt(k m))``, which the PI sees
+through the sensor chain's 18.4 ms delay: a stiffer environment puts a lighter
+damped resonance closer to the delay-limited crossover, and the loop loses
+stability above a critical stiffness that falls as the gains rise.
+
+Linearization: the diagram is multirate (robot, tissue, sensor and 40-tap
+average at 5 kHz; controller and 30-tap average at 1 kHz; the decimation in
+between), so it is linearized lifted to the 1 kHz control period
+(``linearize(..., period=1e-3)``), which is exact at the controller's ports; the
+loop transfer is cut at the PI's input (``loop_break="pi.u"``). The operating
+point is the contact equilibrium: the probe at rest at depth ``f_d / k``, with
+friction at rest (viscous below its regularization velocity). The tissue is
+linear in contact, so its Jacobian is that of the equilibrium from the first
+tick; the blocks between are linear (the sensor is ideal: noise 0, a 1e-14 N
+resolution; a real quantizer has no derivative).
+
+The same loop with the shape scan's ``blocks.control.HybridForceMotion`` in
+force-control mode (``controller="hybrid"``) is the same linear system: the
+controller's 3 x 9 gain from position, velocity and sensed force to the
+actuator force agrees to 1e-6 (tests/system/test_force_loop.py).
+
+Results (``examples/frequency_response.py``; robot 0.5 kg, tissue damping
+1 N s/m, ``D = 5 N s/m``, 25 stiffnesses from 10 to 5000 N/m):
+
+* recommended :data:`FORCE_KP` = 0.05, :data:`FORCE_KI` = 2 /s (the shape
+  scan's ``HybridForceMotion`` defaults, with its ``force_kv`` = 10 /s = D / m):
+  stable over the whole range; gain margin at least 11.2 dB (smallest near
+  3 kN/m, where the contact resonance at ~12 Hz meets the chain's delay; 52 dB
+  at 10 N/m), phase margin at least 52.3 deg (at 10 N/m; 90 deg above
+  0.3 N/mm); gain crossover 0.25-0.32 Hz. With ``FORCE_KI`` = 1 /s the phase
+  margin is at least 67 deg for 11.5 dB.
+* the faster :data:`FAST_FORCE_KP` = 0.5, :data:`FAST_FORCE_KI` = 10 /s:
+  32 deg of phase margin on liver-like tissue, but the loop loses stability at
+  k = 360 N/m (0.36 N/mm, :func:`critical_stiffness`), a gain and phase margin
+  of 0 dB / 0 deg at a 4.9 Hz oscillation; simulating the nonlinear diagram at
+  0.8 and 1.25 times that stiffness, the force error's envelope shrinks to 0.51
+  and grows to 2.1 times in 1.5 s, where the linearization's dominant pole
+  predicts 0.51 and 2.24.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import control
+import numpy as np
+
+from blocks.computed_torque import ComputedTorque
+from blocks.control import PID
+from blocks.math import Gain, Sum
+from blocks.routing import Selector
+from blocks.sources import Constant
+from plants.fields import HeightMap, StiffnessMap
+from plants.robot import CartesianRobot
+from plants.tissue import Tissue
+
+from ..analysis import linearize, margins, poles
+from ..diagram import Diagram
+from ..sensing import SAMPLE_PERIOD, sensor_chain
+
+__all__ = [
+    "FORCE_SETPOINT", "STIFFNESS_RANGE", "CONTROL_PERIOD", "BASE_PERIOD", "ROBOT_MASS", "ROBOT_VISCOUS",
+    "TISSUE_DAMPING", "TISSUE_FRICTION", "NORMAL_DAMPING", "TANGENT_BANDWIDTH_HZ", "FORCE_KP", "FORCE_KI",
+    "FAST_FORCE_KP", "FAST_FORCE_KI", "IDEAL_RESOLUTION",
+    "CONTROLLERS", "force_loop", "force_controller", "force_loop_sim", "loop_transfer", "plant_transfer",
+    "pi_transfer", "closed_loop_poles",
+    "StudyPoint", "study_point", "margin_sweep", "spectral_radius", "critical_stiffness", "TimeResponse", "simulate",
+]
+
+FORCE_SETPOINT = 0.075
+"""Desired normal force, N (paper Sec. 5.1)."""
+
+STIFFNESS_RANGE = (10.0, 5000.0)
+"""Environment stiffness studied, N/m: liver-like 0.01 N/mm to silicone-like 5 N/mm."""
+
+CONTROL_PERIOD = 1e-3
+"""Period of the controller and of the filtered force, s (1 kHz)."""
+
+BASE_PERIOD = SAMPLE_PERIOD
+"""Base period of the diagram, s (5 kHz: robot, tissue, sensor)."""
+
+ROBOT_MASS = 0.5
+"""Moving mass per axis, kg."""
+
+ROBOT_VISCOUS = 2.0
+"""Robot viscous friction per axis, N s/m (compensated by the computed torque's model)."""
+
+TISSUE_DAMPING = 1.0
+"""Kelvin-Voigt damping of the tissue, N s/m."""
+
+TISSUE_FRICTION = 0.1
+"""Probe-tissue friction coefficient."""
+
+NORMAL_DAMPING = 5.0
+"""Active damping along the normal (the force space's velocity term), N s/m."""
+
+TANGENT_BANDWIDTH_HZ = 10.0
+"""Natural frequency of the critically damped position loop in the free directions, Hz."""
+
+FORCE_KP = 0.05
+"""Recommended proportional gain of the force PI, N/N: stable with margins over all of STIFFNESS_RANGE."""
+
+FORCE_KI = 2.0
+"""Recommended integral gain of the force PI, 1/s (N per N s of error)."""
+
+FAST_FORCE_KP = 0.5
+"""A faster PI (N/N) that loses stability inside STIFFNESS_RANGE: the study's example of a boundary."""
+
+FAST_FORCE_KI = 10.0
+"""Integral gain of the faster PI, 1/s."""
+
+IDEAL_RESOLUTION = 1e-14
+"""Sensor resolution for linearization and noise-free runs, N.
+
+Fine enough that the quantizer is invisible to the finite differences (steps of about 1e-7 N:
+a 1e-9 N resolution would still bend the sensor's derivative by 1 %), coarse enough that
+``force / resolution`` stays an exact integer over the sensor's 35 N range.
+"""
+
+
+def _flat_surface(stiffness: float):
+    x = np.array([-0.05, 0.05])
+    return HeightMap(x, x, np.zeros((2, 2))), StiffnessMap.uniform(x, x, float(stiffness))
+
+
+CONTROLLERS = ("blocks", "hybrid")
+
+
+def _add_controller(d: Diagram, controller: str, kp: float, ki: float, setpoint: float, normal_damping: float,
+                    mass: float, viscous: float, hold, p: str, v: str, f_sensed: str) -> str:
+    """Add the force-motion controller to ``d``, reading ``p``, ``v``, ``f_sensed``; returns its force output port.
+
+    ``"blocks"``: ``normal`` (z of the sensed force), ``setpoint``, ``error`` (f_d - f_n), ``pi``
+    (PID with kd = 0), ``command`` (f_d + PI), ``to_axis`` ((0, 0, -command)), ``ct`` (computed torque
+    with kp = 0 and kd = normal_damping / mass along z), ``hold`` (the position held), ``zero``.
+    ``"hybrid"``: ``hybrid``, the shape scan's ``blocks.control.HybridForceMotion`` in force-control
+    mode with the normal along z, fed by ``hold`` and ``zero``. All at the 1 kHz control period.
+    """
+    if controller not in CONTROLLERS:
+        raise ValueError(f"controller must be one of {CONTROLLERS}, got {controller!r}")
+    if not (np.isfinite(normal_damping) and normal_damping >= 0):
+        raise ValueError(f"normal_damping must be a non-negative number of N s/m, got {normal_damping!r}")
+    T = CONTROL_PERIOD
+    kp_t, kd_t = ComputedTorque.gains(TANGENT_BANDWIDTH_HZ)
+    d.add("hold", Constant(hold, sample_time=T))
+    d.add("zero", Constant(np.zeros(3), sample_time=T))
+    if controller == "hybrid":
+        from blocks.control import FORCE_CONTROL, HybridForceMotion
+
+        d.add("hybrid", HybridForceMotion(mass, kp_t, kd_t, normal=(0.0, 0.0, 1.0), force=setpoint, force_kp=kp,
+                                          force_ki=ki, force_kv=normal_damping / mass, viscous=viscous,
+                                          initial_mode=FORCE_CONTROL, sample_time=T))
+        d.connect("hold.y", "hybrid.p_d")
+        d.connect("zero.y", "hybrid.v_d", "hybrid.a_d")
+        d.connect(p, "hybrid.p")
+        d.connect(v, "hybrid.v")
+        d.connect(f_sensed, "hybrid.f_sensed")
+        return "hybrid.f"
+    d.add("normal", Selector([2], sample_time=T))
+    d.add("setpoint", Constant([setpoint], sample_time=T))
+    d.add("error", Sum("+-", sample_time=T))
+    d.add("pi", PID(kp=kp, ki=ki, kd=0.0, width=1, sample_time=T))
+    d.add("command", Sum("++", sample_time=T))
+    d.add("to_axis", Gain([[0.0], [0.0], [-1.0]], sample_time=T))
+    d.add("ct", ComputedTorque(mass, kp=[kp_t, kp_t, 0.0], kd=[kd_t, kd_t, normal_damping / mass],
+                               viscous=viscous, sample_time=T))
+    d.connect(p, "ct.p")
+    d.connect(v, "ct.v")
+    d.connect(f_sensed, "normal.u")
+    d.connect("setpoint.y", "error.u1", "command.u1")
+    d.connect("normal.y", "error.u2")
+    d.connect("error.y", "pi.u")
+    d.connect("pi.y", "command.u2")
+    d.connect("command.y", "to_axis.u")
+    d.connect("to_axis.y", "ct.f_extra")
+    d.connect("hold.y", "ct.p_d")
+    d.connect("zero.y", "ct.v_d", "ct.a_d")
+    return "ct.f"
+
+
+def force_loop(stiffness: float, kp: float = FORCE_KP, ki: float = FORCE_KI, *, setpoint: float = FORCE_SETPOINT,
+               normal_damping: float = NORMAL_DAMPING, mass: float = ROBOT_MASS, viscous: float = ROBOT_VISCOUS,
+               tissue_damping: float = TISSUE_DAMPING, friction: float = TISSUE_FRICTION, depth: float | None = None,
+               noise_std: float = 0.0, resolution: float = IDEAL_RESOLUTION, seed: int = 0,
+               controller: str = "blocks") -> Diagram:
+    """The force loop in contact with a flat tissue of ``stiffness`` N/m (module docstring), as a Diagram.
+
+    kp (N/N), ki (1/s): the force PI. setpoint: N. normal_damping: N s/m. mass: kg.
+    viscous: robot viscous friction, N s/m. tissue_damping: N s/m. friction: coefficient.
+    depth: initial indentation, m (default ``setpoint / stiffness``: the equilibrium).
+    noise_std, resolution, seed: the force sensor (default ideal).
+    controller: ``"blocks"`` (default, the loop is cut at ``"pi.u"``) or ``"hybrid"`` (cut at
+    ``"hybrid.f_sensed"``), see :func:`force_controller`. Blocks besides the controller's:
+    ``robot``, ``tissue``, ``chain`` (the nested sensor chain).
+    """
+    if not (np.isfinite(stiffness) and stiffness > 0):
+        raise ValueError(f"stiffness must be a positive number of N/m, got {stiffness!r}")
+    depth = setpoint / stiffness if depth is None else float(depth)
+    surface, field = _flat_surface(stiffness)
+    start = np.array([0.0, 0.0, -depth])
+    d = Diagram(dt=BASE_PERIOD, name="force_loop")
+    d.add("robot", CartesianRobot(mass, viscous=viscous, x0=start))
+    d.add("tissue", Tissue(surface, field, damping=tissue_damping, friction=friction))
+    d.add("chain", sensor_chain(noise_std, resolution, seed=seed))
+    d.connect("robot.p", "tissue.p")
+    d.connect("robot.v", "tissue.v")
+    d.connect("tissue.f", "chain.f", "robot.f_ext")
+    force = _add_controller(d, controller, kp, ki, setpoint, normal_damping, mass, viscous, start,
+                            "robot.p", "robot.v", "chain.f_filtered")
+    d.connect(force, "robot.f")
+    return d
+
+
+def force_controller(kp: float = FORCE_KP, ki: float = FORCE_KI, *, setpoint: float = FORCE_SETPOINT,
+                     normal_damping: float = NORMAL_DAMPING, mass: float = ROBOT_MASS, viscous: float = ROBOT_VISCOUS,
+                     controller: str = "blocks") -> tuple[Diagram, str]:
+    """The controller of :func:`force_loop` alone, at 1 kHz, and the name of its force output.
+
+    ``controller="blocks"``: assembled from library blocks (PID with kd = 0 for the force PI, a
+    computed torque for the damping and the free directions); ``"hybrid"``: the shape scan's
+    ``HybridForceMotion`` in force-control mode. Its measurements come from constants ``p_meas``
+    (at the origin), ``v_meas`` (at rest) and ``f_meas`` (the setpoint along z), so
+    ``linearize(d, ["p_meas.y", "v_meas.y", "f_meas.y"], output)`` gives the controller's 3 x 9 gain
+    from position, velocity and sensed force to the actuator force: the same for both.
+    """
+    d = Diagram(dt=CONTROL_PERIOD, name="force_controller")
+    d.add("p_meas", Constant(np.zeros(3)))
+    d.add("v_meas", Constant(np.zeros(3)))
+    d.add("f_meas", Constant([0.0, 0.0, setpoint]))
+    force = _add_controller(d, controller, kp, ki, setpoint, normal_damping, mass, viscous, np.zeros(3),
+                            "p_meas.y", "v_meas.y", "f_meas.y")
+    return d, force
+
+
+def force_loop_sim(stiffness: float, kp: float = FORCE_KP, ki: float = FORCE_KI, log=(), **kw):
+    """:func:`force_loop` compiled (``log``: the signals to record; none by default)."""
+    return force_loop(stiffness, kp, ki, **kw).compile(log=list(log), progress=False)
+
+
+def loop_transfer(stiffness: float, kp: float = FORCE_KP, ki: float = FORCE_KI, **kw) -> control.StateSpace:
+    """The loop transfer ``L`` at the PI's input, lifted to 1 kHz (negative-feedback sign)."""
+    return linearize(force_loop_sim(stiffness, kp, ki, **kw), loop_break="pi.u", period=CONTROL_PERIOD)
+
+
+def plant_transfer(stiffness: float, **kw) -> control.StateSpace:
+    """``G``: from the PI's output to the force error with the PI cut out, so that ``L = -G C``.
+
+    One linearization per stiffness serves every PI (:func:`margin_sweep`, :func:`critical_stiffness`).
+    The library-blocks controller only: ``HybridForceMotion`` has no PI ports to cut between.
+    """
+    if kw.get("controller", "blocks") != "blocks":
+        raise ValueError("plant_transfer cuts the loop between the PID block and its readers: controller='blocks' only")
+    sim = force_loop_sim(stiffness, **kw)
+    return linearize(sim, "command.u2", "error.y", loop_break="pi.y", period=CONTROL_PERIOD)
+
+
+def pi_transfer(kp: float, ki: float) -> control.TransferFunction:
+    """The PID block's PI (kd = 0) at 1 kHz: ``kp + ki T / (z - 1)``."""
+    T = CONTROL_PERIOD
+    return control.tf([kp, ki * T - kp], [1.0, -1.0], T)
+
+
+def closed_loop_poles(stiffness: float, kp: float = FORCE_KP, ki: float = FORCE_KI, **kw):
+    """Poles of the closed loop from a setpoint perturbation to the measured normal force (1 kHz)."""
+    sim = force_loop_sim(stiffness, kp, ki, **kw)
+    return poles(sim, "setpoint.y", "normal.y", period=CONTROL_PERIOD)
+
+
+@dataclass
+class StudyPoint:
+    """Margins and closed-loop stability of the force loop at one stiffness.
+
+    stiffness: N/m. gain_margin_db: dB. phase_margin_deg: degrees. phase_crossover_hz and
+    gain_crossover_hz: Hz. spectral_radius: largest closed-loop pole magnitude (1 kHz).
+    """
+
+    stiffness: float
+    gain_margin_db: float
+    phase_margin_deg: float
+    phase_crossover_hz: float
+    gain_crossover_hz: float
+    spectral_radius: float
+    stable: bool
+
+
+def _loop(G: control.StateSpace, kp: float, ki: float) -> control.StateSpace:
+    return control.ss(-pi_transfer(kp, ki) * G)
+
+
+def _radius(L: control.StateSpace) -> float:
+    return float(np.abs(np.linalg.eigvals(control.feedback(L, 1).A)).max())
+
+
+def _point(stiffness: float, G: control.StateSpace, kp: float, ki: float) -> StudyPoint:
+    L = _loop(G, kp, ki)
+    m = margins(L)
+    radius = _radius(L)
+    return StudyPoint(float(stiffness), m.gain_margin_db, m.phase_margin_deg, m.phase_crossover_hz,
+                      m.gain_crossover_hz, radius, radius < 1.0)
+
+
+def study_point(stiffness: float, kp: float = FORCE_KP, ki: float = FORCE_KI, **kw) -> StudyPoint:
+    """Margins and stability at one stiffness (N/m)."""
+    return _point(stiffness, plant_transfer(stiffness, **kw), kp, ki)
+
+
+def margin_sweep(stiffnesses, gains=((FORCE_KP, FORCE_KI),), **kw) -> dict[tuple[float, float], list[StudyPoint]]:
+    """Margins over ``stiffnesses`` (N/m) for each ``(kp, ki)``: one linearization per stiffness."""
+    plants = [(float(k), plant_transfer(k, **kw)) for k in stiffnesses]
+    return {(float(kp), float(ki)): [_point(k, G, kp, ki) for k, G in plants] for kp, ki in gains}
+
+
+def spectral_radius(stiffness: float, kp: float = FORCE_KP, ki: float = FORCE_KI, **kw) -> float:
+    """The largest closed-loop pole magnitude of the force loop at ``stiffness`` N/m (1 kHz; < 1: stable)."""
+    return _radius(_loop(plant_transfer(stiffness, **kw), kp, ki))
+
+
+def critical_stiffness(kp: float = FAST_FORCE_KP, ki: float = FAST_FORCE_KI, k_range=STIFFNESS_RANGE,
+                       rtol: float = 0.01, grid: int = 9, **kw) -> float | None:
+    """The lowest stiffness (N/m) in ``k_range`` at which the closed loop becomes unstable, or None.
+
+    A log-spaced ``grid`` brackets the first change from stable to unstable; bisection in
+    log-stiffness on the spectral radius of the closed-loop poles narrows it to ``rtol``
+    (the geometric mean of the final bracket is returned). A loop unstable at ``k_range[0]``
+    returns ``k_range[0]``.
+    """
+    ks = np.geomspace(k_range[0], k_range[1], grid)
+    stable = [spectral_radius(k, kp, ki, **kw) < 1.0 for k in ks]
+    if not stable[0]:
+        return float(ks[0])
+    if all(stable):
+        return None
+    i = stable.index(False)
+    lo, hi = float(ks[i - 1]), float(ks[i])
+    while hi / lo > 1.0 + rtol:
+        mid = float(np.sqrt(lo * hi))
+        if spectral_radius(mid, kp, ki, **kw) < 1.0:
+            lo = mid
+        else:
+            hi = mid
+    return float(np.sqrt(lo * hi))
+
+
+@dataclass
+class TimeResponse:
+    """A nonlinear run of the force loop: the measured (filtered) and true normal force against time.
+
+    t: s (1 kHz samples). force: filtered normal force, N. contact_force: true normal force, N.
+    early_amplitude, late_amplitude: max |force - setpoint| over the second and the last
+    quarter of the run, N. growth: late / early amplitude (below 1: settling; above 1: growing).
+    """
+
+    stiffness: float
+    t: np.ndarray
+    force: np.ndarray
+    contact_force: np.ndarray
+    early_amplitude: float
+    late_amplitude: float
+
+    @property
+    def growth(self) -> float:
+        return self.late_amplitude / self.early_amplitude if self.early_amplitude > 0 else np.inf
+
+    @property
+    def settled(self) -> bool:
+        return self.growth < 1.0
+
+
+def simulate(stiffness: float, kp: float = FORCE_KP, ki: float = FORCE_KI, duration: float = 2.0,
+             setpoint: float = FORCE_SETPOINT, **kw) -> TimeResponse:
+    """Run the nonlinear diagram for ``duration`` s from the equilibrium depth, the filters starting empty.
+
+    The filtered force starts at 0 and the PI winds up while the chain fills (38 ms): that kick
+    excites the loop, which then settles or oscillates with a growing amplitude.
+    """
+    sim = force_loop_sim(stiffness, kp, ki, log=["normal.y", "tissue.f"], setpoint=setpoint, **kw)
+    every = int(round(CONTROL_PERIOD / BASE_PERIOD))
+    res = sim.run(duration=duration, log_every=every)
+    force = res["normal.y"][:, 0]
+    contact = res["tissue.f"][:, 2]
+    n = force.size
+    error = np.abs(force - setpoint)
+    early = float(error[n // 4:n // 2].max())
+    late = float(error[3 * n // 4:].max())
+    return TimeResponse(float(stiffness), res.t, force, contact, early, late)

@@ -1,0 +1,68 @@
+"""The 1 kHz force loop in contact (diagrams.exploration.force_loop): margins over the stiffness range,
+the predicted stability boundary against nonlinear simulation, and the structure against the shape scan's
+HybridForceMotion block."""
+
+import numpy as np
+import pytest
+
+from diagrams.analysis import evaluate, linearize, margins
+from diagrams.exploration import force_loop as fl
+from tests.diagrams.test_analysis import padded as pad
+
+W = np.pi / fl.CONTROL_PERIOD * np.logspace(-5, -0.01, 300)
+
+
+def test_recommended_gains_hold_the_setpoint_stably_over_the_whole_stiffness_range():
+    ks = [10.0, 30.0, 300.0, 3200.0, 5000.0]  # the ends, the soft side, and the smallest gain margin (~3.2 kN/m)
+    points = fl.margin_sweep(ks, gains=[(fl.FORCE_KP, fl.FORCE_KI)])[(fl.FORCE_KP, fl.FORCE_KI)]
+    for p in points:
+        assert p.stable and p.spectral_radius < 1.0, p
+        assert p.gain_margin_db > 11.0 and p.phase_margin_deg > 50.0, p
+    assert min(p.gain_margin_db for p in points) == pytest.approx(11.2, abs=0.2)  # the report's figure
+    assert points[0].phase_margin_deg == pytest.approx(52.3, abs=0.5)  # the smallest, at 10 N/m
+    # a stiffer environment leaves less gain margin above the contact resonance's reach
+    assert points[2].gain_margin_db > points[3].gain_margin_db
+
+
+def test_predicted_stability_boundary_agrees_with_the_nonlinear_simulation():
+    kp, ki = fl.FAST_FORCE_KP, fl.FAST_FORCE_KI
+    k_crit = fl.critical_stiffness(kp, ki, k_range=(100.0, 1000.0), grid=3, rtol=0.02)
+    assert k_crit is not None and 250.0 < k_crit < 500.0
+    duration = 2.0
+    frames = duration / 2 / fl.CONTROL_PERIOD  # between the two windows of TimeResponse
+    for factor, settles in ((0.8, True), (1.25, False)):
+        k = factor * k_crit
+        rho = fl.spectral_radius(k, kp, ki)
+        run = fl.simulate(k, kp, ki, duration=duration)
+        assert (rho < 1.0) == settles and run.settled == settles, (factor, rho, run.growth)
+        # the envelope grows or decays at the rate of the linearization's dominant pole
+        assert run.growth == pytest.approx(rho**frames, rel=0.25)
+
+
+def test_the_linearization_does_not_depend_on_where_in_contact_it_is_taken():
+    """At the constructed equilibrium (filters empty) and after the nonlinear loop settled there."""
+    k = 300.0
+    sim = fl.force_loop_sim(k)
+    at_start = linearize(sim, loop_break="pi.u", period=fl.CONTROL_PERIOD)
+    sim.run(duration=1.5)
+    assert sim.k % 5 == 0
+    settled = linearize(sim, loop_break="pi.u", period=fl.CONTROL_PERIOD)
+    a, b = evaluate(at_start, W)[0, 0], evaluate(settled, W)[0, 0]
+    np.testing.assert_allclose(a, b, rtol=1e-5, atol=1e-9 * np.abs(b).max())
+    assert margins(settled).gain_margin_db == pytest.approx(margins(at_start).gain_margin_db, abs=1e-4)
+
+
+def test_the_library_blocks_controller_equals_the_shape_scan_controller():
+    """PID + computed torque (the study's loop) against HybridForceMotion in force control: one 3 x 9 gain."""
+    control_module = pytest.importorskip("blocks.control")
+    if not hasattr(control_module, "HybridForceMotion"):
+        pytest.skip("blocks.control.HybridForceMotion is not in this tree")
+    ports = ["p_meas.y", "v_meas.y", "f_meas.y"]
+    d, out = fl.force_controller(controller="blocks")
+    blocks = linearize(pad(d).compile(log=[]), ports, out)
+    d, out = fl.force_controller(controller="hybrid")
+    hybrid, info = linearize(d, ports, out, return_info=True)
+    assert "hybrid.mode[0]" in info.discrete_states  # the supervisor's mode stays in force control
+    assert blocks.nstates == hybrid.nstates == 1  # the force integral
+    w = W[::10]
+    np.testing.assert_allclose(evaluate(blocks, w), evaluate(hybrid, w), rtol=1e-6, atol=1e-9)
