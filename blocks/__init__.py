@@ -1,6 +1,7 @@
 """The block contract and the block library."""
 
 from .base import Block, Port, StateSpaceLTI
+from .cleft_following import CleftMonitor, ForceCorrector, LeastConstraint, StickSlipFriction, TargetRamp
 from .computed_torque import ComputedTorque
 from .control import (
     PID, DiscreteIntegrator, HybridForceMotion, constraint_projection, motion_projection, surface_bases,
@@ -28,4 +29,5 @@ __all__ = [
     "HybridForceMotion", "constraint_projection", "motion_projection", "tangent_frame", "surface_bases",
     "RasterPath", "CycloidPath", "plane_area",
     "Machine", "StateMachine",
+    "LeastConstraint", "ForceCorrector", "CleftMonitor", "TargetRamp", "StickSlipFriction",
 ]

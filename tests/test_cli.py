@@ -25,3 +25,128 @@ def test_unknown_command_exits_2(capsys):
         main(["bogus"])
     assert exc.value.code == 2
     assert "invalid choice: 'bogus'" in capsys.readouterr().err
+
+
+# -- bad input: exit 2 with one line naming the field and its range -------------------------
+
+
+def _one_line_error(capsys):
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1, err
+    assert "Traceback" not in err
+    return err
+
+
+def test_unknown_option_exits_2_with_one_line(capsys):
+    with pytest.raises(SystemExit) as exc:
+        main(["scan", "--forse", "0.1"])
+    assert exc.value.code == 2
+    assert _one_line_error(capsys) == "palpate: error: unrecognized arguments: --forse 0.1 (see palpate --help)"
+
+
+def test_negative_force_names_the_option_and_its_range(tmp_path, capsys):
+    assert main(["scan", "--force", "-0.1", "--out", str(tmp_path)]) == 2
+    assert _one_line_error(capsys) == "palpate: error: --force must be in (0, 0.15] N, got -0.1"
+    assert list(tmp_path.iterdir()) == []
+
+
+@pytest.mark.parametrize("argv, message", [
+    (["scan", "--force", "abc"], "--force must be a number in (0, 0.15] N, got 'abc'"),
+    (["scan", "--pattern", "spiral"], "--pattern must be one of raster, cycloid, both, got 'spiral'"),
+    (["scan", "--friction", "1.5"], "--friction must be in [0, 1], got 1.5"),
+    (["palpate", "--frequencies", "0.8,0.9"],
+     "--frequencies must be 3 comma-separated numbers, each in (0, 50] Hz, got '0.8,0.9'"),
+    (["palpate", "--amplitude-mm", "0"], "--amplitude-mm must be in (0, 1] mm, got 0.0"),
+    (["kernel-search", "--step-min-mm", "1", "--step-max-mm", "3"],
+     "--step-max-mm must be --step-min-mm times a power of two (1, 2, 4, ...), got 3 / 1 = 3"),
+    (["follow-cleft", "--seed", "-1"], "--seed must be in [0, 4294967295], got -1"),
+    (["follow-cleft", "--seed", "1.5"], "--seed must be an integer in [0, 4294967295], got '1.5'"),
+    (["reproduce", "--seed", "x"], "--seed must be an integer in [0, 4294967295], got 'x'"),
+    (["reproduce", "--workers", "0"], "--workers must be in [1, 256], got 0"),
+    (["reproduce", "--only", "shape,bogus"],
+     "--only must name experiments among shape, fig6, kernel_search, cleft, stability, got 'bogus'"),
+    (["reproduce", "--dask", "localhost:8786"], "--dask must be a scheduler address like tcp://host:8786, got 'localhost:8786'"),
+    (["bench", "--only", "nope"], None),
+])
+def test_bad_values_are_one_line_errors(argv, message, capsys, tmp_path):
+    assert main(argv + ["--out", str(tmp_path / "o")] if argv[0] not in ("bench",) else argv) == 2
+    err = _one_line_error(capsys)
+    if message:
+        assert err == f"palpate: error: {message}"
+    assert not (tmp_path / "o").exists()
+
+
+def test_missing_config_file(tmp_path, capsys):
+    assert main(["follow-cleft", "--config", str(tmp_path / "nope.toml")]) == 2
+    assert _one_line_error(capsys) == f"palpate: error: --config: no such file: {tmp_path / 'nope.toml'}"
+
+
+@pytest.mark.parametrize("text, message", [
+    ('force = "high"\n', "force in {cfg} must be a number in (0, 0.15] N, got 'high'"),
+    ("force = true\n", "force in {cfg} must be a number in (0, 0.15] N, got True"),
+    ("[scan]\nforce = -1\n", "force in {cfg} must be in (0, 0.15] N, got -1.0"),
+    ("seed = 1.5\n", "seed in {cfg} must be an integer in [0, 4294967295], got 1.5"),
+    ("forse = 0.1\n", "{cfg}: unknown field 'forse' for scan (known: pattern, force, spacing_mm, a_mm, b_mm, "
+                      "friction, seed)"),
+    ("[scn]\nforce = 0.1\n", "{cfg}: unknown table [scn] (this command reads top-level keys or [scan])"),
+    ("force = \n", "--config {cfg}: not valid TOML: "),
+])
+def test_bad_config_files_name_the_field(tmp_path, capsys, text, message):
+    cfg = tmp_path / "palpate.toml"
+    cfg.write_text(text)
+    assert main(["scan", "--config", str(cfg), "--out", str(tmp_path / "o")]) == 2
+    assert _one_line_error(capsys).startswith("palpate: error: " + message.format(cfg=cfg))
+
+
+def test_config_values_are_used_and_options_override_them(tmp_path):
+    import argparse
+
+    from diagrams.cli import COMMAND_PARAMS, resolve_params
+
+    cfg = tmp_path / "all.toml"
+    cfg.write_text('[scan]\nforce = 0.05\nfriction = 0.2\n\n[follow-cleft]\nmu_p_mm = 2.0\nphantom = "fissure"\n')
+    args = argparse.Namespace(config=cfg, force=None, friction="0.3")
+    scan = resolve_params(args, "scan", COMMAND_PARAMS["scan"])
+    assert scan["force"] == 0.05 and scan["friction"] == 0.3 and scan["spacing_mm"] == 2.0
+    cleft = resolve_params(argparse.Namespace(config=cfg), "follow-cleft", COMMAND_PARAMS["follow-cleft"])
+    assert cleft["mu_p_mm"] == 2.0 and cleft["phantom"] == "fissure" and cleft["eps_f"] is None  # module default
+
+
+def test_an_experiment_whose_module_does_not_exist_yet_exits_1(monkeypatch, tmp_path, capsys):
+    from diagrams import reproduce as R
+
+    single = R.SINGLE_RUNS["scan"]
+    monkeypatch.setitem(R.SINGLE_RUNS, "scan", R.Single("scan", "shape scanning", 5,
+                                                        ("diagrams.exploration.not_written:shape_scan",), single.run))
+    assert main(["scan", "--out", str(tmp_path)]) == 1
+    assert _one_line_error(capsys) == ("palpate: error: shape scanning is not available: "
+                                       "diagrams.exploration.not_written does not exist yet (issue 5)")
+
+
+def test_a_failing_experiment_exits_1_with_one_line(monkeypatch, tmp_path, capsys):
+    from diagrams import reproduce as R
+
+    def explode(params, ctx):
+        raise RuntimeError("numerical trouble")
+
+    monkeypatch.setitem(R.SINGLE_RUNS, "palpate", R.Single("palpate", "palpation", 6, (), explode))
+    assert main(["palpate", "--out", str(tmp_path)]) == 1
+    assert _one_line_error(capsys) == ("palpate: error: palpate failed: RuntimeError: numerical trouble "
+                                       "(palpate --debug shows the traceback)")
+
+
+def test_palpate_command_writes_its_numbers(tmp_path, capsys):
+    import json
+
+    assert main(["palpate", "--out", str(tmp_path), "--x-mm", "4", "--y-mm", "12"]) == 0
+    record = json.loads((tmp_path / "palpate.json").read_text())
+    assert record["params"]["x_mm"] == 4.0 and record["params"]["frequencies"] == [0.8, 0.9, 1.0]
+    assert record["values"]["status"] == "ok"
+    assert abs(record["values"]["K_nn_n_per_mm"] / record["values"]["true_K_nn_n_per_mm"] - 1) < 0.1
+    assert "K_nn" in capsys.readouterr().out
+
+
+def test_bench_lists_the_benchmarks(capsys):
+    assert main(["bench", "--list"]) == 0
+    names = capsys.readouterr().out.split()
+    assert names[0] == "run" and "bench_impedance" in names

@@ -3,8 +3,11 @@
 Shape scanning (Sec. 4.2, 5.1) with its surface fit; palpation of one point
 and the kernel search of stiffness (Sec. 4.3.2, 5.2, Algorithm 1) with the
 Fig. 6 and Fig. 11 studies; the stability of the hybrid controller's force
-loop against the environment's stiffness.
+loop against the environment's stiffness; following a cleft by the
+predictor-corrector of Algorithm 2 (Sec. 4.4, 5.3).
 """
+
+from .cleft import Adhesion, CleftFollower, CleftResult, CleftSettings, follow_cleft, follow_cleft_model
 
 from .force_loop import (
     FAST_FORCE_KI, FAST_FORCE_KP, FORCE_KI, FORCE_KP, NORMAL_DAMPING, critical_stiffness, force_controller,
@@ -34,4 +37,5 @@ __all__ = [
     "two_means_threshold",
     "force_controller", "margin_sweep", "critical_stiffness",
     "FORCE_KP", "FORCE_KI", "NORMAL_DAMPING", "FAST_FORCE_KP", "FAST_FORCE_KI",
+    "follow_cleft", "CleftFollower", "CleftResult", "CleftSettings", "Adhesion", "follow_cleft_model",
 ]

@@ -1,0 +1,896 @@
+"""Blocks of the deep-feature (cleft) follower of the paper's Algorithm 2 (Sec. 4.4, 5.3).
+
+Algorithm 2 alternates a *predictor* (a position-controlled step of length
+``mu_p`` along the direction of least constraint, the right singular vector
+of the smallest singular value of the locally estimated stiffness ``K``) and
+a *corrector* (steps of length ``mu_c`` along the sensed force until its
+magnitude falls below ``eps_f``). The numerical parts live here as small
+allocation-free numba functions, each wrapped in a block; the sequencing is a
+:class:`blocks.supervisory.StateMachine` built by
+``diagrams.exploration.cleft``. All units SI (m, N, N/m).
+
+The exact rules
+---------------
+
+Plane of motion. Every block takes ``plane_normal`` ``n`` (unit after
+normalization) or ``None``. With a plane, motion is restricted to it (the
+paper's experiments: "parallel to the surface"), with ``P = I - n n^T``.
+
+Least constraint (:func:`least_constraint`). The right singular vectors of
+``K`` restricted to the plane, ``K Q`` (``Q`` an orthonormal basis of the
+plane), are the eigenvectors of ``P K^T K P``; the kernel takes the
+eigen-decomposition of ``S = P K^T K P + c n n^T`` with
+``c = 1 + 2 trace(K^T K)`` (so ``n`` is always the largest eigenvector and never
+chosen) by the Jacobi method (:func:`sym_eig3`). Singular values are
+``sqrt(max(lambda, 0))``. Reported ``singular_values`` are
+``(sigma_normal, sigma_wall, sigma_least)``: ``|K n|``, then the larger and the
+smaller in-plane singular value. Without a plane: the three singular values
+of ``K`` in descending order, and the least one's vector is the direction.
+For a symmetric ``K`` (the estimator's) these are ``|eigenvalues|`` and the
+eigenvectors.
+
+Sign rule (:func:`least_constraint`). The singular vector ``v`` is defined up
+to sign; the direction is ``d = v`` if ``v . h >= 0`` else ``-v``, with ``h``
+the previous predictor direction (the user's heading at the first node). So
+two consecutive predictor steps never make an angle above 90 degrees: the
+follower never reverses. It follows any bend whose direction changes by less
+than 90 degrees between two nodes, and reverses into the old branch at a
+sharper turn (the failure boundary). A tie (``|v . h| < 1e-12``) keeps the
+solver's sign.
+
+Cleft test. ``anisotropy = sigma_least / sigma_wall`` and ``wall_ratio =
+sigma_wall / sigma_normal``; ``valid = 1`` iff ``anisotropy <= anisotropy_max``
+and ``wall_ratio >= wall_ratio_min`` (defaults 0.5 and 0.3) and every value is
+finite. In a cleft the walls make ``sigma_wall`` comparable to the depth
+stiffness and ``sigma_least`` small; in bulk tissue the probe feels only the
+normal stiffness (tangentially only friction, which is damping), so
+``sigma_wall`` is a few percent of ``sigma_normal``; an isotropic tensor has
+anisotropy 1. A node whose palpation is not valid (after the follower's
+re-palpations) ends the exploration: at the start this is "no cleft at the
+start", later "feature lost" (the cleft's end, a corner whose two walls the
+palpation feels at once, or a bend the predictor left).
+
+Corrector (:func:`corrector_step`). ``g = P f`` (the sensed force on the
+probe, projected into the plane), ``|g|`` is compared with ``eps_f`` by the
+state machine; the step is ``L' g / |g|`` with ``L' = shrink L`` if the force
+direction reversed since the previous corrector step (``g . g_prev < 0``),
+else ``L' = L``; ``L`` starts at ``mu_c`` at every node. With ``shrink = 1``
+this is exactly the paper's fixed-step corrector; the default ``shrink = 0.5``
+halves the step at every overshoot (a bisection across the centre line), so
+the corrector reaches ``|g| < eps_f`` in about ``log2(mu_c k_wall / eps_f)``
+reversals instead of oscillating when ``mu_c > 2 eps_f / k_wall``. The state
+machine also bounds the number of corrector steps (``max_corrector_steps``).
+``eps_f`` must exceed every in-plane force that no corrector step can remove:
+on a sloped surface the normal preload ``f_n`` puts about ``f_n * slope`` into a
+fixed plane of motion (0.01-0.015 N on the kidney model at 1 mm depth), and a
+smaller ``eps_f`` makes every corrector run to its bound, sliding the probe
+along the cleft.
+
+Cycling and its remedy (:class:`CleftMonitor`, :func:`monitor_node`). After
+every new node ``i`` (the end of its corrector), ``progress = |x_i -
+x_{i-N}|`` (N = ``window`` nodes, default 3) is compared with
+``progress_fraction * N * mu_p`` (default 0.3): below it, the follower is
+*cycling* (the corrector keeps returning the probe near where it was, Fig. 13,
+x = 8-10 mm). Remedy (the paper's suggestion, on by default): the predictor
+step is ``mu_p * m``; at every node found cycling the multiplier becomes
+``m <- min(boost m, boost_max)`` (defaults 2 and 4), and after ``window``
+consecutive nodes that are not cycling it relaxes, ``m <- max(1, m / boost)``
+(the count restarts after every change), so a larger step breaks the
+friction, stays large while the follower crosses a sticky stretch, and
+returns to ``mu_p`` once it moves freely again. Fewer than N + 1 nodes: not
+cycling. Progress along the path (the end condition ``travelled >=
+distance``) sums each node-to-node displacement projected on the predictor
+direction that led to it, so a corrector that pulls the probe back counts
+negative and a cycling follower cannot reach its distance by going to and fro.
+
+Friction that sticks (:class:`StickSlipFriction`). ``plants.Tissue`` models
+friction as regularized Coulomb: at rest it vanishes, so the tissue never
+pulls the probe back after a step and the paper's cycling cannot occur. This
+elasto-plastic (presliding) element adds what is missing: the tissue surface
+sticks to the probe and drags along elastically, ``f = -k_s P (p - a)``, until
+``k_s |P (p - a)| > mu_s N`` (N the normal force), when the anchor ``a`` slips
+to keep ``k_s |P (p - a)| = mu_s N``. Active (``mu_s``) in a rectangle of the
+plane, ``mu_outside`` elsewhere. It belongs with the plants; it is here until
+``plants`` has such a model.
+"""
+
+from __future__ import annotations
+
+import math
+import numbers
+
+import numpy as np
+from numba import njit
+
+from .base import Block, as_float_array
+
+__all__ = [
+    "LeastConstraint", "ForceCorrector", "CleftMonitor", "TargetRamp", "StickSlipFriction",
+    "sym_eig3", "least_constraint", "corrector_step", "monitor_node", "stick_slip_anchor",
+    "RECORD_FIELDS", "RECORD_SIZE",
+]
+
+_TINY = 1e-300
+
+
+# ----------------------------------------------------------------------------
+# validation helpers
+
+
+def _unit_or_none(field: str, value) -> np.ndarray | None:
+    if value is None:
+        return None
+    arr = np.atleast_1d(as_float_array(field, value)).ravel()
+    if arr.size != 3 or not np.all(np.isfinite(arr)):
+        raise ValueError(f"{field}: expected 3 finite numbers (a direction) or None, got {value!r}")
+    norm = float(np.linalg.norm(arr))
+    if not norm > 0:
+        raise ValueError(f"{field}: expected a nonzero direction, got {value!r}")
+    return arr / norm
+
+
+def _real(field: str, value, lo=-math.inf, hi=math.inf, lo_open=False, hi_open=False) -> float:
+    if isinstance(value, bool) or not isinstance(value, (numbers.Real, np.ndarray, np.generic)):
+        raise ValueError(f"{field}: expected a number, got {value!r}")
+    arr = np.asarray(value, dtype=np.float64)
+    if arr.size != 1:
+        raise ValueError(f"{field}: expected a scalar, got shape {arr.shape}")
+    v = float(arr.reshape(-1)[0])
+    ok = math.isfinite(v) and (v > lo if lo_open else v >= lo) and (v < hi if hi_open else v <= hi)
+    if not ok:
+        interval = f"{'(' if lo_open else '['}{lo:g}, {hi:g}{')' if hi_open else ']'}"
+        raise ValueError(f"{field}: expected a finite value in {interval}, got {v!r}")
+    return v
+
+
+def _count(field: str, value, lo: int = 1) -> int:
+    if isinstance(value, bool) or not isinstance(value, (numbers.Integral, np.integer)) or value < lo:
+        raise ValueError(f"{field}: expected an integer >= {lo}, got {value!r}")
+    return int(value)
+
+
+def _plane_params(n: np.ndarray | None) -> list[float]:
+    return [0.0, 0.0, 0.0, 0.0] if n is None else [1.0, float(n[0]), float(n[1]), float(n[2])]
+
+
+# ----------------------------------------------------------------------------
+# kernels: symmetric 3x3 eigen-decomposition (cyclic Jacobi), flat row-major arrays
+
+
+@njit(cache=True)
+def sym_eig3(A, w, V, W):
+    """Eigen-decomposition of the symmetric 3x3 ``A`` (flat, row-major, 9 values; only read).
+
+    Writes the eigenvalues ascending into ``w`` (3) and the unit eigenvectors as
+    the *columns* of ``V`` (flat row-major 3x3: ``V[3 i + j]`` is entry i of vector
+    j); ``W`` (9) is scratch. Cyclic Jacobi rotations (Golub & Van Loan 8.5) until
+    the off-diagonal mass is below ``1e-30`` of the Frobenius norm squared (at
+    most 30 sweeps; 3x3 symmetric matrices need 4-6). ``A`` is symmetrized as
+    ``(A + A^T) / 2``. Returns the number of sweeps.
+    """
+    for i in range(3):
+        for j in range(3):
+            W[3 * i + j] = 0.5 * (A[3 * i + j] + A[3 * j + i])
+            V[3 * i + j] = 1.0 if i == j else 0.0
+    sweeps = 0
+    for sweep in range(30):
+        off = W[1] * W[1] + W[2] * W[2] + W[5] * W[5]
+        diag = W[0] * W[0] + W[4] * W[4] + W[8] * W[8]
+        if off <= 1e-30 * (diag + 2.0 * off) or off < _TINY:
+            break
+        sweeps = sweep + 1
+        for pair in range(3):
+            if pair == 0:
+                p, q = 0, 1
+            elif pair == 1:
+                p, q = 0, 2
+            else:
+                p, q = 1, 2
+            apq = W[3 * p + q]
+            if apq == 0.0:
+                continue
+            theta = (W[3 * q + q] - W[3 * p + p]) / (2.0 * apq)
+            if abs(theta) > 1e150:
+                t = 0.5 / theta
+            else:
+                t = 1.0 / (abs(theta) + math.sqrt(theta * theta + 1.0))
+                if theta < 0.0:
+                    t = -t
+            c = 1.0 / math.sqrt(t * t + 1.0)
+            s = t * c
+            for k in range(3):  # columns: W J
+                wkp = W[3 * k + p]
+                wkq = W[3 * k + q]
+                W[3 * k + p] = c * wkp - s * wkq
+                W[3 * k + q] = s * wkp + c * wkq
+            for k in range(3):  # rows: J^T (W J)
+                wpk = W[3 * p + k]
+                wqk = W[3 * q + k]
+                W[3 * p + k] = c * wpk - s * wqk
+                W[3 * q + k] = s * wpk + c * wqk
+            W[3 * p + q] = 0.0
+            W[3 * q + p] = 0.0
+            for k in range(3):
+                vkp = V[3 * k + p]
+                vkq = V[3 * k + q]
+                V[3 * k + p] = c * vkp - s * vkq
+                V[3 * k + q] = s * vkp + c * vkq
+    for i in range(3):
+        w[i] = W[4 * i]
+    # sort ascending (three elements: insertion sort of eigenpairs)
+    for i in range(1, 3):
+        j = i
+        while j > 0 and w[j - 1] > w[j]:
+            tmp = w[j - 1]
+            w[j - 1] = w[j]
+            w[j] = tmp
+            for k in range(3):
+                tmp = V[3 * k + j - 1]
+                V[3 * k + j - 1] = V[3 * k + j]
+                V[3 * k + j] = tmp
+            j -= 1
+    return sweeps
+
+
+@njit(cache=True)
+def least_constraint(K, plane, prev, direction, sv, S, W, V, w):
+    """Direction of least constraint of the stiffness ``K`` (flat 3x3, N/m), with the sign rule.
+
+    ``plane`` = ``[has_plane, nx, ny, nz]`` (unit n); ``prev`` (3) the previous
+    direction. Writes ``direction`` (3, unit) and ``sv`` = ``(sigma_normal,
+    sigma_wall, sigma_least)`` (N/m; see the module docstring); ``S``, ``W``, ``V``
+    (9) and ``w`` (3) are scratch. Returns ``(anisotropy, wall_ratio)``
+    (``sigma_least / sigma_wall``, ``sigma_wall / sigma_normal``; inf when a
+    denominator is 0). Non-finite ``K``: direction 0, everything NaN.
+    """
+    finite = True
+    for i in range(9):
+        if not np.isfinite(K[i]):
+            finite = False
+    if not finite:
+        for i in range(3):
+            direction[i] = 0.0
+            sv[i] = np.nan
+        return np.nan, np.nan
+    # S = K^T K
+    trace = 0.0
+    for i in range(3):
+        for j in range(3):
+            acc = 0.0
+            for k in range(3):
+                acc += K[3 * k + i] * K[3 * k + j]
+            S[3 * i + j] = acc
+        trace += S[4 * i]
+    has_plane = plane[0] > 0.5
+    nx = plane[1]
+    ny = plane[2]
+    nz = plane[3]
+    if has_plane:
+        # W = P S P + c n n^T, P = I - n n^T; use V as scratch for P
+        V[0] = 1.0 - nx * nx
+        V[1] = -nx * ny
+        V[2] = -nx * nz
+        V[3] = -ny * nx
+        V[4] = 1.0 - ny * ny
+        V[5] = -ny * nz
+        V[6] = -nz * nx
+        V[7] = -nz * ny
+        V[8] = 1.0 - nz * nz
+        for i in range(3):  # W = S P
+            for j in range(3):
+                acc = 0.0
+                for k in range(3):
+                    acc += S[3 * i + k] * V[3 * k + j]
+                W[3 * i + j] = acc
+        c = 1.0 + 2.0 * trace
+        for i in range(3):  # S = P W + c n n^T
+            ni = nx if i == 0 else (ny if i == 1 else nz)
+            for j in range(3):
+                nj = nx if j == 0 else (ny if j == 1 else nz)
+                acc = 0.0
+                for k in range(3):
+                    acc += V[3 * i + k] * W[3 * k + j]
+                S[3 * i + j] = acc + c * ni * nj
+    sym_eig3(S, w, V, W)
+    dx = V[0]
+    dy = V[3]
+    dz = V[6]
+    if has_plane:
+        dn = dx * nx + dy * ny + dz * nz
+        dx -= dn * nx
+        dy -= dn * ny
+        dz -= dn * nz
+        norm = math.sqrt(dx * dx + dy * dy + dz * dz)
+        if norm > 0.0:
+            dx /= norm
+            dy /= norm
+            dz /= norm
+        # sigma_normal = |K n|
+        kx = K[0] * nx + K[1] * ny + K[2] * nz
+        ky = K[3] * nx + K[4] * ny + K[5] * nz
+        kz = K[6] * nx + K[7] * ny + K[8] * nz
+        sv[0] = math.sqrt(kx * kx + ky * ky + kz * kz)
+    else:
+        sv[0] = math.sqrt(w[2]) if w[2] > 0.0 else 0.0
+    sv[1] = math.sqrt(w[1]) if w[1] > 0.0 else 0.0
+    sv[2] = math.sqrt(w[0]) if w[0] > 0.0 else 0.0
+    dot = dx * prev[0] + dy * prev[1] + dz * prev[2]
+    if dot < 0.0 and abs(dot) >= 1e-12:
+        dx = -dx
+        dy = -dy
+        dz = -dz
+    direction[0] = dx
+    direction[1] = dy
+    direction[2] = dz
+    anis = sv[2] / sv[1] if sv[1] > 0.0 else np.inf
+    wall = sv[1] / sv[0] if sv[0] > 0.0 else np.inf
+    return anis, wall
+
+
+@njit(cache=True)
+def corrector_step(f, plane, prev_dir, length, shrink, step, direction):
+    """One corrector step along the in-plane force ``f`` (3, N, on the probe).
+
+    Writes ``direction`` (unit ``P f``; 0 if ``P f = 0``) and ``step`` = ``L' direction``
+    with ``L' = shrink * length`` if ``direction . prev_dir < 0`` (the force reversed)
+    else ``length``. Returns ``(|P f|, L')``.
+    """
+    gx = f[0]
+    gy = f[1]
+    gz = f[2]
+    if plane[0] > 0.5:
+        gn = gx * plane[1] + gy * plane[2] + gz * plane[3]
+        gx -= gn * plane[1]
+        gy -= gn * plane[2]
+        gz -= gn * plane[3]
+    mag = math.sqrt(gx * gx + gy * gy + gz * gz)
+    if mag > 0.0 and np.isfinite(mag):
+        gx /= mag
+        gy /= mag
+        gz /= mag
+    else:
+        gx = 0.0
+        gy = 0.0
+        gz = 0.0
+    new_length = length
+    if gx * prev_dir[0] + gy * prev_dir[1] + gz * prev_dir[2] < 0.0:
+        new_length = shrink * length
+    direction[0] = gx
+    direction[1] = gy
+    direction[2] = gz
+    step[0] = new_length * gx
+    step[1] = new_length * gy
+    step[2] = new_length * gz
+    return mag, new_length
+
+
+# ----------------------------------------------------------------------------
+# LeastConstraint: the predictor
+
+
+# parameter layout: plane (4), anisotropy_max, wall_ratio_min
+_LC_ANIS, _LC_WALL = 4, 5
+# outputs: direction (3), step (3), singular_values (3), anisotropy, wall_ratio, valid
+_LC_DIR, _LC_STEP, _LC_SV, _LC_ANI, _LC_WR, _LC_VALID = 0, 3, 6, 9, 10, 11
+
+
+@njit(cache=True)
+def _least_constraint_output(k, x, u, p, y):
+    # u: K (9), previous (3), length (1); x: scratch S (9), W (9), V (9), w (3)
+    anis, wall = least_constraint(u[0:9], p[0:4], u[9:12], y[_LC_DIR:_LC_DIR + 3], y[_LC_SV:_LC_SV + 3],
+                                  x[0:9], x[9:18], x[18:27], x[27:30])
+    length = u[12]
+    for i in range(3):
+        y[_LC_STEP + i] = length * y[_LC_DIR + i]
+    y[_LC_ANI] = anis
+    y[_LC_WR] = wall
+    ok = anis <= p[_LC_ANIS] and wall >= p[_LC_WALL]
+    y[_LC_VALID] = 1.0 if ok else 0.0
+
+
+class LeastConstraint(Block):
+    """The predictor of Algorithm 2: the direction of least constraint of a stiffness estimate.
+
+    Exactly :func:`least_constraint` and the cleft test of the module docstring.
+
+    Inputs: ``K`` (9, N/m, row-major 3x3, e.g. ``ImpedanceEstimator.K``),
+    ``previous`` (3, the previous predictor direction; any length), ``length``
+    (1, m, the predictor step length). Outputs (direct feedthrough from every
+    input): ``direction`` (3, unit), ``step`` (3, m, ``length * direction``),
+    ``singular_values`` (3, N/m: sigma_normal, sigma_wall, sigma_least),
+    ``anisotropy`` (1), ``wall_ratio`` (1), ``valid`` (1, 1.0 when the tensor
+    looks like a cleft). State ``scratch`` (30, workspace of the eigen-solver).
+
+    Args:
+        plane_normal: normal of the plane of motion (3), or None for free 3-D motion.
+        anisotropy_max: the cleft test's largest ``sigma_least / sigma_wall`` (in (0, 1]).
+        wall_ratio_min: the cleft test's smallest ``sigma_wall / sigma_normal`` (>= 0).
+    """
+
+    output = staticmethod(_least_constraint_output)
+
+    def __init__(self, plane_normal=(0.0, 0.0, 1.0), anisotropy_max=0.5, wall_ratio_min=0.3, **kw):
+        super().__init__(**kw)
+        self.plane_normal = _unit_or_none("LeastConstraint plane_normal", plane_normal)
+        self.declare_param("anisotropy_max", _real("LeastConstraint anisotropy_max", anisotropy_max, 0.0, 1.0,
+                                                   lo_open=True))
+        self.declare_param("wall_ratio_min", _real("LeastConstraint wall_ratio_min", wall_ratio_min, 0.0))
+        self.declare_input("K", 9)
+        self.declare_input("previous", 3)
+        self.declare_input("length", 1)
+        self.declare_output("direction", 3)
+        self.declare_output("step", 3)
+        self.declare_output("singular_values", 3)
+        self.declare_output("anisotropy", 1)
+        self.declare_output("wall_ratio", 1)
+        self.declare_output("valid", 1)
+        self.declare_state("scratch", np.zeros(30))
+
+    def pack_params(self, values, dt):
+        a = _real("LeastConstraint anisotropy_max", values["anisotropy_max"], 0.0, 1.0, lo_open=True)
+        r = _real("LeastConstraint wall_ratio_min", values["wall_ratio_min"], 0.0)
+        return np.array(_plane_params(self.plane_normal) + [a, r], dtype=np.float64)
+
+
+# ----------------------------------------------------------------------------
+# ForceCorrector
+
+
+@njit(cache=True)
+def _force_corrector_output(k, x, u, p, y):
+    # u: f (3), previous (3), length (1); p: plane (4), shrink
+    mag, new_length = corrector_step(u[0:3], p[0:4], u[3:6], u[6], p[4], y[0:3], y[3:6])
+    y[6] = mag
+    y[7] = new_length
+
+
+class ForceCorrector(Block):
+    """The corrector step of Algorithm 2 along the sensed in-plane force (:func:`corrector_step`).
+
+    Inputs: ``f`` (3, N, the filtered force on the probe), ``previous`` (3, the
+    previous corrector direction, 0 at the first step of a node), ``length`` (1,
+    m, the current corrector step length). Outputs (feedthrough): ``direction``
+    (3), ``step`` (3, m), ``magnitude`` (1, N, ``|P f|``), ``length_next`` (1, m).
+
+    Args:
+        plane_normal: as for :class:`LeastConstraint`.
+        shrink: step factor after a reversal of the force, in (0, 1]; 1 is the paper's fixed step.
+    """
+
+    output = staticmethod(_force_corrector_output)
+
+    def __init__(self, plane_normal=(0.0, 0.0, 1.0), shrink=0.5, **kw):
+        super().__init__(**kw)
+        self.plane_normal = _unit_or_none("ForceCorrector plane_normal", plane_normal)
+        self.declare_param("shrink", _real("ForceCorrector shrink", shrink, 0.0, 1.0, lo_open=True))
+        self.declare_input("f", 3)
+        self.declare_input("previous", 3)
+        self.declare_input("length", 1)
+        self.declare_output("step", 3)
+        self.declare_output("direction", 3)
+        self.declare_output("magnitude", 1)
+        self.declare_output("length_next", 1)
+
+    def pack_params(self, values, dt):
+        s = _real("ForceCorrector shrink", values["shrink"], 0.0, 1.0, lo_open=True)
+        return np.array(_plane_params(self.plane_normal) + [s], dtype=np.float64)
+
+
+# ----------------------------------------------------------------------------
+# CleftMonitor: progress, cycling and its remedy, end condition, per-node record
+
+RECORD_FIELDS = (
+    ("node", 3),              # node position (the corrector's end), m
+    ("corrections", 1),       # corrector steps that led to this node
+    ("force", 1),             # |P f| (N) when the node was accepted
+    ("progress", 1),          # |x_i - x_{i-N}| (m), NaN with fewer than N + 1 nodes
+    ("cycling", 1),           # 1.0 if cycling was detected at this node
+    ("multiplier", 1),        # predictor step multiplier chosen at this node
+    ("travelled", 1),         # progress along the path up to this node, m (monitor_node)
+    ("K", 9),                 # stiffness estimate at the end of the palpation, N/m
+    ("direction", 3),         # predictor direction from this node
+    ("step", 3),              # predictor step from this node, m
+    ("singular_values", 3),   # sigma_normal, sigma_wall, sigma_least, N/m
+    ("valid", 1),             # cleft test of the palpation
+    ("palpated", 1),          # 1.0 once the palpation at this node has run
+)
+RECORD_SIZE = sum(w for _, w in RECORD_FIELDS)
+_R = {}
+_off = 0
+for _name, _w in RECORD_FIELDS:
+    _R[_name] = _off
+    _off += _w
+R_NODE, R_CORR, R_FORCE, R_PROG, R_CYC, R_MULT, R_TRAV = (_R[n] for n in (
+    "node", "corrections", "force", "progress", "cycling", "multiplier", "travelled"))
+R_K, R_DIR, R_STEP, R_SV, R_VALID, R_PALP = (_R[n] for n in ("K", "direction", "step", "singular_values", "valid",
+                                                            "palpated"))
+
+# monitor parameters
+(M_MU_P, M_DISTANCE, M_WINDOW, M_FRACTION, M_BOOST, M_BOOST_MAX, M_REMEDY, M_MAX_NODES) = range(8)
+# monitor state header: seen nodes, multiplier, travelled, cycling, progress, hold count, 2 spare; ring; table
+(X_SEEN, X_MULT, X_TRAV, X_CYC, X_PROG, X_HOLD) = range(6)
+X_RING = 8
+
+
+@njit(cache=True)
+def monitor_node(ring, n_seen, window, node, direction, travelled, multiplier, hold, mu_p, fraction, boost,
+                 boost_max, remedy):
+    """Register node number ``n_seen`` (0-based) at ``node`` (3): progress, cycling test and remedy.
+
+    ``direction`` (3) is the predictor direction that led from the previous node
+    to this one. ``ring`` holds ``(window + 1) * 3`` values: the last ``window +
+    1`` nodes (node j at slot ``j % (window + 1)``), updated in place; ``hold``
+    counts the consecutive nodes without cycling since the multiplier last
+    changed. Returns ``(travelled, progress, cycling, multiplier, hold)``: the
+    progress along the path ``travelled + (x_i - x_{i-1}) . direction`` (m; a
+    corrector that pulls the probe back counts negative, so cycling adds
+    nothing), ``|x_i - x_{i-window}|`` (NaN when i < window), 1.0/0.0, the
+    predictor multiplier and the new count (module docstring).
+    """
+    slots = window + 1
+    if n_seen > 0:
+        j = (n_seen - 1) % slots
+        travelled += ((node[0] - ring[3 * j]) * direction[0] + (node[1] - ring[3 * j + 1]) * direction[1]
+                      + (node[2] - ring[3 * j + 2]) * direction[2])
+    progress = np.nan
+    cycling = 0.0
+    if n_seen >= window:
+        j = (n_seen - window) % slots
+        dx = node[0] - ring[3 * j]
+        dy = node[1] - ring[3 * j + 1]
+        dz = node[2] - ring[3 * j + 2]
+        progress = math.sqrt(dx * dx + dy * dy + dz * dz)
+        if progress < fraction * window * mu_p:
+            cycling = 1.0
+    if remedy > 0.5:
+        if cycling > 0.5:
+            multiplier = min(multiplier * boost, boost_max)
+            hold = 0.0
+        else:
+            hold += 1.0
+            if hold >= window and multiplier > 1.0:
+                multiplier = max(1.0, multiplier / boost)
+                hold = 0.0
+    else:
+        multiplier = 1.0
+        hold = 0.0
+    j = n_seen % slots
+    ring[3 * j] = node[0]
+    ring[3 * j + 1] = node[1]
+    ring[3 * j + 2] = node[2]
+    return travelled, progress, cycling, multiplier, hold
+
+
+# inputs: n_nodes (1), node (3), corrections (1), force (1), palpating (1), K (9), direction (3), step (3),
+#         singular_values (3), valid (1)
+_U_NN, _U_NODE, _U_CORR, _U_FORCE, _U_PALP, _U_K, _U_DIR, _U_STEP, _U_SV, _U_VALID = 0, 1, 4, 5, 6, 7, 16, 19, 22, 25
+
+
+@njit(cache=True)
+def _monitor_output(k, x, u, p, y):
+    y[0] = p[M_MU_P] * x[X_MULT]
+    y[1] = x[X_TRAV]
+    max_nodes = int(p[M_MAX_NODES])
+    y[2] = 1.0 if (x[X_TRAV] >= p[M_DISTANCE] or x[X_SEEN] >= max_nodes) else 0.0
+    y[3] = x[X_CYC]
+    y[4] = x[X_PROG]
+    y[5] = x[X_SEEN]
+
+
+@njit(cache=True)
+def _monitor_update(k, x, u, p):
+    window = int(p[M_WINDOW])
+    max_nodes = int(p[M_MAX_NODES])
+    ring_size = 3 * (window + 1)
+    table = X_RING + ring_size
+    n_nodes = int(u[_U_NN] + 0.5)
+    seen = int(x[X_SEEN])
+    if n_nodes > seen and seen < max_nodes:
+        # a new node (the state machine counts them; one per tick at most)
+        # the direction that led here: the one recorded while palpating the previous node
+        prev = table + (seen - 1) * RECORD_SIZE + R_DIR if seen > 0 else table + R_DIR
+        trav, prog, cyc, mult, hold = monitor_node(x[X_RING:X_RING + ring_size], seen, window,
+                                                   u[_U_NODE:_U_NODE + 3], x[prev:prev + 3], x[X_TRAV],
+                                                   x[X_MULT], x[X_HOLD], p[M_MU_P], p[M_FRACTION], p[M_BOOST],
+                                                   p[M_BOOST_MAX], p[M_REMEDY])
+        x[X_HOLD] = hold
+        row = table + seen * RECORD_SIZE
+        for i in range(3):
+            x[row + R_NODE + i] = u[_U_NODE + i]
+        x[row + R_CORR] = u[_U_CORR]
+        x[row + R_FORCE] = u[_U_FORCE]
+        x[row + R_PROG] = prog
+        x[row + R_CYC] = cyc
+        x[row + R_MULT] = mult
+        x[row + R_TRAV] = trav
+        x[X_TRAV] = trav
+        x[X_PROG] = prog
+        x[X_CYC] = cyc
+        x[X_MULT] = mult
+        x[X_SEEN] = seen + 1
+    seen = int(x[X_SEEN])
+    if u[_U_PALP] > 0.5 and seen > 0:
+        # while palpating node seen - 1, keep its latest estimate (the last write is what the machine used)
+        row = table + (seen - 1) * RECORD_SIZE
+        for i in range(9):
+            x[row + R_K + i] = u[_U_K + i]
+        for i in range(3):
+            x[row + R_DIR + i] = u[_U_DIR + i]
+            x[row + R_STEP + i] = u[_U_STEP + i]
+            x[row + R_SV + i] = u[_U_SV + i]
+        x[row + R_VALID] = u[_U_VALID]
+        x[row + R_PALP] = 1.0
+
+
+class CleftMonitor(Block):
+    """Progress of a cleft follower: path length, cycling and its remedy, end condition, node records.
+
+    Event-driven by its inputs, at its own rate (run it at the state machine's):
+    when ``n_nodes`` (a count kept by the state machine) exceeds the nodes seen,
+    node number ``seen`` is registered at ``node`` (:func:`monitor_node`: path
+    length, progress over the last ``window`` nodes, cycling, predictor
+    multiplier); while ``palpating > 0.5`` the latest estimate (``K``,
+    ``direction``, ``step``, ``singular_values``, ``valid``) is written into the
+    current node's record, so the record holds exactly what the state machine
+    saw at the end of the palpation.
+
+    Outputs (from the state, no feedthrough): ``step_length`` (1, m, ``mu_p *
+    multiplier``), ``travelled`` (1, m, progress along the predictor directions),
+    ``done`` (1: travelled >= distance or
+    ``max_nodes`` nodes), ``cycling`` (1), ``progress`` (1, m; -1 before the first
+    window, NaN in the records), ``nodes`` (1).
+    The node table is the state ``table`` (``max_nodes`` x :data:`RECORD_SIZE`,
+    fields :data:`RECORD_FIELDS`), read with :meth:`records`.
+
+    Args:
+        mu_p: predictor step, m (> 0). distance: path length to explore, m (> 0).
+        max_nodes: size of the table (structural). window: N, nodes (>= 1).
+        progress_fraction: cycling when progress < fraction * N * mu_p (> 0).
+        boost, boost_max: remedy multiplier factor (> 1) and cap (>= 1).
+        remedy: apply the remedy (True) or only detect cycling (False).
+    """
+
+    output = staticmethod(_monitor_output)
+    update = staticmethod(_monitor_update)
+
+    def __init__(self, mu_p, distance, max_nodes=200, window=3, progress_fraction=0.3, boost=2.0, boost_max=4.0,
+                 remedy=True, **kw):
+        super().__init__(**kw)
+        self.max_nodes = _count("CleftMonitor max_nodes", max_nodes)
+        self.window = _count("CleftMonitor window", window)
+        values = dict(mu_p=mu_p, distance=distance, progress_fraction=progress_fraction, boost=boost,
+                      boost_max=boost_max, remedy=1.0 if remedy else 0.0)
+        self._check(values)
+        for name, v in values.items():
+            self.declare_param(name, v)
+        for name, w in (("n_nodes", 1), ("node", 3), ("corrections", 1), ("force", 1), ("palpating", 1),
+                        ("K", 9), ("direction", 3), ("step", 3), ("singular_values", 3), ("valid", 1)):
+            self.declare_input(name, w)
+        for name in ("step_length", "travelled", "done", "cycling", "progress", "nodes"):
+            self.declare_output(name, 1)
+        self.declare_feedthrough()
+        self.declare_state("header", np.array([0.0, 1.0, 0.0, 0.0, -1.0, 0.0, 0.0, 0.0]))
+        self.declare_state("ring", np.zeros(3 * (self.window + 1)))
+        self.declare_state("table", np.zeros((self.max_nodes, RECORD_SIZE)))
+
+    @staticmethod
+    def _check(values):
+        out = {
+            "mu_p": _real("CleftMonitor mu_p (m)", values["mu_p"], 0.0, lo_open=True),
+            "distance": _real("CleftMonitor distance (m)", values["distance"], 0.0, lo_open=True),
+            "progress_fraction": _real("CleftMonitor progress_fraction", values["progress_fraction"], 0.0,
+                                       lo_open=True),
+            "boost": _real("CleftMonitor boost", values["boost"], 1.0, lo_open=True),
+            "boost_max": _real("CleftMonitor boost_max", values["boost_max"], 1.0),
+            "remedy": _real("CleftMonitor remedy", values["remedy"], 0.0, 1.0),
+        }
+        return out
+
+    def pack_params(self, values, dt):
+        v = self._check(values)
+        return np.array([v["mu_p"], v["distance"], float(self.window), v["progress_fraction"], v["boost"],
+                         v["boost_max"], v["remedy"], float(self.max_nodes)], dtype=np.float64)
+
+    def records(self, state: dict) -> dict[str, np.ndarray]:
+        """``{field: (n, width) array}`` of the registered nodes from ``sim.get_state(<monitor>)``."""
+        n = int(np.asarray(state["header"]).ravel()[X_SEEN])
+        table = np.asarray(state["table"]).reshape(self.max_nodes, RECORD_SIZE)[:n]
+        out, off = {}, 0
+        for name, w in RECORD_FIELDS:
+            out[name] = table[:, off:off + w].copy()
+            off += w
+        return out
+
+
+# ----------------------------------------------------------------------------
+# TargetRamp: a rate-limited reference
+
+
+@njit(cache=True)
+def _ramp_output(k, x, u, p, y):
+    for i in range(3):
+        y[i] = x[i]
+        y[3 + i] = x[3 + i]
+    y[6] = x[6]
+
+
+@njit(cache=True)
+def _ramp_update(k, x, u, p):
+    # u: target (3), speed (1); p: period T, tolerance
+    T = p[0]
+    dx = u[0] - x[0]
+    dy = u[1] - x[1]
+    dz = u[2] - x[2]
+    dist = math.sqrt(dx * dx + dy * dy + dz * dz)
+    reach = u[3] * T
+    if dist <= reach * (1.0 + 1e-9) or dist == 0.0:
+        for i in range(3):
+            x[3 + i] = (u[i] - x[i]) / T
+            x[i] = u[i]
+        x[6] = 1.0
+    else:
+        scale = reach / dist
+        x[0] += scale * dx
+        x[1] += scale * dy
+        x[2] += scale * dz
+        x[3] = scale * dx / T
+        x[4] = scale * dy / T
+        x[5] = scale * dz / T
+        x[6] = 0.0
+
+
+class TargetRamp(Block):
+    """A reference that moves in a straight line towards its ``target`` at ``speed``.
+
+    At each tick (period T) the position moves ``min(speed T, distance)`` towards
+    the target. Inputs: ``target`` (3, m), ``speed`` (1, m/s, >= 0). Outputs (from
+    the state, no feedthrough): ``p`` (3, m), ``v`` (3, m/s, the velocity of the
+    last move), ``arrived`` (1, 1.0 once the position equals the target).
+    Args: ``x0`` (3, m), the initial position.
+    """
+
+    output = staticmethod(_ramp_output)
+    update = staticmethod(_ramp_update)
+
+    def __init__(self, x0, **kw):
+        super().__init__(**kw)
+        x0 = np.atleast_1d(as_float_array("TargetRamp x0", x0)).ravel()
+        if x0.size != 3 or not np.all(np.isfinite(x0)):
+            raise ValueError(f"TargetRamp x0: expected 3 finite coordinates (m), got {x0!r}")
+        self.declare_input("target", 3)
+        self.declare_input("speed", 1)
+        self.declare_output("p", 3)
+        self.declare_output("v", 3)
+        self.declare_output("arrived", 1)
+        self.declare_feedthrough()
+        self.declare_state("motion", np.r_[x0, 0.0, 0.0, 0.0, 1.0])
+
+    def pack_params(self, values, dt):
+        return np.array([self.period(dt)], dtype=np.float64)
+
+
+# ----------------------------------------------------------------------------
+# StickSlipFriction: presliding adhesion of the tissue to the probe
+
+
+@njit(cache=True)
+def stick_slip_anchor(px, py, pz, ax, ay, az, nx, ny, nz, limit):
+    """The elasto-plastic element's anchor after the probe moved to p (module docstring).
+
+    ``limit`` = ``mu_s N / k_s`` (m), the largest elastic displacement; the
+    displacement is taken in the plane normal to n. Returns the new anchor.
+    """
+    sx = px - ax
+    sy = py - ay
+    sz = pz - az
+    sn = sx * nx + sy * ny + sz * nz
+    sx -= sn * nx
+    sy -= sn * ny
+    sz -= sn * nz
+    s = math.sqrt(sx * sx + sy * sy + sz * sz)
+    if s > limit:
+        r = limit / s
+        # the anchor keeps its own normal coordinate (only the in-plane displacement is elastic)
+        ax = px - r * sx - sn * nx
+        ay = py - r * sy - sn * ny
+        az = pz - r * sz - sn * nz
+    return ax, ay, az
+
+
+# params: k_s, mu_in, mu_out, region (xmin, xmax, ymin, ymax), normal (3)
+@njit(cache=True)
+def _stick_anchor_now(x, u, p):
+    """The anchor after this tick's slip (attaching at the first tick of a contact)."""
+    if x[3] < 0.5:
+        return u[0], u[1], u[2]
+    inside = p[3] <= u[0] <= p[4] and p[5] <= u[1] <= p[6]
+    mu = p[1] if inside else p[2]
+    normal = abs(u[3] * p[7] + u[4] * p[8] + u[5] * p[9])
+    return stick_slip_anchor(u[0], u[1], u[2], x[0], x[1], x[2], p[7], p[8], p[9], mu * normal / p[0])
+
+
+@njit(cache=True)
+def _stick_output(k, x, u, p, y):
+    # u: p (3), f (3) tissue force, in_contact (1); x: anchor (3), attached (1)
+    if u[6] < 0.5:
+        y[0] = 0.0
+        y[1] = 0.0
+        y[2] = 0.0
+        return
+    ax, ay, az = _stick_anchor_now(x, u, p)
+    nx = p[7]
+    ny = p[8]
+    nz = p[9]
+    sx = u[0] - ax
+    sy = u[1] - ay
+    sz = u[2] - az
+    sn = sx * nx + sy * ny + sz * nz
+    ks = p[0]
+    y[0] = -ks * (sx - sn * nx)
+    y[1] = -ks * (sy - sn * ny)
+    y[2] = -ks * (sz - sn * nz)
+
+
+@njit(cache=True)
+def _stick_update(k, x, u, p):
+    if u[6] < 0.5:
+        x[3] = 0.0
+        return
+    ax, ay, az = _stick_anchor_now(x, u, p)
+    x[0] = ax
+    x[1] = ay
+    x[2] = az
+    x[3] = 1.0
+
+
+class StickSlipFriction(Block):
+    """Tissue that sticks to the probe: an elasto-plastic friction element (module docstring).
+
+    ``f = -k_s P (p - a)`` in contact, 0 out of contact (the anchor then resets to
+    the probe at the next contact). After each tick the anchor slips so that
+    ``k_s |P (p - a)| <= mu N``, ``N = |f_tissue . n|`` the normal force, ``mu =
+    mu_stick`` inside ``region`` and ``mu_outside`` elsewhere. A stand-in for a
+    presliding model in ``plants.Tissue``; add its force to the tissue's.
+
+    Inputs: ``p`` (3, m), ``f_tissue`` (3, N), ``in_contact`` (1). Output ``f``
+    (3, N; feedthrough from ``p``). Args: ``stiffness`` k_s (N/m, > 0),
+    ``mu_stick`` (>= 0), ``mu_outside`` (>= 0), ``region`` (xmin, xmax, ymin,
+    ymax) in m (default everywhere), ``normal`` (3, the plane's normal).
+    """
+
+    output = staticmethod(_stick_output)
+    update = staticmethod(_stick_update)
+
+    def __init__(self, stiffness, mu_stick, mu_outside=0.0, region=None, normal=(0.0, 0.0, 1.0), **kw):
+        super().__init__(**kw)
+        self.normal = _unit_or_none("StickSlipFriction normal", normal)
+        if self.normal is None:
+            raise ValueError("StickSlipFriction normal: expected a direction, got None")
+        values = dict(stiffness=stiffness, mu_stick=mu_stick, mu_outside=mu_outside,
+                      region=(-np.inf, np.inf, -np.inf, np.inf) if region is None else region)
+        for name, v in self._check(values).items():
+            self.declare_param(name, v)
+        self.declare_input("p", 3)
+        self.declare_input("f_tissue", 3)
+        self.declare_input("in_contact", 1)
+        self.declare_output("f", 3)
+        self.declare_feedthrough(("p", "f"), ("f_tissue", "f"), ("in_contact", "f"))
+        self.declare_state("anchor", np.zeros(3))
+        self.declare_state("attached", 0.0)
+
+    @staticmethod
+    def _check(values):
+        region = np.atleast_1d(np.asarray(values["region"], dtype=np.float64)).ravel()
+        if region.size != 4 or np.isnan(region).any() or region[0] > region[1] or region[2] > region[3]:
+            raise ValueError(f"StickSlipFriction region: expected (xmin, xmax, ymin, ymax) with min <= max (m), "
+                             f"got {values['region']!r}")
+        return {
+            "stiffness": _real("StickSlipFriction stiffness (N/m)", values["stiffness"], 0.0, lo_open=True),
+            "mu_stick": _real("StickSlipFriction mu_stick", values["mu_stick"], 0.0),
+            "mu_outside": _real("StickSlipFriction mu_outside", values["mu_outside"], 0.0),
+            "region": region,
+        }
+
+    def pack_params(self, values, dt):
+        v = self._check(values)
+        return np.concatenate([[v["stiffness"], v["mu_stick"], v["mu_outside"]], v["region"], self.normal])

@@ -1,0 +1,160 @@
+"""Parameter sweeps: grids, ordering, errors, Ctrl-C, and the same values on every backend."""
+
+import os
+import signal
+import threading
+import time
+
+import numpy as np
+import pytest
+
+from diagrams.sweep import (
+    DaskCluster,
+    InProcess,
+    LocalProcesses,
+    SweepError,
+    grid,
+    points,
+    run_sweep,
+    seeds_from,
+)
+
+
+def noisy_study(gain, offset=0.0, seed=0):
+    """A seeded study: its value depends on its arguments only."""
+    rng = np.random.default_rng(seed)
+    return {"mean": float(gain * rng.normal() + offset), "draws": rng.normal(size=4) * gain}
+
+
+def tracking_study(kp, seed=0):
+    """A compiled diagram (the demo's PID loop) with a seeded reference amplitude."""
+    from diagrams.demo import tracking_diagram
+
+    amplitude = 0.005 + 0.01 * np.random.default_rng(seed).random()
+    d = tracking_diagram()
+    d.blocks["ref"].params["amplitude"][...] = amplitude
+    sim = d.compile(log=["plant.y", "ref.y"], progress=False)
+    sim.set_param("pid.kp", kp)
+    res = sim.run(duration=0.5)
+    return {"amplitude": amplitude, "max_error": float(np.max(np.abs(res["plant.y"] - res["ref.y"]))),
+            "y": res["plant.y"][::50, 0]}
+
+
+def failing_study(x, seed=0):
+    if x == 2:
+        raise ValueError(f"x = {x} is not allowed")
+    return x * 10 + seed
+
+
+SLOW_S = 30.0
+
+
+def slow_study(seed=0):
+    time.sleep(SLOW_S)
+    return seed
+
+
+def assert_same(a, b):
+    assert len(a) == len(b)
+    for va, vb in zip(a, b):
+        assert va.keys() == vb.keys()
+        for k in va:
+            np.testing.assert_array_equal(va[k], vb[k])
+
+
+def test_grid_is_the_cartesian_product_last_axis_fastest():
+    assert grid(eps=[1, 2], step_min=[0.5, 1.0]) == [
+        {"eps": 1, "step_min": 0.5}, {"eps": 1, "step_min": 1.0},
+        {"eps": 2, "step_min": 0.5}, {"eps": 2, "step_min": 1.0}]
+    assert grid() == [{}]
+    assert grid(pattern="raster") == [{"pattern": "raster"}]
+    with pytest.raises(ValueError, match="axis 'friction' has no values"):
+        grid(friction=[])
+
+
+def test_points_pair_every_parameter_point_with_every_seed():
+    pts = points(grid(friction=[0.1, 0.3]), seeds_from(7, 3))
+    assert [(p.index, p.params["friction"], p.seed) for p in pts] == [
+        (0, 0.1, 7), (1, 0.1, 8), (2, 0.1, 9), (3, 0.3, 7), (4, 0.3, 8), (5, 0.3, 9)]
+    with pytest.raises(ValueError):
+        seeds_from(0, 0)
+
+
+def test_local_processes_give_the_in_process_values_in_point_order():
+    g = grid(gain=[1.0, 2.0, 3.0], offset=[0.0, 1.0])
+    serial = run_sweep(noisy_study, g, seeds=[0, 1], workers=1)
+    local = run_sweep(noisy_study, g, seeds=[0, 1], workers=2)
+    assert serial.backend == "in-process" and local.backend == "local processes (2)"
+    assert_same(serial.values, local.values)
+    assert [(r["gain"], r["offset"], r["seed"]) for r in local.table()][:3] == [(1.0, 0.0, 0), (1.0, 0.0, 1), (1.0, 1.0, 0)]
+
+
+def test_a_local_dask_cluster_gives_the_same_values_as_local_processes():
+    distributed = pytest.importorskip("distributed")
+    g = grid(kp=[150.0, 200.0])
+    with LocalProcesses(2) as backend:
+        local = run_sweep(tracking_study, g, seeds=[0, 1], backend=backend)
+        noisy_local = run_sweep(noisy_study, grid(gain=[1.0, 2.0]), seeds=[5, 6], backend=backend)
+    with distributed.LocalCluster(n_workers=1, threads_per_worker=2, processes=False,
+                                  dashboard_address=None) as cluster, distributed.Client(cluster) as client:
+        on_dask = run_sweep(tracking_study, g, seeds=[0, 1], scheduler=client)
+        noisy_dask = run_sweep(noisy_study, grid(gain=[1.0, 2.0]), seeds=[5, 6], scheduler=cluster.scheduler_address)
+    assert on_dask.backend.startswith("dask (")
+    assert_same(local.values, on_dask.values)
+    assert_same(noisy_local.values, noisy_dask.values)
+    assert local.values[0]["max_error"] < 0.01  # the loop tracks: the study did run the diagram
+
+
+def test_a_failed_point_is_named_or_recorded():
+    with pytest.raises(SweepError, match=r"failing_study failed at \{'x': 2\} seed 0 \(1 of 3 points failed\): "
+                                         r"ValueError: x = 2 is not allowed"):
+        run_sweep(failing_study, grid(x=[1, 2, 3]), workers=1)
+    res = run_sweep(failing_study, grid(x=[1, 2, 3]), seeds=[1], workers=2, on_error="record")
+    assert res.values == [11, None, 31]
+    assert [o.point.params["x"] for o in res.errors] == [2]
+    assert res.table()[1]["error"] == "ValueError: x = 2 is not allowed"
+
+
+def test_ctrl_c_terminates_the_local_workers():
+    backend = LocalProcesses(2)
+    workers = []
+
+    def press_ctrl_c():  # once both workers run a (30 s) point
+        deadline = time.perf_counter() + 30
+        while time.perf_counter() < deadline:
+            pool = backend._pool
+            procs = list(((pool._processes if pool else None) or {}).values())
+            if len(procs) == 2 and all(p.is_alive() for p in procs):
+                break
+            time.sleep(0.1)
+        time.sleep(1.0)
+        workers.extend(procs)
+        os.kill(os.getpid(), signal.SIGINT)
+
+    timer = threading.Timer(0.1, press_ctrl_c)
+    timer.start()
+    try:
+        with pytest.raises(KeyboardInterrupt):
+            run_sweep(slow_study, None, seeds=[0, 1, 2], backend=backend)
+    finally:
+        timer.cancel()
+    for proc in workers:  # killed workers exit at once; a worker left running would still be in its slow point
+        proc.join(timeout=10)
+    assert len(workers) == 2 and not any(p.is_alive() for p in workers)
+    assert backend._pool is None  # a new pool is made on next use
+    assert run_sweep(failing_study, grid(x=[3]), seeds=[0, 1], backend=backend).values == [30, 31]
+    backend.close()
+
+
+def test_backend_choices_and_bad_addresses():
+    with InProcess() as b:
+        assert run_sweep(failing_study, grid(x=[1]), seeds=[2], backend=b).values == [12]
+    with pytest.raises(SweepError, match="looks like tcp://host:8786, got 'localhost:8786'"):
+        DaskCluster("localhost:8786")
+    pytest.importorskip("distributed")
+    with pytest.raises(SweepError, match=r"^cannot connect to the Dask scheduler at tcp://127.0.0.1:1: "):
+        DaskCluster("tcp://127.0.0.1:1", timeout=1.0)
+    with pytest.raises(ValueError, match="workers must be at least 1"):
+        LocalProcesses(0)
+    with pytest.raises(ValueError, match="on_error"):
+        run_sweep(failing_study, grid(x=[1]), on_error="ignore")
