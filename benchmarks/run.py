@@ -177,8 +177,8 @@ def main(argv=None) -> int:
         f"palpate compile in a new process (targets: cold <= 3 s, from the disk cache <= 1 s): table loop "
         f"cold {c['cold']['compile_s']:.2f} s, cached {c['cached']['compile_s']:.2f} s; specialized cold "
         f"{cs['cold']['compile_s']:.2f} s, cached {cs['cached']['compile_s']:.2f} s; import {c['cached']['import_s']:.2f} s.",
-        f"Target run time <= 2x hand-fused: the specialized loop meets it ({t_spec / t_hand:.2f}x); the shared "
-        f"table loop misses it ({t_pal / t_hand:.2f}x). Why: in the table loop every block's offsets and sizes are "
+        f"Target run time <= 2x hand-fused: the specialized loop {_verdict(t_spec / t_hand)}; the shared "
+        f"table loop {_verdict(t_pal / t_hand)}. Why the table loop is slower: every block's offsets and sizes are "
         "data, so each kernel's loops run with unknown trip counts over views LLVM cannot prove disjoint, and "
         "the five blocks' few flops each are dwarfed by loads, stores and dispatch; baking the layout into the "
         "code lets LLVM unroll and keep values in registers. The table loop is the default because one compile "
@@ -216,6 +216,12 @@ def main(argv=None) -> int:
     (HERE / "results" / "engine.json").write_text(json.dumps(dict(report, w2=w2, w2_compile=w2_compile), indent=2))
     print(f"wrote {section} and {args.out}")
     return 0
+
+
+def _verdict(ratio: float, target: float = 2.0) -> str:
+    if ratio <= target:
+        return f"meets it ({ratio:.2f}x)"
+    return f"misses it ({ratio:.2f}x, {100 * (ratio / target - 1):.0f} % over)"
 
 
 def _atomic(path: Path, text: str) -> None:
