@@ -49,3 +49,21 @@ def pad(d, group: str):
         for port in block.inputs:
             d.connect("pad_src.y", f"{name}.{port}")
     return d
+
+
+def run_block(block, u, group: str, dt: float, steps=None):
+    """Play ``u`` (rows = ticks) into ``block.u`` in a diagram padded to ``group``.
+
+    Returns (``y`` of shape (ticks, width), the simulator).
+    """
+    from diagrams import Diagram
+
+    u = np.asarray(u, dtype=float)
+    u = u.reshape(len(u), -1)
+    d = Diagram(dt)
+    d.add("src", Playback(u))
+    d.add("b", block)
+    d.connect("src.y", "b.u")
+    sim = pad(d, group).compile(log=["b.y"])
+    res = sim.run(steps=len(u) if steps is None else steps)
+    return res["b.y"], sim

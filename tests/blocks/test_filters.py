@@ -7,6 +7,7 @@ from hypothesis import HealthCheck, given, settings, strategies as st
 
 from blocks.filters import Decimate, FirstOrderLowPass, MovingAverage, UnitDelay
 from blocks.sources import Playback
+from tests import padding
 from tests.padding import pad
 from diagrams import Diagram
 
@@ -21,15 +22,7 @@ def compile_padded(d: Diagram, **kw):
 
 def run_block(block, u, dt=DT, steps=None):
     """Play ``u`` (rows = ticks) into ``block.u``; returns (``y`` of shape (ticks, width), simulator)."""
-    u = np.asarray(u, dtype=float)
-    u = u.reshape(len(u), -1)
-    d = Diagram(dt)
-    d.add("src", Playback(u))
-    d.add("b", block)
-    d.connect("src.y", "b.u")
-    sim = compile_padded(d, log=["b.y"])
-    res = sim.run(steps=len(u) if steps is None else steps)
-    return res["b.y"], sim
+    return padding.run_block(block, u, "linear", dt, steps)
 
 
 def freq_response(lti, omega):
