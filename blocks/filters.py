@@ -238,12 +238,10 @@ class MovingAverage(Block):
         w = self.output_width("y")
         self.declare_state("history", np.zeros(self.n * w + w + 1))
 
-    def set_n_error(self):
-        return ValueError("MovingAverage n changes the state size; make a new block instead")
-
     def pack_params(self, values, dt):
         if int(values["n"]) != self.n:
-            raise self.set_n_error()
+            raise ValueError(f"MovingAverage n cannot change from {self.n} to {values['n']}: it sizes the "
+                             "state; make a new block instead")
         return np.array([float(self.n)])
 
     def lti(self, dt: float | None = None):

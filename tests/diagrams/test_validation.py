@@ -206,3 +206,14 @@ def test_logging_unknown_signal_is_refused_at_compile():
         d.compile(log=["src.z"])
     with pytest.raises(DiagramError, match="log_every must be a positive integer"):
         d.compile(log_every=0)
+
+
+def test_set_param_that_would_resize_state_is_refused():
+    d = Diagram(dt=0.01)
+    d.add("src", Constant(1.0))
+    d.add("ma", MovingAverage(3))
+    d.connect("src.y", "ma.u")
+    sim = d.compile()
+    with pytest.raises(ValueError, match=r"MovingAverage n cannot change from 3 to 5\.0"):
+        sim.set_param("ma.n", 5)
+    np.testing.assert_array_equal(sim.get_param("ma.n"), 3.0)
