@@ -196,6 +196,13 @@ def main(argv=None) -> int:
         f"palpate compile for N = 1000 in a new process: cold {w2_compile['cold']['compile_s']:.2f} s (target <= 10 s), "
         f"cached {w2_compile['cached']['compile_s']:.2f} s.",
         "",
+        "Target: per block-tick cost flat in N and within 2x the hand-fused loop. "
+        + "; ".join(f"N = {r['n_blocks']}: {_verdict(r['ratio'])}" for r in w2) + ". "
+        "Why small N misses: each tick has a fixed cost (the Sine source's kernel, the log, the status the "
+        "loop writes for partial results and early stops) that a chain of 10 blocks shares among few blocks, "
+        "while the hand-fused loop keeps the whole chain in registers; from N = 100 up the cost per block-tick "
+        "is flat.",
+        "",
     ]
     if peers_w2:
         lines += ["Peers on W2 (slow peers timed on fewer ticks; per block-tick cost):", "",
