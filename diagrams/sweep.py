@@ -187,9 +187,9 @@ class LocalProcesses(InProcess):
         return self._pool
 
     def map(self, study, pts, done):
-        pool = self._executor()
-        pending = {pool.submit(run_point, study, p.params, p.seed): p for p in pts}
-        try:
+        try:  # Ctrl-C while submitting (spawning workers) must stop the workers too
+            pool = self._executor()
+            pending = {pool.submit(run_point, study, p.params, p.seed): p for p in pts}
             while pending:
                 finished, _ = wait(pending, timeout=0.5, return_when=FIRST_COMPLETED)  # wakes for Ctrl-C
                 for fut in finished:
@@ -211,11 +211,15 @@ class LocalProcesses(InProcess):
             return
         procs = list((getattr(pool, "_processes", None) or {}).values())
         pool.shutdown(wait=False, cancel_futures=True)
+        procs += [p for p in (getattr(pool, "_processes", None) or {}).values() if p not in procs]
         for proc in procs:
             if proc.is_alive():
                 proc.terminate()
         for proc in procs:
             proc.join(timeout=5)
+            if proc.is_alive():  # SIGTERM not acted on in time: no point may outlive a Ctrl-C
+                proc.kill()
+                proc.join(timeout=5)
 
     def close(self) -> None:
         pool, self._pool = self._pool, None
