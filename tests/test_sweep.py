@@ -115,6 +115,26 @@ def test_a_failed_point_is_named_or_recorded():
     assert res.table()[1]["error"] == "ValueError: x = 2 is not allowed"
 
 
+def _running(pid: int) -> bool:
+    """Whether the OS still runs ``pid`` (a zombie or a vanished pid is not running).
+
+    Asked of the OS, not of ``Process.is_alive()``: once another part of the process
+    (an asyncio child watcher left by a Dask test) has reaped the child, is_alive()
+    gets ECHILD from waitpid and reports a dead worker as alive forever.
+    """
+    try:
+        with open(f"/proc/{pid}/stat") as fh:
+            return fh.read().rsplit(")", 1)[1].split()[0] not in ("Z", "X")
+    except FileNotFoundError:
+        return False
+    except OSError:
+        try:
+            os.kill(pid, 0)
+        except ProcessLookupError:
+            return False
+        return True
+
+
 def test_ctrl_c_terminates_the_local_workers():
     backend = LocalProcesses(2)
     workers = []
@@ -140,7 +160,7 @@ def test_ctrl_c_terminates_the_local_workers():
         timer.cancel()
     for proc in workers:  # killed workers exit at once; a worker left running would still be in its slow point
         proc.join(timeout=10)
-    assert len(workers) == 2 and not any(p.is_alive() for p in workers)
+    assert len(workers) == 2 and not any(_running(p.pid) for p in workers)
     assert backend._pool is None  # a new pool is made on next use
     assert run_sweep(failing_study, grid(x=[3]), seeds=[0, 1], backend=backend).values == [30, 31]
     backend.close()
