@@ -61,6 +61,18 @@ def _per_axis(field: str, value, *, positive: bool = False) -> np.ndarray:
     return arr
 
 
+@njit(cache=True, inline="always")
+def coulomb_sign(v, eps):
+    """The sign of velocity ``v`` (m/s) for Coulomb friction, linear within ``eps`` (m/s; 0: the plain sign)."""
+    if eps > 0.0:
+        return min(1.0, max(-1.0, v / eps))
+    if v > 0.0:
+        return 1.0
+    if v < 0.0:
+        return -1.0
+    return 0.0
+
+
 # u = [p_d(3), v_d(3), a_d(3), p(3), v(3), f_extra(3)]
 # p = [m(3), kp(3), kd(3), b(3), Fc(3), eps, measured_flag]
 
@@ -72,18 +84,7 @@ def _computed_torque_output(k, x, u, p, y):
     for i in range(3):
         acc = u[6 + i] + p[6 + i] * (u[3 + i] - u[12 + i]) + p[3 + i] * (u[i] - u[9 + i])
         vc = u[12 + i] if measured else u[3 + i]
-        if eps > 0.0:
-            s = vc / eps
-            if s > 1.0:
-                s = 1.0
-            elif s < -1.0:
-                s = -1.0
-        elif vc > 0.0:
-            s = 1.0
-        elif vc < 0.0:
-            s = -1.0
-        else:
-            s = 0.0
+        s = coulomb_sign(vc, eps)
         y[i] = p[i] * acc + p[9 + i] * u[12 + i] + p[12 + i] * s + u[15 + i]
 
 

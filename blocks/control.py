@@ -21,6 +21,7 @@ import numpy as np
 from numba import njit
 
 from .base import Block, StateSpaceLTI, as_float_array
+from .computed_torque import coulomb_sign
 from .filters import require_period
 
 __all__ = [
@@ -497,18 +498,7 @@ def _hybrid_output(k, x, u, p, y):
             a_free += om * (u[6 + j] + kd * (u[3 + j] - u[12 + j]) + kp * (u[j] - u[9 + j]))
             f_free += om * u[15 + j]
         vi = u[12 + i]
-        if eps > 0.0:
-            s = vi / eps
-            if s > 1.0:
-                s = 1.0
-            elif s < -1.0:
-                s = -1.0
-        elif vi > 0.0:
-            s = 1.0
-        elif vi < 0.0:
-            s = -1.0
-        else:
-            s = 0.0
+        s = coulomb_sign(vi, eps)
         y[i] = (p[_HP_MASS + i] * a_free + fw * p[_HP_W + i]
                 + p[_HP_VISC + i] * vi + p[_HP_COUL + i] * s)
         y[5 + i] = f_free
