@@ -32,8 +32,14 @@ from numba import njit
 
 from blocks import Playback
 from blocks.estimation import ImpedanceEstimator
-from blocks.impedance import DEFAULT_PRIOR_STD, estimate_impedance, impedance_from_x, impedance_regressor
+from blocks.impedance import (
+    DEFAULT_PRIOR_STD,
+    estimate_impedance,
+    impedance_from_x,
+    impedance_regressor,
+)
 from diagrams import Diagram
+from tests import impedance_data
 
 HERE = Path(__file__).resolve().parent
 T = 1e-3
@@ -48,18 +54,7 @@ MULTI = (
 
 
 def excitation(frequencies, amplitudes, n, seed=0):
-    rng = np.random.default_rng(seed)
-    t = np.arange(n) * T
-    p, dp, ddp = (np.zeros((n, 3)) for _ in range(3))
-    for axis in range(3):
-        freqs = frequencies[axis]
-        phases = np.zeros(1) if len(freqs) == 1 else rng.uniform(0, 2 * np.pi, len(freqs))
-        for f, a, ph in zip(freqs, amplitudes[axis], phases):
-            w = 2 * np.pi * f
-            p[:, axis] += a * np.sin(w * t + ph)
-            dp[:, axis] += a * w * np.cos(w * t + ph)
-            ddp[:, axis] -= a * w * w * np.sin(w * t + ph)
-    return p, dp, ddp
+    return impedance_data.excitation(frequencies, amplitudes, np.arange(n) * T, seed)
 
 
 def forces(p, dp, ddp, noise_std, seed):

@@ -15,6 +15,7 @@ from numba import njit
 
 from blocks.estimation import RLS_SKIPPED_NONFINITE, RLS_UPDATED, rls_update
 from blocks.impedance import impedance_regressor_into
+from tests import impedance_data
 
 T = 1e-3
 K_TRUE = np.array([[600.0, 80.0, -40.0], [80.0, 400.0, 30.0], [-40.0, 30.0, 900.0]])
@@ -233,18 +234,7 @@ def test_rls_block_in_a_diagram_equals_lstsq_and_counts_nan_samples():
 
 
 def excitation(frequencies, amplitudes, duration=20.0, seed=0):
-    rng = np.random.default_rng(seed)
-    t = np.arange(int(round(duration / T))) * T
-    p, dp, ddp = (np.zeros((t.size, 3)) for _ in range(3))
-    for axis in range(3):
-        freqs = frequencies[axis]
-        phases = np.zeros(1) if len(freqs) == 1 else rng.uniform(0, 2 * np.pi, len(freqs))
-        for f, a, ph in zip(freqs, amplitudes[axis], phases):
-            w = 2 * np.pi * f
-            p[:, axis] += a * np.sin(w * t + ph)
-            dp[:, axis] += a * w * np.cos(w * t + ph)
-            ddp[:, axis] -= a * w * w * np.sin(w * t + ph)
-    return p, dp, ddp
+    return impedance_data.excitation(frequencies, amplitudes, np.arange(int(round(duration / T))) * T, seed)
 
 
 def estimator_diagram(p, f, nan_ticks=(-1,), **estimator_kw):
