@@ -31,7 +31,7 @@ from palpate.diagrams.exploration.cleft import (
     phantom_tissue,
 )
 from palpate.diagrams.exploration.palpation import PalpationSettings
-from palpate.diagrams.sensing import predicted_noise_std, raw_noise_for
+from palpate.diagrams.exploration.sensing import predicted_noise_std, raw_noise_for
 from palpate.plants.cleft import Cleft
 from palpate.plants.phantoms import foam_cleft, kidney_fissure
 

@@ -34,8 +34,8 @@ import numpy as np
 from numba import njit
 
 from palpate.blocks import Playback
-from palpate.blocks.estimation import ImpedanceEstimator
-from palpate.blocks.impedance import (
+from palpate.blocks.paper.estimation import ImpedanceEstimator
+from palpate.blocks.paper.impedance import (
     DEFAULT_PRIOR_STD,
     estimate_impedance,
     impedance_from_x,

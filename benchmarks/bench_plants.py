@@ -19,7 +19,8 @@ from pathlib import Path
 import numpy as np
 
 from palpate.blocks import ComputedTorque, Sine
-from palpate.diagrams import Diagram, sensor_chain
+from palpate.diagrams import Diagram
+from palpate.diagrams.exploration.sensing import sensor_chain
 from palpate.plants import CartesianRobot, HeightMap, StiffnessMap, Tissue
 
 HERE = Path(__file__).resolve().parent

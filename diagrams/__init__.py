@@ -4,9 +4,8 @@ from .diagram import BlockHandle, Diagram, PortRef
 from .errors import DiagramError, SimulationError, SimulationInterrupted
 from .results import Results
 from .runtime import Simulator
-from .sensing import sensor_chain
 
 __all__ = [
     "Diagram", "BlockHandle", "PortRef", "Simulator", "Results",
-    "DiagramError", "SimulationError", "SimulationInterrupted", "sensor_chain",
+    "DiagramError", "SimulationError", "SimulationInterrupted",
 ]

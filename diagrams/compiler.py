@@ -19,14 +19,18 @@ import sys
 import sysconfig
 import types
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
 import numba
 import numpy as np
 
 from palpate.blocks.base import Block, Port
+from palpate.blocks.sources import Constant
 
-from .diagram import Diagram, PortRef
 from .errors import DiagramError
+
+if TYPE_CHECKING:
+    from .diagram import Diagram, PortRef
 
 # Columns of a schedule row. MODE: 0 no update, 1 update right after the output
 # (every input already computed this tick), 2 update after all outputs.
@@ -141,7 +145,7 @@ def _flatten(diagram: Diagram, prefix: str, dt_here: float, multiple: int, base_
     child_outputs: dict[str, dict[str, tuple[str, str]]] = {}
     for name, block in diagram.blocks.items():
         flat_name = prefix + name
-        if isinstance(block, Diagram):
+        if not isinstance(block, Block):  # a nested Diagram (Diagram.add admits nothing else)
             child_dt = dt_here if block.dt is None else block.dt
             m = _ratio(child_dt, dt_here, f"nested diagram {flat_name!r}")
             sub_drivers, sub_in, sub_out = _flatten(block, flat_name + ".", child_dt, multiple * m, base_dt, out, aliases)
@@ -602,7 +606,6 @@ def _flat_param(fb: FlatBlock, values: dict[str, np.ndarray], dt: float) -> np.n
 
 
 def build_layout(diagram: Diagram) -> Layout:
-    from palpate.blocks.sources import Constant
 
     flat = flatten(diagram)
     blocks = flat.blocks
@@ -738,12 +741,4 @@ def _declared_input_width(blocks: list[FlatBlock], target: tuple[str, str]) -> i
     return None
 
 
-def compile_diagram(diagram: Diagram, log="all", log_every: int = 1, progress: bool | None = None,
-                    specialize: bool = False, check: bool = False):
-    from .runtime import Simulator
-
-    layout = build_layout(diagram)
-    return Simulator(layout, log=log, log_every=log_every, progress=progress, specialize=specialize, check=check)
-
-
-__all__ = ["build_layout", "compile_diagram", "kernel_fingerprint", "kernels_of", "Layout", "FlatBlock", "Kind"]
+__all__ = ["build_layout", "kernel_fingerprint", "kernels_of", "Layout", "FlatBlock", "Kind"]

@@ -12,7 +12,9 @@ from dataclasses import dataclass
 
 from palpate.blocks.base import Block
 
+from .compiler import build_layout
 from .errors import DiagramError
+from .runtime import Simulator
 
 __all__ = ["Diagram", "BlockHandle", "PortRef"]
 
@@ -165,10 +167,8 @@ class Diagram:
             changing another block's values. (Functions a kernel calls are checked too
             when the environment sets ``NUMBA_BOUNDSCHECK=1``.)
         """
-        from .compiler import compile_diagram
-
-        return compile_diagram(self, log=log, log_every=log_every, progress=progress, specialize=specialize,
-                               check=check)
+        return Simulator(build_layout(self), log=log, log_every=log_every, progress=progress,
+                         specialize=specialize, check=check)
 
     # -- queries ----------------------------------------------------------------
 

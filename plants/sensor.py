@@ -34,8 +34,8 @@ Defaults (Nano17 class; the paper's sensor is an ATI Nano17 SI-25-0.25):
 (the smallest detectable change is about one count of noise); ``bias = 0``;
 ``limit = (25, 25, 35) N``, the SI-25-0.25 sensing ranges (Fx, Fy, Fz).
 The paper reports 0.01 N after its filter chain, more than these figures
-predict (about 5e-4 N standard deviation, see ``palpate.diagrams.sensing``): the
-real set-up was noisier than the data sheet. ``palpate.diagrams.sensing.raw_noise_for``
+predict (about 5e-4 N standard deviation, see ``palpate.diagrams.exploration.sensing``): the
+real set-up was noisier than the data sheet. ``palpate.diagrams.exploration.sensing.raw_noise_for``
 gives the ``noise_std`` that reproduces a chosen filtered noise level.
 """
 

@@ -4,7 +4,7 @@ import os
 
 import pytest
 
-from palpate.diagrams.cli import main
+from palpate.diagrams.exploration.cli import main
 
 
 def test_demo_writes_plot_and_summary(tmp_path, capsys):
@@ -111,7 +111,7 @@ def test_bad_config_files_name_the_field(tmp_path, capsys, text, message):
 def test_config_values_are_used_and_options_override_them(tmp_path):
     import argparse
 
-    from palpate.diagrams.cli import COMMAND_PARAMS, resolve_params
+    from palpate.diagrams.exploration.cli import COMMAND_PARAMS, resolve_params
 
     cfg = tmp_path / "all.toml"
     cfg.write_text('[scan]\nforce = 0.05\nfriction = 0.2\n\n[follow-cleft]\nmu_p_mm = 2.0\nphantom = "fissure"\n')
@@ -122,24 +122,30 @@ def test_config_values_are_used_and_options_override_them(tmp_path):
     assert cleft["mu_p_mm"] == 2.0 and cleft["phantom"] == "fissure" and cleft["eps_f"] is None  # module default
 
 
-def test_an_experiment_whose_module_does_not_exist_yet_exits_1(monkeypatch, tmp_path, capsys):
-    from palpate.diagrams import reproduce as R
+def test_an_experiment_whose_entry_point_is_gone_exits_1(tmp_path):
+    import subprocess
+    import sys
 
-    single = R.SINGLE_RUNS["scan"]
-    monkeypatch.setitem(R.SINGLE_RUNS, "scan", R.Single("scan", "shape scanning", 5,
-                                                        ("palpate.diagrams.exploration.not_written:shape_scan",), single.run))
-    assert main(["scan", "--out", str(tmp_path)]) == 1
-    assert _one_line_error(capsys) == ("palpate: error: shape scanning is not available: "
-                                       "palpate.diagrams.exploration.not_written does not exist yet (issue 5)")
+    code = ("import sys\n"
+            "import palpate.diagrams.exploration.shape as m\n"
+            "del m.shape_scan\n"
+            "from palpate.diagrams.exploration.cli import main\n"
+            f"sys.exit(main(['scan', '--out', {str(tmp_path)!r}]))\n")
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300)
+    assert done.returncode == 1
+    lines = done.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("palpate: error: scan failed: ImportError: cannot import name "
+                                                   "'shape_scan'"), done.stderr
 
 
 def test_a_failing_experiment_exits_1_with_one_line(monkeypatch, tmp_path, capsys):
-    from palpate.diagrams import reproduce as R
+    from palpate.diagrams.exploration import reproduce as R
+    from palpate.diagrams.exploration.experiments import Single
 
     def explode(params, ctx):
         raise RuntimeError("numerical trouble")
 
-    monkeypatch.setitem(R.SINGLE_RUNS, "palpate", R.Single("palpate", "palpation", 6, (), explode))
+    monkeypatch.setitem(R.SINGLE_RUNS, "palpate", Single("palpate", explode))
     assert main(["palpate", "--out", str(tmp_path)]) == 1
     assert _one_line_error(capsys) == ("palpate: error: palpate failed: RuntimeError: numerical trouble "
                                        "(palpate --debug shows the traceback)")
@@ -224,7 +230,7 @@ def test_an_empty_only_is_a_usage_error(tmp_path, capsys, only):
 
 
 def test_a_config_with_a_utf8_bom_is_read(tmp_path):
-    from palpate.diagrams.cli import PALPATE_PARAMS, load_config
+    from palpate.diagrams.exploration.cli import PALPATE_PARAMS, load_config
 
     path = tmp_path / "bom.toml"
     path.write_bytes("\ufeffx_mm = 6.0\n[palpate]\ny_mm = 5.0\n".encode("utf-8"))

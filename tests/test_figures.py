@@ -15,7 +15,9 @@ import numpy as np  # noqa: E402
 import pytest  # noqa: E402
 from matplotlib.patches import Ellipse, Polygon, Rectangle  # noqa: E402
 
-from palpate.diagrams import reproduce as R  # noqa: E402
+from palpate.diagrams.exploration.experiments import cleft as cleft_experiment  # noqa: E402
+from palpate.diagrams.exploration.experiments import shape as shape_experiment  # noqa: E402
+from palpate.diagrams.exploration.experiments import stability as stability_experiment  # noqa: E402
 
 
 @pytest.fixture(autouse=True)
@@ -67,7 +69,7 @@ def _shape_run(pattern, bias=-1.9, seed=0, lo=-11.08, hi=-1.889, points_beyond=0
 
 
 def test_fig9_colour_bar_ticks_are_round_millimetres():
-    fig = R.shape_figure(_shape_run("raster"), _shape_run("cycloid", seed=1), "test")
+    fig = shape_experiment.shape_figure(_shape_run("raster"), _shape_run("cycloid", seed=1), "test")
     cax = _axes(fig, "colorbar")
     ticks = _colorbar_ticks(cax)
     assert len(ticks) >= 3, ticks
@@ -78,7 +80,7 @@ def test_fig9_colour_bar_ticks_are_round_millimetres():
 
 def test_fig9_panels_a_and_b_share_extent_and_aspect():
     # the cycloid's probe points spill past the fitted grid: that must not widen panel (a)
-    fig = R.shape_figure(_shape_run("raster"), _shape_run("cycloid", seed=1, points_beyond=4.0), "test")
+    fig = shape_experiment.shape_figure(_shape_run("raster"), _shape_run("cycloid", seed=1, points_beyond=4.0), "test")
     a, b = _axes(fig, "(a)"), _axes(fig, "(b)")
     fig.canvas.draw()
     assert a.get_xlim() == pytest.approx(b.get_xlim())
@@ -92,7 +94,7 @@ def test_fig9_panels_a_and_b_share_extent_and_aspect():
 
 def test_fig10_shows_the_error_with_its_mean_removed_beside_the_signed_error():
     run = _shape_run("cycloid", bias=-2.0)
-    fig = R.shape_error_figure(run, "test")
+    fig = shape_experiment.shape_error_figure(run, "test")
     signed, centred = _axes(fig, "signed"), _axes(fig, "mean removed")
     err = run["fit_mm"] - run["truth_mm"]
     s = np.asarray(signed.collections[0].get_array()).ravel()
@@ -137,7 +139,7 @@ def test_stability_phase_margin_is_nan_where_unstable_and_that_interval_is_shade
     margins = _margins(stable)
     ks = np.array([m["stiffness"] for m in margins])
     critical = float(np.sqrt(ks[3] * ks[4]) * 0.9)
-    fig = R.stability_margins_figure(margins, _crit(critical))
+    fig = stability_experiment.stability_margins_figure(margins, _crit(critical))
     pm_ax = _axes(fig, "phase margin")
     line = [ln for ln in pm_ax.get_lines() if ln.get_gid() == "phase margin fast"]
     assert len(line) == 1
@@ -155,9 +157,9 @@ def test_stability_phase_margin_is_nan_where_unstable_and_that_interval_is_shade
 
 def test_unstable_intervals_uses_the_boundary_and_the_range_ends():
     ks = [1.0, 4.0, 16.0, 64.0, 256.0]
-    assert R.unstable_intervals(ks, [True] * 5) == []
-    assert R.unstable_intervals(ks, [True, True, False, False, False], critical=10.0) == [(10.0, 256.0)]
-    assert R.unstable_intervals(ks, [False, True, True, False, True]) == [(1.0, 2.0), (32.0, 128.0)]
+    assert stability_experiment.sampled_unstable_intervals(ks, [True] * 5) == []
+    assert stability_experiment.sampled_unstable_intervals(ks, [True, True, False, False, False], critical=10.0) == [(10.0, 256.0)]
+    assert stability_experiment.sampled_unstable_intervals(ks, [False, True, True, False, True]) == [(1.0, 2.0), (32.0, 128.0)]
 
 
 # -- Fig. 11: stiffness map ---------------------------------------------------------
@@ -244,7 +246,7 @@ def _cleft_run(ratio=0.02):
 
 def test_fig12_path_panel_is_not_squashed_and_ellipses_are_visible_as_ellipses():
     ratio = 0.02
-    fig = R.cleft_figure(_cleft_run(ratio), "Fig. 12: test")
+    fig = cleft_experiment.cleft_figure(_cleft_run(ratio), "Fig. 12: test")
     ax = _axes(fig, "path")
     fig.canvas.draw()
     assert ax.get_aspect() == 1.0
@@ -263,7 +265,7 @@ def test_fig12_path_panel_is_not_squashed_and_ellipses_are_visible_as_ellipses()
 
 
 def test_fig12_error_panel_lines_up_with_the_path_panel():
-    fig = R.cleft_figure(_cleft_run(), "Fig. 12: test")
+    fig = cleft_experiment.cleft_figure(_cleft_run(), "Fig. 12: test")
     path, err = _axes(fig, "path"), _axes(fig, "error")
     fig.canvas.draw()
     assert path.get_xlim() == pytest.approx(err.get_xlim())

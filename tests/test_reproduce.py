@@ -1,12 +1,15 @@
-"""``palpate reproduce``: the files it writes, failed, skipped and interrupted experiments, the Dask path."""
+"""``palpate reproduce``: the files it writes, failed, missing and interrupted experiments, the Dask path."""
 
 import json
+import subprocess
+import sys
 
 import pytest
 
-from palpate.diagrams import reproduce as R
-from palpate.diagrams import summary as S
-from palpate.diagrams.cli import main
+from palpate.diagrams.exploration import reproduce as R
+from palpate.diagrams.exploration import summary as S
+from palpate.diagrams.exploration.experiments import Experiment, ExperimentResult, save_png_atomically
+from palpate.diagrams.exploration.cli import main
 
 PNG = b"\x89PNG\r\n\x1a\n"
 
@@ -25,7 +28,7 @@ def _check_output_folder(out, summary):
 
 
 def test_reproduce_quick_writes_every_file_with_the_schema(tmp_path, capsys):
-    """The system test CI runs: every experiment that exists, at --quick size."""
+    """The system test CI runs: every experiment, at --quick size."""
     out = tmp_path / "run"
     code = main(["reproduce", "--quick", "--out", str(out), "--seed", "1"])
     summary = S.load_summary(out / "summary.json")  # validates against the schema
@@ -35,11 +38,8 @@ def test_reproduce_quick_writes_every_file_with_the_schema(tmp_path, capsys):
     assert code == 0, failed
     assert set(statuses) == {e.key for e in R.EXPERIMENTS}
     for key, info in meta["experiments"].items():
-        assert info["status"] in ("ok", "skipped"), (key, info)
-        if info["status"] == "skipped":
-            assert "is not available" in info["reason"]
-        else:
-            assert info["figures"], f"{key} wrote no figure"
+        assert info["status"] == "ok", (key, info)
+        assert info["figures"], f"{key} wrote no figure"
     assert meta["seed"] == 1 and meta["quick"] is True and meta["wall_time_s"] > 0
     for f in S.FIELDS:
         if statuses.get(f.experiment) == "ok" and not f.nullable_when_ok:
@@ -66,7 +66,7 @@ def _ok_run(ctx):
     ax.plot([r["y"] for r in res.values])
     ax.set_xlabel("x [mm]")
     ctx.figure(fig, "fig_ok.png")
-    return R.ExperimentResult(values={"cleft.max_error_mm": 1.0, "cleft.rms_error_mm": 0.5},
+    return ExperimentResult(values={"cleft.max_error_mm": 1.0, "cleft.rms_error_mm": 0.5},
                               details={"ys": [r["y"] for r in res.values]}, notes={"cleft.max_error_mm": "Made up."},
                               text="An experiment that works.")
 
@@ -79,23 +79,22 @@ def _interrupted_run(ctx):
     raise KeyboardInterrupt
 
 
-def _unavailable_run(ctx):
-    R.require("palpate.diagrams.exploration.does_not_exist:f", "the imaginary study", 99)
+def _missing_entry_point_run(ctx):
+    from palpate.diagrams.exploration.shape import shape_scan_renamed  # noqa: F401
 
 
 def _bad_numbers_run(ctx):
-    return R.ExperimentResult(values={"kernel_search.ratio_searched": 1.7, "kernel_search.misclassified_rate": 0.1})
+    return ExperimentResult(values={"kernel_search.ratio_searched": 1.7, "kernel_search.misclassified_rate": 0.1})
 
 
-def _exp(key, run, requires=("palpate.diagrams.sweep:grid",)):
-    return R.Experiment(key, f"The {key} experiment", key, 0, requires, run, 1.0, 2.0)
+def _exp(key, run):
+    return Experiment(key, f"The {key} experiment", run, 1.0, 2.0)
 
 
 def test_a_failed_experiment_is_recorded_and_the_others_still_run(tmp_path):
     exps = [_exp("shape", _failing_run), _exp("cleft", _ok_run),
-            _exp("stability", _unavailable_run),
-            _exp("kernel_search", _bad_numbers_run),
-            _exp("fig6", _ok_run, requires=("palpate.diagrams.exploration.not_yet:study",))]
+            _exp("stability", _missing_entry_point_run),
+            _exp("kernel_search", _bad_numbers_run)]
     run = R.reproduce(tmp_path, quick=True, seed=5, workers=1, experiments=exps, progress=False, log=lambda s: None)
     assert run.exit_code == 1
     summary = S.load_summary(tmp_path / "summary.json")
@@ -104,13 +103,11 @@ def test_a_failed_experiment_is_recorded_and_the_others_still_run(tmp_path):
     assert info["shape"]["reason"] == "RuntimeError: the solver diverged"
     assert info["cleft"]["status"] == "ok" and info["cleft"]["figures"] == ["fig_ok.png"]
     assert summary["cleft"]["max_error_mm"] == 1.0 and summary["cleft"]["ys"] == [6.0, 7.0, 9.0, 10.0]
-    assert info["stability"]["status"] == "skipped"
-    assert info["stability"]["reason"] == ("the imaginary study is not available: "
-                                           "palpate.diagrams.exploration.does_not_exist does not exist yet (issue 99)")
+    assert info["stability"]["status"] == "failed"
+    assert info["stability"]["reason"].startswith("ImportError: cannot import name 'shape_scan_renamed'")
     assert info["kernel_search"]["status"] == "failed"
     assert "kernel_search.ratio_searched = 1.7 is outside [0, 1]" in info["kernel_search"]["reason"]
     assert summary["kernel_search"]["ratio_searched"] is None
-    assert info["fig6"]["status"] == "skipped" and "not_yet does not exist yet" in info["fig6"]["reason"]
     assert summary["shape"]["raster"]["max_error_mm"] is None
     report = (tmp_path / "report.md").read_text()
     assert "RuntimeError: the solver diverged" in report and "Traceback" in report
@@ -136,20 +133,35 @@ def test_the_summary_is_rewritten_after_each_experiment(tmp_path):
 
     def peek(ctx):
         seen.append(json.loads((tmp_path / "summary.json").read_text())["meta"]["experiments"]["cleft"]["status"])
-        return R.ExperimentResult(values={"stability.critical_stiffness_n_per_mm": None})
+        return ExperimentResult(values={"stability.critical_stiffness_n_per_mm": None})
 
     exps = [_exp("cleft", _ok_run), _exp("stability", peek)]
     assert R.reproduce(tmp_path, workers=1, experiments=exps, progress=False, log=lambda s: None).exit_code == 0
     assert seen == ["ok"]
 
 
-def test_require_names_what_is_missing():
-    with pytest.raises(R.Unavailable, match=r"^cleft following is not available: palpate.diagrams.exploration.nope "
-                                            r"does not exist yet \(issue 7\)$"):
-        R.require("palpate.diagrams.exploration.nope:follow", "cleft following", 7)
-    with pytest.raises(R.Unavailable, match="palpate.diagrams.sweep has no no_such_function yet"):
-        R.require("palpate.diagrams.sweep:no_such_function", "x", None)
-    assert R.require("palpate.diagrams.sweep:grid", "x") is __import__("palpate.diagrams.sweep").diagrams.sweep.grid
+RENAME = """
+import sys
+import importlib
+m = importlib.import_module("palpate.diagrams.exploration.{module}")
+setattr(m, "{name}_renamed", getattr(m, "{name}"))
+delattr(m, "{name}")
+from palpate.diagrams.exploration.cli import main
+sys.exit(main({argv!r}))
+"""
+
+
+@pytest.mark.parametrize("module, name", [("shape", "shape_scan"), ("force_loop", "critical_stiffness"),
+                                          ("pipeline", "explore_study"), ("kernel_search", "fig6_study")])
+def test_a_renamed_entry_point_fails_reproduce(tmp_path, module, name):
+    """The registry is plain imports: an experiment whose function is gone is an error, never a skip."""
+    out = tmp_path / "run"
+    argv = ["reproduce", "--quick", "--out", str(out)]
+    done = subprocess.run([sys.executable, "-c", RENAME.format(module=module, name=name, argv=argv)],
+                          capture_output=True, text=True, timeout=300)
+    assert done.returncode == 1, done.stderr
+    assert f"cannot import name '{name}'" in done.stderr
+    assert not (out / "summary.json").exists() or "skipped" not in (out / "summary.json").read_text()
 
 
 def test_a_figure_that_fails_to_save_leaves_no_file(tmp_path):
@@ -159,7 +171,7 @@ def test_a_figure_that_fails_to_save_leaves_no_file(tmp_path):
             raise KeyboardInterrupt
 
     with pytest.raises(KeyboardInterrupt):
-        R.save_png_atomically(Broken(), tmp_path / "fig.png")
+        save_png_atomically(Broken(), tmp_path / "fig.png")
     assert list(tmp_path.iterdir()) == []
 
 

@@ -10,7 +10,7 @@ from pathlib import Path
 
 import pytest
 
-from palpate.diagrams.summary import load_summary
+from palpate.diagrams.exploration.summary import load_summary
 
 BIN = Path(sys.executable).parent
 pytestmark = pytest.mark.skipif(not Path("/proc").is_dir(), reason="reads the process table from /proc")

@@ -6,7 +6,7 @@ import os
 import pytest
 
 from palpate.diagrams import io as palpate_io
-from palpate.diagrams import summary as S
+from palpate.diagrams.exploration import summary as S
 
 
 def valid_summary(status="ok"):

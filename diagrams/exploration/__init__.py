@@ -11,7 +11,7 @@ surface, then the features found), scored separately by :func:`score_exploration
 
 from .cleft import Adhesion, CleftFollower, CleftResult, CleftSettings, follow_cleft, follow_cleft_model
 
-from .explore import (
+from .pipeline import (
     ExplorationResult, ExplorationScore, Feature, PalpationRecord, SurfaceEstimate, explore, explore_phantom,
     plot_exploration, score_exploration, sensed_eps, sensed_force, sensed_steps,
 )

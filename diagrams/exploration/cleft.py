@@ -110,7 +110,7 @@ from dataclasses import asdict, dataclass, field, replace
 import numpy as np
 
 from palpate.blocks import ComputedTorque, Constant, Decimate, MovingAverage, Sum
-from palpate.blocks.cleft_following import (
+from palpate.blocks.paper.cleft_following import (
     CleftMonitor,
     ForceCorrector,
     LeastConstraint,
@@ -121,15 +121,15 @@ from palpate.blocks.cleft_following import (
     monitor_node,
     stick_slip_anchor,
 )
-from palpate.blocks.estimation import ImpedanceEstimator
+from palpate.blocks.paper.estimation import ImpedanceEstimator
 from palpate.blocks.supervisory import Machine, StateMachine, concat
 from palpate.plants.cleft import Cleft
 from palpate.plants.contact import MINDLIN_SHEAR_RATIO, probe_reach_array
 from palpate.plants.robot import CartesianRobot
 from palpate.plants.tissue import Tissue
 
-from ..diagram import Diagram
-from ..sensing import (
+from palpate.diagrams.diagram import Diagram
+from .sensing import (
     DECIMATION,
     FAST_TAPS,
     SAMPLE_PERIOD,
@@ -181,7 +181,7 @@ def _vector3(field_: str, value) -> np.ndarray:
 
 @dataclass(frozen=True)
 class Adhesion:
-    """Deprecated: an extra adhesion layer (``palpate.blocks.cleft_following.StickSlipFriction``).
+    """Deprecated: an extra adhesion layer (``palpate.blocks.paper.cleft_following.StickSlipFriction``).
 
     The tissue itself now sticks and slides (``palpate.plants.tissue``; a cleft's walls have
     their own friction, ``palpate.plants.cleft``); passing an Adhesion to a follower warns.
@@ -215,7 +215,7 @@ class CleftSettings:
     bound, ``shrink`` the corrector's step factor at a force reversal (1: the
     paper's fixed step). ``plane_normal``: motion restricted to the plane through
     the start with this normal (None: free 3-D motion). Cleft test:
-    ``anisotropy_max``, ``wall_ratio_min`` (``palpate.blocks.cleft_following``; stuck walls
+    ``anisotropy_max``, ``wall_ratio_min`` (``palpate.blocks.paper.cleft_following``; stuck walls
     give 2/3, bulk tissue 1: the default 0.8 lies between).
     ``palpation_retries``: palpations repeated at a node whose palpation failed the
     cleft test before the exploration ends (a noisy estimate gets a second chance;

@@ -86,9 +86,9 @@ from palpate.plants.fields import HeightMap, StiffnessMap
 from palpate.plants.robot import CartesianRobot
 from palpate.plants.tissue import Tissue
 
-from ..analysis import linearize, margins, poles
-from ..diagram import Diagram
-from ..sensing import SAMPLE_PERIOD, sensor_chain
+from palpate.diagrams.analysis import linearize, margins, poles
+from palpate.diagrams.diagram import Diagram
+from .sensing import SAMPLE_PERIOD, sensor_chain
 
 __all__ = [
     "FORCE_SETPOINT", "STIFFNESS_RANGE", "CONTROL_PERIOD", "BASE_PERIOD", "ROBOT_MASS", "ROBOT_VISCOUS",
@@ -177,7 +177,7 @@ def _add_controller(d: Diagram, controller: str, kp: float, ki: float, setpoint:
     d.add("hold", Constant(hold, sample_time=T))
     d.add("zero", Constant(np.zeros(3), sample_time=T))
     if controller == "hybrid":
-        from palpate.blocks.control import FORCE_CONTROL, HybridForceMotion
+        from palpate.blocks.paper.hybrid import FORCE_CONTROL, HybridForceMotion
 
         d.add("hybrid", HybridForceMotion(mass, kp_t, kd_t, normal=(0.0, 0.0, 1.0), force=setpoint, force_kp=kp,
                                           force_ki=ki, force_kv=normal_damping / mass, viscous=viscous,

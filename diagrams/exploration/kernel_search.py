@@ -84,7 +84,7 @@ Placement. By default a node is placed on the tissue's own HeightMap (the true
 height, along the true normal: ground-truth placement). ``surface=`` places it
 on an estimate instead: any object with ``height(x, y)`` (m) and ``normal(x, y)``
 (a unit 3-vector), such as the fitted surface of a shape scan
-(:class:`palpate.diagrams.exploration.explore.SurfaceEstimate`); then the
+(:class:`palpate.diagrams.exploration.pipeline.SurfaceEstimate`); then the
 search reads nothing of the tissue's geometry.
 """
 
@@ -98,6 +98,11 @@ from dataclasses import field as dc_field
 from typing import Callable
 
 import numpy as np
+
+from palpate.plants.tissue import Tissue
+
+from .criteria import stiffness_volume
+from .palpation import Palpator
 
 __all__ = [
     "kernel_search",
@@ -118,14 +123,6 @@ COMPARISON_ORDER = ((-1, 0), (0, -1), (1, 0), (0, 1))
 """Neighbour comparison order: -x, -y, +x, +y (W, S, E, N), at the current step."""
 
 
-def stiffness_volume(K) -> float:
-    """Eq. (18) with ``c_m = 1``: the product of the singular values of K (= |det K|), (N/m)^3."""
-    K = np.asarray(K, dtype=np.float64).reshape(3, 3)
-    if not np.all(np.isfinite(K)):
-        return math.nan
-    return float(np.prod(np.linalg.svd(K, compute_uv=False)))
-
-
 @dataclass
 class KernelSearchResult:
     """Every explored node, in exploration order, and the search's parameters.
@@ -139,6 +136,14 @@ class KernelSearchResult:
     function field); ``points`` (n, 3) the palpated surface points; ``pairs``
     (exceeding pairs as (earlier node, later node, level), in order of detection,
     whether or not a kernel followed).
+
+    ``is_stiff(x, y)`` classifies points by the planner's own rule: ``classifier`` when
+    set (the active search stores its Gaussian-process classifier there), else the
+    kernel search's: the two-means threshold of the palpated nodes' criterion
+    (:func:`~palpate.diagrams.exploration.stiffness_map.two_means_threshold`, NaNs
+    left out) and the label of the nearest palpated node with a finite criterion
+    (stiffer where its criterion exceeds the threshold). ``extras``: planner-specific
+    results (the active search's level, Gaussian process and stop reason).
     """
 
     area: tuple
@@ -162,6 +167,24 @@ class KernelSearchResult:
     wall_time: float = 0.0
     details: list = dc_field(default_factory=list)
     status: list = dc_field(default_factory=list)
+    classifier: Callable | None = None
+    extras: dict = dc_field(default_factory=dict)
+
+    def is_stiff(self, x, y) -> np.ndarray:
+        """True where the stiffer material is at (x, y) m, by the planner's classifier (class docstring), vectorized."""
+        x, y = np.broadcast_arrays(np.asarray(x, dtype=np.float64), np.asarray(y, dtype=np.float64))
+        if self.classifier is not None:
+            return np.asarray(self.classifier(x, y), dtype=bool).reshape(x.shape)
+        from scipy.spatial import cKDTree
+
+        from .criteria import two_means_threshold
+
+        ok = np.isfinite(self.criterion)
+        if not ok.any():
+            raise ValueError("is_stiff needs at least one palpated node with a finite criterion")
+        values = self.criterion[ok]
+        nearest = cKDTree(self.positions[ok]).query(np.column_stack([x.ravel(), y.ravel()]))[1]
+        return (values[nearest] > two_means_threshold(values)).reshape(x.shape)
 
     @property
     def n_nodes(self) -> int:
@@ -264,16 +287,12 @@ class _Evaluator:
     """Turns the field into (K, B, M, V, criterion, failed, duration, point, detail) per node."""
 
     def __init__(self, field, palpate, criterion, accept_unconverged, surface=None):
-        from palpate.plants.tissue import Tissue
-
         self.accept_unconverged = bool(accept_unconverged)
         self.criterion = criterion
         self.crit_fn = _criterion_fn(criterion)
         self.tissue = field if isinstance(field, Tissue) else None
         if self.tissue is not None:
             if palpate is None:
-                from .palpation import Palpator
-
                 palpate = Palpator(field)
             if not callable(palpate):
                 raise ValueError(f"palpate must be callable as palpate(point, normal), got {palpate!r}")

@@ -90,13 +90,14 @@ from palpate.blocks import (
     Mux,
     Sum,
 )
-from palpate.blocks.estimation import ImpedanceEstimator
+from palpate.blocks.paper.estimation import ImpedanceEstimator
 from palpate.blocks.supervisory import Machine, StateMachine, concat
 from palpate.plants.robot import CartesianRobot
 from palpate.plants.tissue import Tissue
 
-from ..diagram import Diagram
-from ..sensing import (
+from palpate.diagrams.diagram import Diagram
+from .criteria import stiffness_volume
+from .sensing import (
     DECIMATION,
     FAST_TAPS,
     SAMPLE_PERIOD,
@@ -469,8 +470,6 @@ class Palpator:
         K = R @ K_local @ R.T
         B = R @ regs["B"].reshape(3, 3) @ R.T
         M = R @ regs["M"].reshape(3, 3) @ R.T
-        from .kernel_search import stiffness_volume
-
         contact = regs["contact"]
         depth = -float(contact[2]) - self.settings.standoff if "press" in phases else math.nan
         preload_local = -np.asarray(regs["bias"], dtype=np.float64).reshape(3)

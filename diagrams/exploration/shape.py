@@ -25,7 +25,7 @@ exactly:
 
 The scan plane is the plane through ``(x_c, y_c, surface(x_c, y_c))`` (the
 centre of ``area``) perpendicular to the a-priori ``normal``; its (u, v)
-rectangle is :func:`palpate.blocks.paths.plane_area` of ``area``; raster lines run
+rectangle is :func:`palpate.blocks.paper.paths.plane_area` of ``area``; raster lines run
 along u (world x). The probe starts ``clearance`` above the surface at the
 path's first point (placing the probe uses the surface; the scan does not).
 The probe touches the surface at ``p_d + s w`` with s its distance along w
@@ -43,14 +43,15 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from palpate.blocks.control import FORCE_CONTROL, HybridForceMotion, tangent_frame
-from palpate.blocks.paths import CycloidPath, RasterPath, plane_area
+from palpate.blocks.paper.hybrid import FORCE_CONTROL, HybridForceMotion
+from palpate.blocks.paper.projections import tangent_frame
+from palpate.blocks.paper.paths import CycloidPath, RasterPath, plane_area
 from palpate.plants.fields import HeightMap, StiffnessMap
 from palpate.plants.robot import CartesianRobot
 from palpate.plants.tissue import Tissue
 
-from ..diagram import Diagram
-from ..sensing import raw_noise_for, sensor_chain
+from palpate.diagrams.diagram import Diagram
+from .sensing import raw_noise_for, sensor_chain
 from .surface_fit import gridfit
 
 __all__ = ["shape_scan", "shape_diagram", "ShapeScanResult", "pattern_study", "direction_asymmetry", "PATTERNS",

@@ -48,7 +48,8 @@ from palpate.plants.contact import MINDLIN_SHEAR_RATIO
 from palpate.plants.phantoms import StiffnessPhantom, stiffness_phantom
 from palpate.plants.tissue import Tissue
 
-from .kernel_search import KernelSearchResult, kernel_search, stiffness_volume
+from .criteria import stiffness_volume, two_means_threshold
+from .kernel_search import KernelSearchResult, kernel_search
 
 __all__ = [
     "phantom_tissue", "phantom_field", "two_means_threshold", "Segmentation", "segment",
@@ -82,24 +83,6 @@ def phantom_field(phantom: StiffnessPhantom, relative_noise: float = 0.0, seed: 
         return K
 
     return f
-
-
-def two_means_threshold(values) -> float:
-    """The two-means split of ``values`` (see the module docstring); NaNs ignored."""
-    v = np.asarray(values, dtype=np.float64)
-    v = v[np.isfinite(v)]
-    if v.size == 0:
-        raise ValueError("two_means_threshold needs at least one finite value")
-    t = float(v.mean())
-    for _ in range(100):
-        lo, hi = v[v <= t], v[v > t]
-        if lo.size == 0 or hi.size == 0:
-            return t
-        new = 0.5 * (lo.mean() + hi.mean())
-        if new == t:
-            break
-        t = float(new)
-    return t
 
 
 @dataclass

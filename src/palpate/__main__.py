@@ -1,5 +1,5 @@
 """``python -m palpate``: the same command line as ``palpate``."""
 
-from palpate.diagrams.cli import main
+from palpate.diagrams.exploration.cli import main
 
 raise SystemExit(main())

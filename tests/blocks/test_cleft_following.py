@@ -11,7 +11,7 @@ import math
 import numpy as np
 import pytest
 
-from palpate.blocks.cleft_following import (
+from palpate.blocks.paper.cleft_following import (
     RECORD_SIZE,
     CleftMonitor,
     ForceCorrector,

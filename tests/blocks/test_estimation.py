@@ -14,7 +14,7 @@ from filterpy.kalman import KalmanFilter
 from numba import njit
 
 from palpate.blocks.estimation import RLS_SKIPPED_NONFINITE, RLS_UPDATED, rls_bounds, rls_update
-from palpate.blocks.impedance import impedance_regressor_into
+from palpate.blocks.paper.impedance import impedance_regressor_into
 from tests import impedance_data
 
 T = 1e-3
@@ -196,8 +196,9 @@ def test_long_run_without_forgetting_stays_positive_definite():
 # -- the blocks inside compiled diagrams ---------------------------------------------------
 
 from palpate.blocks import Block, Playback, Sine  # noqa: E402
-from palpate.blocks.estimation import RLS, ImpedanceEstimator  # noqa: E402
-from palpate.blocks.impedance import ImpedanceModel  # noqa: E402
+from palpate.blocks.estimation import RLS
+from palpate.blocks.paper.estimation import ImpedanceEstimator  # noqa: E402
+from palpate.blocks.paper.impedance import ImpedanceModel  # noqa: E402
 from palpate.diagrams import Diagram, DiagramError  # noqa: E402
 
 

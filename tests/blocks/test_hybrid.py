@@ -6,11 +6,11 @@ import math
 import numpy as np
 import pytest
 
-from palpate.blocks.control import APPROACH, FORCE_CONTROL, RETRACT, HybridForceMotion
-from palpate.blocks.paths import RasterPath
+from palpate.blocks.paper.hybrid import APPROACH, FORCE_CONTROL, RETRACT, HybridForceMotion
+from palpate.blocks.paper.paths import RasterPath
 from palpate.blocks.sources import Constant
 from palpate.diagrams import Diagram
-from palpate.diagrams.sensing import raw_noise_for, sensor_chain
+from palpate.diagrams.exploration.sensing import raw_noise_for, sensor_chain
 from palpate.plants import CartesianRobot, HeightMap, StiffnessMap, Tissue
 
 F_D = 0.075

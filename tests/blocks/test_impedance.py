@@ -15,7 +15,7 @@ import scipy.signal as signal
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from palpate.blocks.impedance import (
+from palpate.blocks.paper.impedance import (
     DEFAULT_PRIOR_STD,
     bilinear_coefficients,
     estimate_impedance,
@@ -415,7 +415,7 @@ def test_helpers_reject_bad_input(call, match):
 # -- the ImpedanceModel block inside compiled diagrams ----------------------------------------
 
 from palpate.blocks import Playback  # noqa: E402
-from palpate.blocks.impedance import ImpedanceModel  # noqa: E402
+from palpate.blocks.paper.impedance import ImpedanceModel  # noqa: E402
 from palpate.diagrams import Diagram, DiagramError  # noqa: E402
 
 

@@ -154,14 +154,14 @@ import ast  # noqa: E402
 from pathlib import Path  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[2]
-KERNEL_MODULES = sorted([*ROOT.glob("blocks/*.py"), *ROOT.glob("plants/*.py")])
+KERNEL_MODULES = sorted([*ROOT.glob("blocks/*.py"), *ROOT.glob("blocks/paper/*.py"), *ROOT.glob("plants/*.py")])
 
 # Module-level integer constants that are not offsets into x, u, p or y, with the reason.
 NOT_OFFSETS = {
     ("blocks/base.py", "MAX_WIDTH"): "the widest port allowed, a limit",
-    ("blocks/control.py", "APPROACH"): "a mode code of the hybrid controller",
-    ("blocks/control.py", "FORCE_CONTROL"): "a mode code of the hybrid controller",
-    ("blocks/control.py", "RETRACT"): "a mode code of the hybrid controller",
+    ("blocks/paper/hybrid.py", "APPROACH"): "a mode code of the hybrid controller",
+    ("blocks/paper/hybrid.py", "FORCE_CONTROL"): "a mode code of the hybrid controller",
+    ("blocks/paper/hybrid.py", "RETRACT"): "a mode code of the hybrid controller",
     ("blocks/estimation.py", "RLS_UPDATED"): "a return flag of rls_update",
     ("blocks/estimation.py", "RLS_SKIPPED_NONFINITE"): "a return flag of rls_update",
     ("blocks/estimation.py", "RLS_OVERFLOW"): "a return flag of rls_update",
@@ -172,7 +172,7 @@ NOT_OFFSETS = {
     ("blocks/ode.py", "OUTPUT_WIDTH"): "an ODEError code",
     ("blocks/ode.py", "_GUARD"): "the number of guard values after an ODE's state, checked under compile(check=True)",
     ("blocks/ode.py", "_MAX_SUBSTEPS"): "a limit on sub-steps",
-    ("blocks/paths.py", "TABLE_CELLS"): "cells per loop of the arc-length table (its size is in the header)",
+    ("blocks/paper/paths.py", "TABLE_CELLS"): "cells per loop of the arc-length table (its size is in the header)",
     ("plants/cleft.py", "CHUNK"): "vertices per bounding chunk of a cleft (stored in its header)",
     ("plants/contact.py", "KELVIN_VOIGT"): "a contact-law code",
     ("plants/contact.py", "HUNT_CROSSLEY"): "a contact-law code",

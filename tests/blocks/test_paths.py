@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 from scipy.special import ellipeinc
 
-from palpate.blocks.control import tangent_frame
-from palpate.blocks.paths import CycloidPath, RasterPath, plane_area
+from palpate.blocks.paper.projections import tangent_frame
+from palpate.blocks.paper.paths import CycloidPath, RasterPath, plane_area
 from palpate.blocks.sources import Constant
 from palpate.diagrams import Diagram
 

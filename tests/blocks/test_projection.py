@@ -5,7 +5,7 @@ import pytest
 import scipy.linalg
 from hypothesis import HealthCheck, given, settings, strategies as st
 
-from palpate.blocks.control import constraint_projection, motion_projection, surface_bases, tangent_frame
+from palpate.blocks.paper.projections import constraint_projection, motion_projection, surface_bases, tangent_frame
 
 SETTINGS = settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 NORMALS = [(0.0, 0.0, 1.0), (0.3, -0.2, 1.0), (-0.14093418, 0.13274052, 0.98107977), (1.0, 0.0, 0.0),

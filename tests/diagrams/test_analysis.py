@@ -9,9 +9,9 @@ import pytest
 import scipy.signal
 
 from palpate.blocks import (
-    PID, ComputedTorque, Constant, Decimate, DiscreteIntegrator, DiscreteTransferFunction,
-    FirstOrderLowPass, Gain, ImpedanceModel, MovingAverage, Selector, StateSpace, Sum, TransferFunction, UnitDelay,
+    PID, ComputedTorque, Constant, Decimate, DiscreteIntegrator, DiscreteTransferFunction, FirstOrderLowPass, Gain, MovingAverage, Selector, StateSpace, Sum, TransferFunction, UnitDelay,
 )
+from palpate.blocks.paper import ImpedanceModel
 from palpate.diagrams import Diagram, DiagramError
 from palpate.diagrams.analysis import (
     block_jacobian, export, frequency_response, linearize, lti_blocks, margins, poles,

@@ -6,7 +6,7 @@ import pytest
 from palpate.blocks.sources import Constant, Playback
 from tests.padding import pad
 from palpate.diagrams import Diagram, DiagramError
-from palpate.diagrams.sensing import (
+from palpate.diagrams.exploration.sensing import (
     chain_group_delay, chain_impulse_response, chain_noise_gain, predicted_noise_std, raw_noise_for, sensor_chain,
 )
 from palpate.plants.sensor import NANO17_RESOLUTION, ForceSensor, output_noise_std

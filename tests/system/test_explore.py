@@ -19,7 +19,7 @@ import math
 import numpy as np
 import pytest
 
-from palpate.diagrams.exploration.explore import (
+from palpate.diagrams.exploration.pipeline import (
     MIN_CONTRAST,
     ExplorationResult,
     SurfaceEstimate,

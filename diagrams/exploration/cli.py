@@ -342,7 +342,7 @@ def writable_folder(path: Path, flag: str = "--out") -> Path:
 def _demo(args) -> int:
     duration = DURATION.default if args.duration is None else DURATION.check(args.duration, "--duration")
     writable_folder(args.out)
-    from .demo import run_demo
+    from palpate.diagrams.demo import run_demo
 
     summary = run_demo(args.out, duration=duration)
     print(summary["text"])
@@ -351,7 +351,7 @@ def _demo(args) -> int:
 
 def _reproduce(args) -> int:
     from . import reproduce as R
-    from .sweep import SweepError
+    from palpate.diagrams.sweep import SweepError
 
     seed = 0 if args.seed is None else SEED.check(args.seed, "--seed")
     workers = None if args.workers is None else WORKERS.check(args.workers, "--workers")
@@ -370,11 +370,11 @@ def _reproduce(args) -> int:
     writable_folder(args.out)
     if args.quick:
         plan = sum(e.quick_budget_s for e in experiments)
-        print(f"palpate reproduce --quick: {len(experiments)} experiment{'s' if len(experiments) != 1 else ''}, planned about {R._duration(plan)} "
-              f"(limit {R._duration(R.QUICK_BUDGET_S)}) -> {args.out}", file=sys.stderr)
+        print(f"palpate reproduce --quick: {len(experiments)} experiment{'s' if len(experiments) != 1 else ''}, planned about {R.duration(plan)} "
+              f"(limit {R.duration(R.QUICK_BUDGET_S)}) -> {args.out}", file=sys.stderr)
     else:
-        print(f"palpate reproduce: full run, expected about {R._duration(R.expected_full_time_s(experiments))} "
-              f"on 2 cores (--quick: under {R._duration(R.QUICK_BUDGET_S)}) -> {args.out}", file=sys.stderr)
+        print(f"palpate reproduce: full run, expected about {R.duration(R.expected_full_time_s(experiments))} "
+              f"on 2 cores (--quick: under {R.duration(R.QUICK_BUDGET_S)}) -> {args.out}", file=sys.stderr)
     try:
         run = R.reproduce(args.out, quick=args.quick, seed=seed, scheduler=args.dask, workers=workers,
                           experiments=experiments, progress=args.progress)
@@ -385,7 +385,7 @@ def _reproduce(args) -> int:
     for info in meta["experiments"].values():
         counts[info["status"]] = counts.get(info["status"], 0) + 1
     done = ", ".join(f"{n} {s.replace('_', ' ')}" for s, n in counts.items())
-    print(f"palpate reproduce: {done} in {R._duration(meta['wall_time_s'])}; wrote "
+    print(f"palpate reproduce: {done} in {R.duration(meta['wall_time_s'])}; wrote "
           f"{', '.join(str(args.out / f) for f in run.files)}")
     return run.exit_code
 
@@ -398,7 +398,7 @@ def _experiment_command(args) -> int:
     _cross_check(command, params)
     out = writable_folder(args.out if args.out is not None else Path(f"palpate-{command}"))
     result = R.run_single(command, params, out, progress=None)
-    from .io import write_json_atomically
+    from palpate.diagrams.io import write_json_atomically
 
     record = {"command": command, "params": {k: (str(v) if isinstance(v, Path) else v) for k, v in params.items()},
               "values": R._plain(result.values), "details": R._plain(result.details)}
@@ -420,7 +420,7 @@ def _cross_check(command: str, params: dict) -> None:
         if abs(n - round(n)) > 1e-9 * n:
             raise UsageError(f"--step-max-mm must divide the phantom's 16 mm side, got {params['step_max_mm']:g}")
     if command == "explore" and params["area_mm"] is not None:
-        from .exploration.explore import explore_phantom
+        from .pipeline import explore_phantom
 
         x0, x1, y0, y1 = params["area_mm"]
         if not (x1 - x0 >= 2.0 and y1 - y0 >= 2.0):
@@ -434,7 +434,7 @@ def _cross_check(command: str, params: dict) -> None:
                              f"{','.join(f'{v:g}' for v in params['area_mm'])}")
 
 
-BENCH_ROOT = Path(__file__).resolve().parents[1] / "benchmarks"
+BENCH_ROOT = Path(__file__).resolve().parents[2] / "benchmarks"
 
 
 def benchmark_scripts(root: Path = BENCH_ROOT) -> list[str]:
@@ -524,11 +524,6 @@ def _main(argv: list[str] | None) -> int:
             print("palpate: interrupted", file=sys.stderr)
         return 130
     except Exception as exc:  # noqa: BLE001 - a failed experiment: one line, exit 1
-        from .reproduce import Unavailable
-
-        if isinstance(exc, Unavailable):
-            print(f"palpate: error: {exc}", file=sys.stderr)
-            return 1
         if args.debug or os.environ.get("PALPATE_DEBUG"):
             traceback.print_exc()
         text = str(exc).strip().splitlines()

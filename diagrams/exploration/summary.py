@@ -253,7 +253,7 @@ def check(summary) -> None:
 
 def write_summary(path: Path, summary: dict) -> None:
     """Check ``summary`` and write it to ``path`` whole or not at all."""
-    from .io import write_json_atomically
+    from palpate.diagrams.io import write_json_atomically
 
     check(summary)
     write_json_atomically(Path(path), summary)
@@ -360,7 +360,7 @@ def schema_markdown() -> str:
 
 
 def _main(argv=None) -> int:
-    """``python -m palpate.diagrams.summary [FILE]``: check a summary and print its table, or print the schema."""
+    """``python -m palpate.diagrams.exploration.summary [FILE]``: check a summary and print its table, or print the schema."""
     import sys
 
     args = sys.argv[1:] if argv is None else argv

@@ -60,7 +60,7 @@ import numpy as np
 from palpate.blocks.filters import Decimate, MovingAverage
 from palpate.plants.sensor import NANO17_NOISE_STD, NANO17_RANGE, NANO17_RESOLUTION, ForceSensor, output_noise_std
 
-from .diagram import Diagram
+from palpate.diagrams.diagram import Diagram
 
 __all__ = [
     "sensor_chain", "chain_impulse_response", "chain_noise_gain", "predicted_noise_std", "raw_noise_for",

@@ -55,9 +55,9 @@ import math
 import numpy as np
 from numba import njit
 
-from .base import Block, as_float_array
-from .control import tangent_frame
-from .layout import Fields
+from ..base import Block, as_float_array
+from .projections import tangent_frame
+from ..layout import Fields
 
 __all__ = [
     "RasterPath", "CycloidPath", "plane_area", "raster_levels", "trapezoid_duration", "trochoid",

@@ -69,8 +69,8 @@ from dataclasses import dataclass, field
 import numpy as np
 from numba import njit
 
-from .base import Block, StateSpaceLTI
-from .layout import Fields
+from ..base import Block, StateSpaceLTI
+from ..layout import Fields
 
 __all__ = [
     "ImpedanceModel",

@@ -169,8 +169,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from palpate.blocks.control import FORCE_CONTROL, tangent_frame
-from palpate.blocks.paths import CycloidPath, RasterPath, plane_area
+from palpate.blocks.paper.hybrid import FORCE_CONTROL
+from palpate.blocks.paper.projections import tangent_frame
+from palpate.blocks.paper.paths import CycloidPath, RasterPath, plane_area
 from palpate.plants.tissue import PROBE_RADIUS, Tissue
 
 from .kernel_search import KernelSearchResult, kernel_search, stiffness_volume

@@ -103,8 +103,8 @@ import numbers
 import numpy as np
 from numba import njit
 
-from .base import Block, as_float_array
-from .layout import Fields
+from ..base import Block, as_float_array
+from ..layout import Fields
 
 __all__ = [
     "LeastConstraint", "ForceCorrector", "CleftMonitor", "TargetRamp", "StickSlipFriction",

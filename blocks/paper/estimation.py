@@ -1,0 +1,399 @@
+"""The 3-D impedance estimator (paper Sec. 4.3.1, Eqs. 13-15): weighted RLS of the
+discrete impedance model's parameters from sensed position and force.
+
+The RLS core (:func:`palpate.blocks.estimation.rls_update`), its eigenvalue floor,
+forgetting, wind-up guard and overflow handling are documented in
+``palpate.blocks.estimation``; this module holds :class:`ImpedanceEstimator`, which
+runs that core on the regressor of ``palpate.blocks.paper.impedance`` in scaled
+parameters. Units: m, N, s.
+"""
+
+from __future__ import annotations
+
+import numbers
+
+import numpy as np
+from numba import njit
+
+from ..base import Block, as_float_array
+from ..estimation import (
+    RLS_OVERFLOW, RLS_SKIPPED_NONFINITE, RLSOverflowError, _forgetting, _on_overflow, _sized,
+    _worst_scaled_variance, rls_update,
+)
+from ..layout import Fields
+from .impedance import DEFAULT_BIAS_PRIOR_STD, DEFAULT_PRIOR_STD, VECH_INDEX, impedance_regressor_into
+
+__all__ = ["ImpedanceEstimator"]
+
+_Q_FIELDS = Fields("ImpedanceEstimator parameters q", ("K", 6), ("B", 6), ("M", 6), ("bias", 3))
+_NQ = _Q_FIELDS.size
+_HISTORY = Fields("ImpedanceEstimator history", ("previous", 3), ("before", 3))
+_COUNTERS = Fields("ImpedanceEstimator counters", ("valid", 1), ("updates", 1), ("skipped", 1), ("since", 1),
+                   ("overflow", 1))
+_SCRATCH = Fields("ImpedanceEstimator scratch", ("h", 3 * _NQ), ("z", 3), ("g", _NQ), ("innovation", 3),
+                  ("work", (_NQ + 3) * _NQ))
+_STATE = Fields("ImpedanceEstimator state", ("q_scaled", _Q_FIELDS), ("P_scaled", _NQ * _NQ), ("floor_bounds", 3),
+                ("p_history", _HISTORY), ("f_history", _HISTORY), ("counters", _COUNTERS), ("K_snapshot", 6),
+                ("converged", 1), ("scratch", _SCRATCH))
+_PARAMS = Fields("ImpedanceEstimator kernel parameters", ("T", 1), ("forgetting", 1), ("window", 1),
+                 ("change_tol", 1), ("std_tol", 1), ("raise_on_overflow", 1), ("weights", 3),
+                 ("covariance_cap", _NQ), ("q0", _NQ), ("P0", _NQ), ("sigma", _NQ), ("scale", _NQ))
+_OUTPUTS = Fields("ImpedanceEstimator outputs", ("K", 9), ("B", 9), ("M", 9), ("K_std", 9), ("B_std", 9),
+                  ("M_std", 9), ("P_diag", 18), ("converged", 1), ("skipped", 1), ("updates", 1), ("bias", 3),
+                  ("bias_std", 3), ("overflow", 1))
+_INPUTS = Fields("ImpedanceEstimator inputs", ("p", 3), ("f", 3), ("reset", 1))
+_INPUTS_NO_RESET = Fields("ImpedanceEstimator inputs", *((n, w) for n, w in _INPUTS.sizes().items() if n != "reset"))
+
+_QK, _QB, _QM, _QBIAS = _Q_FIELDS.offset("K", "B", "M", "bias")
+_Q, _P, _BOUNDS = _STATE.offset("q_scaled", "P_scaled", "floor_bounds")
+_P1, _P2, _F1, _F2 = _STATE.offset("p_history.previous", "p_history.before", "f_history.previous",
+                                   "f_history.before")
+_VALID, _UPDATES, _SKIPPED, _SINCE, _OVERFLOW = _STATE.offset(
+    "counters.valid", "counters.updates", "counters.skipped", "counters.since", "counters.overflow")
+_SNAPSHOT, _CONVERGED = _STATE.offset("K_snapshot", "converged")
+_H, _Z, _G, _INNOVATION, _WORK = _STATE.offset("scratch.h", "scratch.z", "scratch.g", "scratch.innovation",
+                                                "scratch.work")
+_T, _LAM, _WINDOW, _CHANGE_TOL, _STD_TOL, _RAISE, _W, _CAP, _Q0, _P0, _SIGMA, _SCALE = _PARAMS.offset(
+    "T", "forgetting", "window", "change_tol", "std_tol", "raise_on_overflow", "weights", "covariance_cap", "q0",
+    "P0", "sigma", "scale")
+_Y_K, _Y_B, _Y_M, _Y_K_STD, _Y_B_STD, _Y_M_STD = _OUTPUTS.offset("K", "B", "M", "K_std", "B_std", "M_std")
+_Y_PDIAG, _Y_CONVERGED, _Y_SKIPPED, _Y_UPDATES, _Y_BIAS, _Y_BIAS_STD, _Y_OVERFLOW = _OUTPUTS.offset(
+    "P_diag", "converged", "skipped", "updates", "bias", "bias_std", "overflow")
+_U_P, _U_F, _U_RESET = _INPUTS.offset("p", "f", "reset")
+# Row-major 3x3 index -> index among the six unique entries (lower triangle by columns).
+_VECH_OF_ROW_MAJOR = np.array([0, 1, 2, 1, 3, 4, 2, 4, 5], dtype=np.int64)
+
+
+@njit(cache=True)
+def _put_symmetric(x, p, y, q0, y_value, y_std):
+    """Write one symmetric 3x3 estimate (row-major) and its std, unscaled, from the entries at ``q0``."""
+    for i in range(9):
+        j = q0 + _VECH_OF_ROW_MAJOR[i]
+        sigma = p[_SIGMA + j]
+        y[y_value + i] = sigma * x[_Q + j]
+        y[y_std + i] = sigma * np.sqrt(x[_P + (_NQ + 1) * j])
+
+
+@njit(cache=True)
+def _impedance_estimator_output(k, x, u, p, y):
+    _put_symmetric(x, p, y, _QK, _Y_K, _Y_K_STD)
+    _put_symmetric(x, p, y, _QB, _Y_B, _Y_B_STD)
+    _put_symmetric(x, p, y, _QM, _Y_M, _Y_M_STD)
+    for j in range(_QBIAS):
+        sigma = p[_SIGMA + j]
+        y[_Y_PDIAG + j] = sigma * sigma * x[_P + (_NQ + 1) * j]
+    y[_Y_CONVERGED] = x[_CONVERGED]
+    y[_Y_SKIPPED] = x[_SKIPPED]
+    y[_Y_UPDATES] = x[_UPDATES]
+    for i in range(3):
+        j = _QBIAS + i
+        sigma = p[_SIGMA + j]
+        y[_Y_BIAS + i] = sigma * x[_Q + j]
+        y[_Y_BIAS_STD + i] = sigma * np.sqrt(x[_P + (_NQ + 1) * j])
+    y[_Y_OVERFLOW] = x[_OVERFLOW]
+
+
+@njit(cache=True)
+def _impedance_estimator_reset(x, p):
+    for j in range(_NQ):
+        x[_Q + j] = p[_Q0 + j]
+    for j in range(_NQ * _NQ):
+        x[_P + j] = 0.0
+    for j in range(_NQ):
+        x[_P + (_NQ + 1) * j] = p[_P0 + j]
+    x[_BOUNDS] = 1.0
+    x[_BOUNDS + 1] = 1.0
+    x[_BOUNDS + 2] = 0.0
+    for j in range(6):
+        x[_SNAPSHOT + j] = p[_SIGMA + _QK + j] * p[_Q0 + _QK + j]
+    x[_VALID] = 0.0
+    x[_UPDATES] = 0.0
+    x[_SKIPPED] = 0.0
+    x[_SINCE] = 0.0
+    x[_OVERFLOW] = 0.0
+    x[_CONVERGED] = 0.0
+
+
+@njit(cache=True)
+def _impedance_estimator_check_convergence(x, p):
+    k_max = 0.0
+    change = 0.0
+    var_max = 0.0
+    for j in range(_QK, _QK + 6):
+        sigma = p[_SIGMA + j]
+        value = sigma * x[_Q + j]
+        k_max = max(k_max, abs(value))
+        change = max(change, abs(value - x[_SNAPSHOT + j]))
+        var_max = max(var_max, sigma * sigma * x[_P + (_NQ + 1) * j])
+        x[_SNAPSHOT + j] = value
+    settled = x[_UPDATES] >= 2.0 * p[_WINDOW] and k_max > 0.0
+    settled = settled and change <= p[_CHANGE_TOL] * k_max and np.sqrt(var_max) <= p[_STD_TOL] * k_max
+    x[_CONVERGED] = 1.0 if settled else 0.0
+    x[_SINCE] = 0.0
+
+
+@njit(cache=True)
+def _impedance_estimator_update(k, x, u, p):
+    if u.size > _U_RESET and u[_U_RESET] > 0.5:
+        _impedance_estimator_reset(x, p)
+    for i in range(3):
+        if not (np.isfinite(u[_U_P + i]) and np.isfinite(u[_U_F + i])):
+            x[_SKIPPED] += 1.0
+            x[_VALID] = 0.0
+            return
+    if x[_VALID] >= 2.0:
+        h = x[_H:_H + 3 * _NQ].reshape((3, _NQ))
+        z = x[_Z:_Z + 3]
+        for i in range(3):
+            z[i] = u[_U_F + i] + 2.0 * x[_F1 + i] + x[_F2 + i]
+        impedance_regressor_into(u[_U_P:_U_P + 3], x[_P1:_P1 + 3], x[_P2:_P2 + 3], p[_T], h)
+        for i in range(3):
+            for j in range(3):
+                h[i, _QBIAS + j] = 4.0 if i == j else 0.0  # the bias passes z = f_k + 2 f_k-1 + f_k-2 as 4 f_0
+        for i in range(3):
+            for j in range(_NQ):
+                h[i, j] *= p[_SIGMA + j]
+        P = x[_P:_P + _NQ * _NQ].reshape((_NQ, _NQ))
+        scale = p[_SCALE:_SCALE + _NQ]
+        flag = rls_update(x[_Q:_Q + _NQ], P, h, z, p[_W:_W + 3], p[_LAM], p[_CAP:_CAP + _NQ], scale,
+                          x[_BOUNDS:_BOUNDS + 3], x[_G:_G + _NQ], x[_INNOVATION:_INNOVATION + 3],
+                          x[_WORK:_WORK + (_NQ + 3) * _NQ].reshape((_NQ + 3, _NQ)))
+        if flag == RLS_SKIPPED_NONFINITE:
+            x[_SKIPPED] += 1.0
+        else:
+            x[_UPDATES] += 1.0
+            x[_SINCE] += 1.0
+            if x[_SINCE] >= p[_WINDOW]:
+                _impedance_estimator_check_convergence(x, p)
+            if flag == RLS_OVERFLOW:
+                x[_OVERFLOW] += 1.0
+                if p[_RAISE] > 0.5:
+                    j, value = _worst_scaled_variance(P, scale)
+                    raise RLSOverflowError(1, j, value)
+    else:
+        x[_VALID] += 1.0
+    for i in range(3):
+        x[_P2 + i] = x[_P1 + i]
+        x[_P1 + i] = u[_U_P + i]
+        x[_F2 + i] = x[_F1 + i]
+        x[_F1 + i] = u[_U_F + i]
+
+
+def _positive_real(field: str, value) -> float:
+    if isinstance(value, bool) or not isinstance(value, numbers.Real) or not (np.isfinite(value) and value > 0):
+        raise ValueError(f"{field} must be a positive finite number, got {value!r}")
+    return float(value)
+
+
+def _symmetric_vech(field: str, value) -> np.ndarray:
+    arr = as_float_array(field, value)
+    if arr.ndim == 0:
+        arr = float(arr) * np.eye(3)
+    if arr.shape != (3, 3) or not np.all(np.isfinite(arr)):
+        raise ValueError(f"{field} must be a finite scalar or 3x3 matrix, got shape {arr.shape}")
+    if np.abs(arr - arr.T).max() > 1e-9 * max(np.abs(arr).max(), 1e-300):
+        raise ValueError(f"{field} must be symmetric")
+    return np.array([arr[r, c] for r, c in VECH_INDEX])
+
+
+class ImpedanceEstimator(Block):
+    """The paper's impedance estimator (Sec. 4.3.1) as one block: symmetric K, B, M by RLS.
+
+    At every due tick (period ``T``) it takes the position ``p`` and force ``f``,
+    forms ``z_k = f_k + 2 f_{k-1} + f_{k-2}`` and the regressor of Eq. (11)
+    (corrected), and runs one step of :func:`rls_update`. The parameter vector is
+    ``q = [vech K, vech B, vech M]`` (the six unique entries of each, lower triangle
+    by columns), the invertible reparameterization ``x = J q`` (Eq. B3) of the
+    paper's x of Eq. (9): RLS gives the same estimate in either, but q is far
+    better conditioned and its covariance diagonal is directly the variance of the
+    impedance entries.
+
+    Force bias. With ``with_bias`` (default) the estimate includes a constant force
+    ``f_0`` (N), ``f = K p + B p' + M p'' + f_0``: a constant force enters ``z_k`` as
+    ``4 f_0``, so the regressor gains three columns ``4 I`` and q three entries
+    (``q = [vech K, vech B, vech M, f_0]``, prior std ``bias_prior_std``, default 10 N).
+    Given the position from an operating point and the force the probe applies, f_0 is
+    the preload there. Without the bias its prior variance is 0 and the estimator is
+    exactly the 18-parameter one of the paper.
+
+    Statistics. Each row of z is weighted by ``1 / (16 force_noise_std^2)``: white
+    force noise of std s enters z through the sum (1, 2, 1), whose error has
+    autocovariances (6, 4, 1) s^2 and, for excitation well below the Nyquist rate,
+    acts on the estimate like white noise of variance 16 s^2. With the right
+    ``force_noise_std`` the covariance P is then the covariance of the estimate:
+    measured over 100 noise draws in a compiled diagram (multi-sine, 0.01 N), the
+    spread of every entry of K, B, M is 0.83-1.09 times the reported std. The
+    prior is zero-mean (or ``initial``) with std ``prior_std`` on every entry of
+    K, B and M; it only decides what the data leave open, and there the reported
+    std stays at the prior std.
+
+    Scaling (units out of the numerics). The block estimates the scaled parameters
+    ``q_s = q / sigma`` (Eq. S1), ``sigma`` = :attr:`parameter_scales`: ``prior_std``
+    for the K, B, M entries (N/m, N s/m, kg) and ``bias_prior_std`` for f_0 (N). Column
+    j of the regressor is multiplied by ``sigma_j`` (Eq. S2): the position, velocity and
+    acceleration columns ``s_k``, ``d_k``, ``a_k`` (m, m/s, m/s^2) and the bias columns
+    become forces in N, the force one prior std of that parameter produces, and ``z``
+    stays in N. The prior covariance of ``q_s`` is then the identity, the floor of
+    :func:`rls_update` acts relative to the prior (scale ``c = 1``), and the scaled
+    covariance keeps a condition number below 5e11 under any excitation (unscaled, the
+    default prior alone spans 1e10 N^2/m^2 to 1e-2 kg^2, a condition number of 1e12,
+    which data then push to 1e15 and beyond). Every output is unscaled:
+    ``K = sigma_K q_s``, ``std = sigma sqrt(P_s,jj)``, ``P_diag = sigma^2 P_s,jj``;
+    :meth:`covariance` gives the unscaled covariance of q from a state. The floor acts
+    only where a scaled variance would fall below ``2 rho L`` (``L <= 1`` with the
+    default cap): no K std below about ``sqrt(4e-12) 1e5 = 0.2`` N/m with the default
+    prior, reached after about 2.5e5 samples of 0.05 mm at 1 Hz on one axis and far
+    later on the shorter runs of palpation.
+
+    Identifiability, measured with this block on continuous-model data (20 s at
+    1 kHz, K 400-900 N/m, B 2-4 N s/m, M 15-30 g; error of the largest entry over
+    the largest true entry, mean of 100 draws at 0.01 N force noise): under the
+    paper's excitation (0.1 mm peak to peak at 0.8, 0.9, 1.0 Hz on x, y, z) K
+    0.35 %, B 12 %, M not identified (M_std stays at the prior's 0.1 kg, and
+    K_std includes ``w^2`` times it, about 2.5-4 N/m at these frequencies); under a
+    multi-sine of five frequencies per axis from 0.7 to 50 Hz, K 0.27 %, B 1.0 %,
+    M 1.5 % (the bilinear model's own warping at 50 Hz). The batch numbers at
+    0.003 N and 0.01 N are in :func:`palpate.blocks.paper.impedance.estimate_impedance`.
+
+    Convergence rule (``converged`` output): every ``convergence_window`` seconds of
+    used samples, compare K with its value one window earlier;
+    ``converged = 1`` when at least two windows have passed, the largest change of a
+    K entry is at most ``change_tol`` times the largest |K entry|, and the largest
+    std of a K entry is at most ``std_tol`` times the largest |K entry|; else 0.
+    It is re-evaluated every window (so it can drop back to 0) and refers to K only.
+
+    Inputs:
+        p (3): position in m from the equilibrium point (or from an operating point,
+            with the bias).
+        f (3): measured force in N.
+        reset (1, only with ``with_reset=True``): while > 0.5, the estimate, the
+            covariance, the history and the counters return to their initial values
+            (the sample of that tick starts the new history).
+    Outputs (no direct feedthrough: at tick k they reflect samples before tick k):
+        K, B, M (9 each): estimates, row-major symmetric 3x3, in N/m, N s/m, kg.
+        K_std, B_std, M_std (9 each): their standard deviations from P.
+        P_diag (18): the covariance diagonal of the K, B, M part of q (variances of the
+            unique entries of K, then B, then M).
+        converged (1): 1.0 or 0.0 by the rule above.
+        skipped (1): samples skipped because p or f held a NaN or infinite value
+            (the history restarts after each; the estimate is untouched).
+        updates (1): samples used.
+        bias (3), bias_std (3): the force bias f_0 and its standard deviations, N
+            (zeros without the bias).
+        overflow (1): updates that met the overflow limit of :func:`rls_update` (only
+            possible with an infinite ``covariance_cap``; with ``on_overflow="raise"``
+            the first stops the run with :class:`RLSOverflowError`).
+    States: ``q_scaled`` (21) and ``P_scaled`` (21 x 21) are the scaled estimate and its
+    covariance (Eq. S1).
+
+    Args:
+        T: sample period in s; the block runs every ``T`` (an integer multiple of the
+            diagram's dt).
+        force_noise_std: force noise std in N (default 0.01, the paper's resolution).
+        prior_std: std of every entry of K (N/m), B (N s/m), M (kg) in the prior.
+        initial: prior mean ``(K0, B0, M0)`` (symmetric 3x3 or scalars), default zeros.
+        forgetting: lambda in (0, 1], 1 = none (the paper's).
+        covariance_cap: caps on the diagonal of P for the wind-up guard, 21 values (K, B,
+            M entries then the bias), 18 (the bias's cap is then its prior variance) or
+            one (default: the prior variances; ``inf`` disables it, the overflow limit
+            stays), in the units of the variances (unscaled).
+        on_overflow: ``"raise"`` (default) or ``"hold"``, as for :class:`RLS`.
+        with_bias: estimate the force bias f_0 (default True).
+        bias_prior_std: prior std of each bias entry, N (> 0); initial_bias: its prior
+            mean (3, N), default 0.
+        convergence_window: s; change_tol, std_tol: fractions of the largest |K|.
+        with_reset: add the ``reset`` input.
+        offset: first tick, as for every block.
+    """
+
+    output = staticmethod(_impedance_estimator_output)
+    update = staticmethod(_impedance_estimator_update)
+
+    def __init__(self, T, force_noise_std=0.01, prior_std=DEFAULT_PRIOR_STD, initial=None, forgetting=1.0,
+                 covariance_cap=None, convergence_window=1.0, change_tol=0.01, std_tol=0.02,
+                 with_reset=False, with_bias=True, bias_prior_std=DEFAULT_BIAS_PRIOR_STD, initial_bias=None,
+                 on_overflow="raise", **kw):
+        owner = "ImpedanceEstimator"
+        for clash in ("rate", "sample_time"):
+            if clash in kw:
+                raise ValueError(f"{owner} runs at its sample period T; give T, not {clash}=")
+        T = _positive_real(f"{owner} T (sample period, s)", T)
+        super().__init__(sample_time=T, **kw)
+        self.T = T
+        prior = np.asarray(prior_std, dtype=np.float64)
+        if prior.shape != (3,) or not np.all(np.isfinite(prior)) or not np.all(prior > 0):
+            raise ValueError(
+                f"{owner} prior_std must be three positive finite numbers (K in N/m, B in N s/m, M in kg), "
+                f"got {prior_std!r}"
+            )
+        self.prior_std = tuple(float(v) for v in prior)
+        if initial is None:
+            q0 = np.zeros(18)
+        else:
+            if len(initial) != 3:
+                raise ValueError(f"{owner} initial must be (K0, B0, M0), got {len(initial)} items")
+            q0 = np.concatenate([_symmetric_vech(f"{owner} initial {n}", v) for n, v in zip("KBM", initial)])
+        self.with_bias = bool(with_bias)
+        b_std = _positive_real(f"{owner} bias_prior_std (N)", bias_prior_std)
+        b0 = np.zeros(3) if initial_bias is None else _sized(owner, "initial_bias", initial_bias, 3)
+        if not np.all(np.isfinite(b0)):
+            raise ValueError(f"{owner} initial_bias must be finite (N), got {initial_bias!r}")
+        self.bias_prior_std = b_std if self.with_bias else 0.0
+        self._q0 = np.concatenate([q0, b0 if self.with_bias else np.zeros(3)])
+        self._P0_diag = np.concatenate([np.repeat(prior**2, 6), np.full(3, self.bias_prior_std**2)])
+        self.parameter_scales = np.concatenate([np.repeat(prior, 6), np.full(3, b_std)])
+        """sigma of Eq. (S1): the scale of each entry of q (N/m, N s/m, kg, N)."""
+        self._scale = np.where(self._P0_diag > 0.0, 1.0, 0.0)
+        if covariance_cap is None:
+            cap = self._P0_diag.copy()
+        else:
+            cap = np.atleast_1d(as_float_array(f"{owner} covariance_cap", covariance_cap)).ravel()
+            if cap.size == 18:
+                cap = np.concatenate([cap, np.full(3, self.bias_prior_std**2)])
+            elif cap.size == 1:
+                cap = np.full(_NQ, cap[0])
+            elif cap.size != _NQ:
+                raise ValueError(f"{owner} covariance_cap must have 1, 18 or 21 entries, got {cap.size}")
+        cap = np.where(self._P0_diag == 0.0, np.inf, cap)  # an unestimated bias needs no cap
+        if np.any(~(cap > 0)):
+            raise ValueError(f"{owner} covariance_cap must be positive (inf for no cap), got {cap}")
+        self._raise = _on_overflow(owner, on_overflow)
+        self.on_overflow = on_overflow
+        self.declare_param("force_noise_std", _positive_real(f"{owner} force_noise_std (N)", force_noise_std))
+        self.declare_param("forgetting", _forgetting(owner, forgetting))
+        self.declare_param("covariance_cap", cap)
+        self.declare_param("convergence_window", _positive_real(f"{owner} convergence_window (s)", convergence_window))
+        self.declare_param("change_tol", _positive_real(f"{owner} change_tol", change_tol))
+        self.declare_param("std_tol", _positive_real(f"{owner} std_tol", std_tol))
+        self.with_reset = bool(with_reset)
+        (_INPUTS if self.with_reset else _INPUTS_NO_RESET).declare_inputs(self)
+        _OUTPUTS.declare_outputs(self, units={"bias": "N", "bias_std": "N"})
+        self.declare_no_feedthrough()
+        _STATE.declare_states(self, q_scaled=self._q0 / self.parameter_scales, P_scaled=np.diag(self._scale),
+                              floor_bounds=np.array([1.0, 1.0, 0.0]), p_history=np.zeros(_HISTORY.size),
+                              f_history=np.zeros(_HISTORY.size), counters=np.zeros(_COUNTERS.size),
+                              K_snapshot=self._q0[:6].copy(), converged=np.zeros(1), scratch=np.zeros(_SCRATCH.size))
+
+    def covariance(self, state) -> np.ndarray:
+        """The unscaled 21 x 21 covariance of ``q = [vech K, vech B, vech M, f_0]`` from ``sim.get_state(<block>)``."""
+        P_s = np.asarray(state["P_scaled"], dtype=np.float64).reshape(_NQ, _NQ)
+        return P_s * np.outer(self.parameter_scales, self.parameter_scales)
+
+    def configure(self, dt):
+        period = self.period(dt)
+        if abs(period - self.T) > 1e-9 * self.T:
+            raise ValueError(f"T = {self.T:g} s is not an integer multiple of the diagram's dt = {dt:g} s")
+
+    def pack_params(self, values, dt):
+        sigma = float(values["force_noise_std"])
+        lam = float(values["forgetting"])
+        window = float(values["convergence_window"])
+        if not (sigma > 0 and 0 < lam <= 1 and window > 0):
+            raise ValueError("ImpedanceEstimator needs force_noise_std > 0, forgetting in (0, 1], convergence_window > 0")
+        cap = np.broadcast_to(values["covariance_cap"], (_NQ,))
+        scales = self.parameter_scales
+        return _PARAMS.pack(T=self.T, forgetting=lam, window=max(1.0, round(window / self.T)),
+                            change_tol=float(values["change_tol"]), std_tol=float(values["std_tol"]),
+                            raise_on_overflow=self._raise, weights=np.full(3, 1.0 / (16.0 * sigma**2)),
+                            covariance_cap=cap / scales**2, q0=self._q0 / scales, P0=self._scale, sigma=scales,
+                            scale=self._scale)

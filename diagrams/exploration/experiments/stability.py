@@ -1,0 +1,225 @@
+"""The force loop's stability against the environment's stiffness (margins, critical stiffness, time runs)."""
+
+from __future__ import annotations
+
+
+from ..force_loop import (
+    FAST_FORCE_KI, FAST_FORCE_KP, FORCE_KI, FORCE_KP, FORCE_SETPOINT, ROBOT_MASS, STIFFNESS_RANGE, critical_stiffness, margin_sweep, simulate,
+)
+
+from .base import Context, Experiment, ExperimentResult, Single
+
+def _gains(name: str) -> tuple[float, float]:
+    return (FORCE_KP, FORCE_KI) if name == "default" else (FAST_FORCE_KP, FAST_FORCE_KI)
+
+
+def stability_task(kind: str, seed: int, stiffness: float | None = None, gains: str = "default",
+                   rtol: float = 0.01, duration: float = 2.0) -> dict:
+    """One piece of the force-loop study: ``margins`` at a stiffness (N/m, both gain sets),
+    the ``critical`` stiffness of a gain set, or a nonlinear ``simulate`` run."""
+    if kind == "margins":
+        sweep = margin_sweep([stiffness], gains=(_gains("default"), _gains("fast")))
+        return {"kind": kind, "stiffness": stiffness,
+                "points": {name: vars(pts[0]) for name, pts in zip(("default", "fast"), sweep.values())}}
+    if kind == "critical":
+        kp, ki = _gains(gains)
+        return {"kind": kind, "gains": gains, "kp": kp, "ki": ki,
+                "critical": critical_stiffness(kp, ki, rtol=rtol)}
+    kp, ki = _gains(gains)
+    r = simulate(stiffness, kp, ki, duration=duration, seed=seed)
+    return {"kind": kind, "gains": gains, "stiffness": stiffness, "t": r.t, "force": r.force,
+            "growth": float(r.growth), "settled": bool(r.settled)}
+
+
+def sampled_unstable_intervals(stiffness, stable, critical=None):
+    """The stiffness intervals where the closed loop is unstable, from samples and the first boundary.
+
+    ``stiffness`` ascending, ``stable`` a bool per sample. A run of unstable
+    samples extends to the sampled range's end when it reaches it, and
+    otherwise to the boundary with its stable neighbour: ``critical`` where it
+    lies in that bracket (the first stable-to-unstable change), else the
+    geometric mean of the two samples. Returns a list of (low, high).
+    """
+    import numpy as np
+
+    k = np.asarray(stiffness, dtype=float)
+    ok = np.asarray(stable, dtype=bool)
+    out, i, n = [], 0, len(k)
+
+    def edge(a, b):
+        if critical is not None and a <= critical <= b:
+            return float(critical)
+        return float(np.sqrt(a * b))
+
+    while i < n:
+        if ok[i]:
+            i += 1
+            continue
+        j = i
+        while j + 1 < n and not ok[j + 1]:
+            j += 1
+        lo = float(k[0]) if i == 0 else edge(k[i - 1], k[i])
+        hi = float(k[-1]) if j == n - 1 else edge(k[j], k[j + 1])
+        out.append((lo, hi))
+        i = j + 1
+    return out
+
+
+def stability_margins_figure(margins: list, crit: dict):
+    """Gain and phase margins of the force loop against stiffness, for each gain set.
+
+    Where a gain set's closed loop is unstable its phase-margin line is NaN
+    (not interpolated through), its gain margin is drawn as hollow markers
+    without a line, and the unstable interval is shaded in both panels.
+    """
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    import numpy as np
+
+    ks = np.array([m["stiffness"] for m in margins]) / 1e3
+    order = np.argsort(ks)
+    ks = ks[order]
+    fig, (ax1, ax2) = plt.subplots(2, 1, figsize=(8, 7), sharex=True, layout="constrained")
+    ax1.set_label("gain margin")
+    ax2.set_label("phase margin")
+    shades = {"default": "tab:blue", "fast": "tab:orange"}
+    for name, style in (("default", "o-"), ("fast", "s--")):
+        pts = [margins[i]["points"][name] for i in order]
+        stable = np.array([bool(p["stable"]) for p in pts])
+        gm = np.array([p["gain_margin_db"] for p in pts], dtype=float)
+        pm = np.array([p["phase_margin_deg"] for p in pts], dtype=float)
+        kp, ki = crit[name]["kp"], crit[name]["ki"]
+        who = "default" if name == "default" else "faster"
+        label = f"{who} PI (kp {kp:g}, ki {ki:g}/s)"
+        color = shades[name]
+        line1, = ax1.semilogx(ks, np.where(stable, gm, np.nan), style, color=color, label=label)
+        line2, = ax2.semilogx(ks, np.where(stable, pm, np.nan), style, color=color, label=label)
+        line1.set_gid(f"gain margin {name}")
+        line2.set_gid(f"phase margin {name}")
+        if not stable.all():
+            ax1.semilogx(ks[~stable], gm[~stable], style[0], color=color, mfc="none", ls="none",
+                         label=f"{who} PI, closed loop unstable (gain margin < 0 dB)")
+        kc = crit[name]["critical"]
+        for lo, hi in sampled_unstable_intervals(ks * 1e3, stable, kc):
+            for ax in (ax1, ax2):
+                span = ax.axvspan(lo / 1e3, hi / 1e3, color=color, alpha=0.15, hatch="//", lw=0,
+                                  label=(f"{who} PI unstable: {lo / 1e3:.3g} to {hi / 1e3:.3g} N/mm"
+                                         if ax is ax1 else None))
+                span.set_gid(f"unstable {name}")
+            ax2.text(np.sqrt(lo * hi) / 1e3, 0.5, f"{who} PI:\nclosed loop\nunstable", transform=ax2.get_xaxis_transform(),
+                     ha="center", va="center", fontsize=9, color=color,
+                     bbox={"facecolor": "white", "edgecolor": color, "alpha": 0.85})
+        if kc is not None:
+            for ax in (ax1, ax2):
+                ax.axvline(kc / 1e3, color="tab:red", ls=":", lw=1.2,
+                           label=f"stability boundary of the {who} PI: {kc / 1e3:.3g} N/mm" if ax is ax1 else None)
+    ax1.axhline(0, color="k", lw=0.8)
+    ax2.axhline(0, color="k", lw=0.8)
+    ax1.set_ylabel("gain margin [dB]")
+    ax2.set_ylabel("phase margin [deg]")
+    ax2.set_xlabel("environment stiffness [N/mm]")
+    ax1.legend(fontsize=8, loc="upper right")
+    for ax in (ax1, ax2):
+        ax.grid(alpha=0.3, which="both")
+    ax1.set_title("Margins of the 1 kHz force loop (hybrid controller in contact, sensor-chain delay) against\n"
+                  "environment stiffness, liver-like to silicone-like; shaded: closed loop unstable (no phase margin)",
+                  fontsize=10)
+    return fig
+
+
+def stability_time_figure(sims: list, setpoint: float):
+    """The nonlinear diagram's filtered normal force just below and just above the predicted boundary."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(7.5, 4), layout="constrained")
+    for r in sims:
+        ax.plot(r["t"], r["force"], label=f"{r['stiffness'] / 1e3:.3g} N/mm ({r['gains']} PI): "
+                                            f"{'settles' if r['settled'] else 'grows'} (x{r['growth']:.2f})")
+    ax.axhline(setpoint, color="k", lw=0.8, ls=":", label=f"setpoint {setpoint:g} N")
+    ax.set_xlabel("time [s]")
+    ax.set_ylabel("filtered normal force [N]")
+    ax.set_title("Nonlinear diagram just below and just above the predicted boundary", fontsize=10)
+    ax.legend(fontsize=8)
+    ax.grid(alpha=0.3)
+    return fig
+
+
+def _stability_figures(ctx: Context, margins: list, crit: dict, sims: list, setpoint: float) -> None:
+    ctx.figure(stability_margins_figure(margins, crit), "stability_margins.png")
+    if sims:
+        ctx.figure(stability_time_figure(sims, setpoint), "stability_time_response.png")
+
+
+def _run_stability(ctx: Context) -> ExperimentResult:
+    import numpy as np
+    lo, hi = STIFFNESS_RANGE
+    ks = np.geomspace(lo, hi, 7 if ctx.quick else 25)
+    rtol = 0.02 if ctx.quick else 0.002
+    g = [{"kind": "margins", "stiffness": float(k)} for k in ks]
+    g += [{"kind": "critical", "gains": name, "rtol": rtol} for name in ("default", "fast")]
+    values = ctx.sweep(stability_task, g, [ctx.seed]).values
+    margins = [v for v in values if v["kind"] == "margins"]
+    crit = {v["gains"]: v for v in values if v["kind"] == "critical"}
+    sims_grid = []
+    for name in ("default", "fast"):
+        kc = crit[name]["critical"]
+        if kc is not None:
+            sims_grid += [{"kind": "simulate", "gains": name, "stiffness": kc * f} for f in (0.8, 1.25)]
+        else:
+            sims_grid.append({"kind": "simulate", "gains": name, "stiffness": float(hi)})
+    sims = ctx.sweep(stability_task, sims_grid, [ctx.seed]).values
+    _stability_figures(ctx, margins, crit, sims, FORCE_SETPOINT)
+    default, fast = crit["default"], crit["fast"]
+    confirm = []
+    for r in sims:
+        confirm.append(f"{r['stiffness'] / 1e3:.3g} N/mm with the {r['gains']} PI "
+                       f"{'settles' if r['settled'] else 'oscillates with a growing amplitude'} "
+                       f"(late / early error amplitude {r['growth']:.2f})")
+    gm = [m["points"]["default"]["gain_margin_db"] for m in margins]
+    pm = [m["points"]["default"]["phase_margin_deg"] for m in margins]
+    head = None if default["critical"] is None else default["critical"] / 1e3
+    text = (
+        f"The force loop of the hybrid controller (PI on the filtered normal force, setpoint {FORCE_SETPOINT:g} N, "
+        f"robot {ROBOT_MASS:g} kg, computed torque at 1 kHz, the sensor chain's 18.4 ms delay) in contact with a "
+        f"Kelvin-Voigt tissue, linearized lifted to 1 kHz and cut at the PI's input, over {len(ks)} stiffnesses from "
+        f"{lo / 1e3:g} to {hi / 1e3:g} N/mm. "
+        + (f"With the default PI (kp {default['kp']:g}, ki {default['ki']:g}/s) the loop is stable over the whole "
+           f"range (gain margin {min(gm):.1f} to {max(gm):.1f} dB, phase margin at least {min(pm):.0f} deg)."
+           if default["critical"] is None else
+           f"With the default PI the loop loses stability at {default['critical'] / 1e3:.3g} N/mm.")
+        + (f" The faster PI (kp {fast['kp']:g}, ki {fast['ki']:g}/s) loses stability at "
+           f"{fast['critical'] / 1e3:.3g} N/mm." if fast["critical"] is not None else
+           " The faster PI is stable over the range too.")
+        + " In the time domain, " + "; ".join(confirm) + "."
+    )
+    try:
+        from palpate.blocks.paper import hybrid as _control
+
+        text += (f" The hybrid controller's defaults (palpate.blocks.paper.hybrid): force_kp {_control.FORCE_KP:g}, "
+                 f"force_ki {_control.FORCE_KI:g}/s.")
+    except AttributeError:
+        pass
+    note = ("Stable over the whole range with the default gains." if head is None else "")
+    if fast["critical"] is not None:
+        note += f" The faster PI (kp {fast['kp']:g}, ki {fast['ki']:g}) loses stability at {fast['critical'] / 1e3:.3g} N/mm."
+    return ExperimentResult(
+        values={"stability.critical_stiffness_n_per_mm": head},
+        details={"stable_up_to_n_per_mm": hi / 1e3 if head is None else head,
+                 "range_n_per_mm": [lo / 1e3, hi / 1e3],
+                 "default_gains": {"kp": default["kp"], "ki": default["ki"]},
+                 "fast_gains": {"kp": fast["kp"], "ki": fast["ki"],
+                                "critical_stiffness_n_per_mm": None if fast["critical"] is None else fast["critical"] / 1e3},
+                 "margins": [{"stiffness_n_per_mm": m["stiffness"] / 1e3,
+                              **{f"{name}_{k}": v for name, p in m["points"].items() for k, v in p.items()
+                                 if k != "stiffness"}} for m in margins],
+                 "time_domain": [{k: r[k] for k in ("gains", "stiffness", "growth", "settled")} for r in sims]},
+        notes={"stability.critical_stiffness_n_per_mm": note.strip()}, text=text)
+
+
+EXPERIMENT = Experiment("stability", "Force-loop stability against environment stiffness", _run_stability, 30.0, 30.0)
+SINGLE_RUNS: dict[str, Single] = {}
