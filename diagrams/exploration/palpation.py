@@ -80,37 +80,20 @@ from dataclasses import asdict, dataclass, field
 
 import numpy as np
 
-from palpate.blocks import (
-    ComputedTorque,
-    Constant,
-    Decimate,
-    Demux,
-    Gain,
-    MovingAverage,
-    Mux,
-    Sum,
-)
+from palpate.blocks import ComputedTorque, Constant, Demux, Gain, Mux
 from palpate.blocks.paper.estimation import ImpedanceEstimator
 from palpate.blocks.supervisory import Machine, StateMachine, concat
-from palpate.plants.robot import CartesianRobot
+from palpate.diagrams.diagram import Diagram
 from palpate.plants.tissue import Tissue
 
-from palpate.diagrams.diagram import Diagram
 from .criteria import stiffness_volume
-from .sensing import (
-    DECIMATION,
-    FAST_TAPS,
-    SAMPLE_PERIOD,
-    SLOW_TAPS,
-    predicted_noise_std,
-    sensor_chain,
-)
+from .rig import CONTROL_PERIOD, ROBOT_COULOMB, ROBOT_MASS, ROBOT_VISCOUS, SENSOR_RESOLUTION, RigSettings, rig_diagram
+from .sensing import SAMPLE_PERIOD, predicted_noise_std
 
 __all__ = ["Palpator", "PalpationResult", "PalpationSettings", "palpate", "palpation_machine",
-           "palpation_diagram", "local_frame", "STATUS"]
+           "palpation_diagram", "palpation_controller", "local_frame", "STATUS"]
 
 DT = SAMPLE_PERIOD  # 0.2 ms, the sensor's 5 kHz
-CONTROL_PERIOD = 1e-3
 STATUS = {0: "ok", 1: "no contact", 2: "force limit", 3: "no convergence", 4: "timeout"}
 MODES = ("approach", "press", "settle", "excite", "retract", "done")
 
@@ -130,10 +113,11 @@ class PalpationSettings:
         excite_min; at excite_max the node fails with *no convergence*.
     retract_speed: m/s; retract_time: s.
     force_limit: |f| above which the node is abandoned, N.
-    robot_mass (kg), robot_viscous (N s/m), robot_coulomb (N): the Cartesian robot.
+    robot_mass (kg), robot_viscous (N s/m), robot_coulomb (N): the Cartesian robot
+        (default the rig's, :mod:`palpate.diagrams.exploration.rig`).
     bandwidth: natural frequency of the computed-torque error dynamics, Hz
         (critically damped; 40 Hz gives a position-loop stiffness m (2 pi 40)^2
-        = 19 kN/m at 0.3 kg, 5x the phantom's hard material).
+        = 32 kN/m at 0.5 kg, 8x the phantom's hard material).
     sensor_noise, sensor_resolution: ForceSensor noise std and quantization, N.
     convergence_window (s), change_tol, std_tol: the ImpedanceEstimator's rule
         (K only; change_tol 3 % between 0.5 s windows).
@@ -162,22 +146,31 @@ class PalpationSettings:
     retract_speed: float = 5.0e-3
     retract_time: float = 0.2
     force_limit: float = 3.0
-    robot_mass: float = 0.3
-    robot_viscous: float = 2.0
-    robot_coulomb: float = 0.05
+    robot_mass: float = ROBOT_MASS
+    robot_viscous: float = ROBOT_VISCOUS
+    robot_coulomb: float = ROBOT_COULOMB
     bandwidth: float = 40.0
     sensor_noise: float = 1.0 / 160.0
-    sensor_resolution: float = 1.0 / 160.0
+    sensor_resolution: float = SENSOR_RESOLUTION
     convergence_window: float = 0.5
     change_tol: float = 0.03
     std_tol: float = 0.02
 
     def __post_init__(self):
         for name, value in asdict(self).items():
-            if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
-                raise ValueError(f"PalpationSettings.{name} must be a positive finite number, got {value!r}")
+            may_be_zero = name in ("robot_viscous", "robot_coulomb")
+            if not (isinstance(value, (int, float)) and math.isfinite(value)
+                    and (value >= 0 if may_be_zero else value > 0)):
+                raise ValueError(f"PalpationSettings.{name} must be a {'non-negative' if may_be_zero else 'positive'} "
+                                 f"finite number, got {value!r}")
         if self.excite_max < self.excite_min:
             raise ValueError(f"PalpationSettings.excite_max ({self.excite_max}) must be >= excite_min ({self.excite_min})")
+
+    def rig(self) -> RigSettings:
+        """The rig's constants of these settings (robot and sensor)."""
+        return RigSettings(robot_mass=self.robot_mass, robot_viscous=self.robot_viscous,
+                           robot_coulomb=self.robot_coulomb, sensor_noise=self.sensor_noise,
+                           sensor_resolution=self.sensor_resolution)
 
     @property
     def max_duration(self) -> float:
@@ -285,27 +278,16 @@ def _blockdiag(R: np.ndarray, n: int) -> np.ndarray:
     return np.kron(np.eye(n), R)
 
 
-def palpation_diagram(tissue: Tissue, settings: PalpationSettings = PalpationSettings(), amplitude=0.1e-3,
-                      frequencies=(0.8, 0.9, 1.0), seed: int = 0) -> Diagram:
-    """The palpation diagram of the module docstring on ``Diagram(dt=2e-4)`` (a copy of ``tissue`` inside).
+def palpation_controller(settings: PalpationSettings = PalpationSettings(), amplitude=0.1e-3,
+                         frequencies=(0.8, 0.9, 1.0)) -> Diagram:
+    """The palpation's controller (module docstring) as a nested diagram at 1 kHz, for the rig.
 
-    Blocks: ``robot``, ``origin``, ``world``, ``tissue``, ``chain`` (nested sensor
-    chain), ``pf_fast``, ``pf_dec``, ``pf_slow`` (position filter), ``mux_in``,
-    ``rot_in``, ``sm``, ``rot_out``, ``split``, ``ct``, ``f_extra``, ``est``,
-    ``mux_est``. Reused by other explorations (the cleft follower) as a template.
+    Exported inputs ``p``, ``v`` (robot), ``f_sensed``, ``p_filtered``; output ``f``.
+    Blocks: ``mux_in``, ``rot_in``, ``sm``, ``rot_out``, ``split``, ``ct``, ``f_extra``,
+    ``est``, ``mux_est``.
     """
-    if not isinstance(tissue, Tissue):
-        raise ValueError(f"tissue must be a plants.Tissue, got {type(tissue).__name__}")
     s = settings
-    d = Diagram(dt=DT, name="palpation")
-    d.add("robot", CartesianRobot(mass=s.robot_mass, viscous=s.robot_viscous, coulomb=s.robot_coulomb))
-    d.add("origin", Constant(np.zeros(3)))
-    d.add("world", Sum("++", width=3))
-    d.add("tissue", copy.deepcopy(tissue))
-    d.add("chain", sensor_chain(noise_std=s.sensor_noise, resolution=s.sensor_resolution, seed=seed))
-    d.add("pf_fast", MovingAverage(FAST_TAPS, sample_time=DT))
-    d.add("pf_dec", Decimate(DECIMATION, mode="sample", sample_time=DT))
-    d.add("pf_slow", MovingAverage(SLOW_TAPS, sample_time=DT * DECIMATION))
+    d = Diagram(dt=None, name="palpation_controller")
     d.add("mux_in", Mux([3, 3, 3], sample_time=CONTROL_PERIOD))
     d.add("rot_in", Gain(np.eye(9), sample_time=CONTROL_PERIOD))
     d.add("sm", StateMachine(palpation_machine(s, amplitude, frequencies), sample_time=CONTROL_PERIOD))
@@ -319,16 +301,10 @@ def palpation_diagram(tissue: Tissue, settings: PalpationSettings = PalpationSet
                                     convergence_window=s.convergence_window, change_tol=s.change_tol,
                                     std_tol=s.std_tol))
     d.add("mux_est", Mux([9, 9, 9, 9, 1, 1, 3, 3], sample_time=CONTROL_PERIOD))
-
-    d.connect("robot.p", "world.u1", "pf_fast.u", "mux_in.u3", "ct.p")
-    d.connect("origin.y", "world.u2")
-    d.connect("world.y", "tissue.p")
-    d.connect("robot.v", "tissue.v", "ct.v")
-    d.connect("tissue.f", "chain.f", "robot.f_ext")
-    d.connect("chain.f_filtered", "mux_in.u1")
-    d.connect("pf_fast.y", "pf_dec.u")
-    d.connect("pf_dec.y", "pf_slow.u")
-    d.connect("pf_slow.y", "mux_in.u2")
+    d.export_input("f_sensed", "mux_in.u1", width=3)
+    d.export_input("p_filtered", "mux_in.u2", width=3)
+    d.export_input("p", "mux_in.u3", "ct.p", width=3)
+    d.export_input("v", "ct.v", width=3)
     d.connect("mux_in.y", "rot_in.u")
     d.connect("rot_in.y", "sm.local")
     d.connect("sm.cmd", "rot_out.u")
@@ -337,13 +313,30 @@ def palpation_diagram(tissue: Tissue, settings: PalpationSettings = PalpationSet
     d.connect("split.y2", "ct.v_d")
     d.connect("split.y3", "ct.a_d")
     d.connect("f_extra.y", "ct.f_extra")
-    d.connect("ct.f", "robot.f")
     d.connect("sm.est_p", "est.p")
     d.connect("sm.est_f", "est.f")
     d.connect("sm.reset", "est.reset")
     for i, name in enumerate(("K", "B", "M", "K_std", "converged", "updates", "bias", "bias_std")):
         d.connect(f"est.{name}", f"mux_est.u{i + 1}")
     d.connect("mux_est.y", "sm.est")
+    d.export_output("f", "ct.f")
+    return d
+
+
+def palpation_diagram(tissue: Tissue, settings: PalpationSettings = PalpationSettings(), amplitude=0.1e-3,
+                      frequencies=(0.8, 0.9, 1.0), seed: int = 0) -> Diagram:
+    """The palpation diagram of the module docstring on ``Diagram(dt=2e-4)`` (a copy of ``tissue`` inside).
+
+    One block, ``rig``: the rig (:func:`palpate.diagrams.exploration.rig.rig_diagram`: robot,
+    ``origin``, tissue, sensor chain, position filter) around :func:`palpation_controller`
+    (inner names ``rig.ctrl.sm``, ``rig.ctrl.est``, ...). Reused by other explorations as a
+    template.
+    """
+    if not isinstance(tissue, Tissue):
+        raise ValueError(f"tissue must be a plants.Tissue, got {type(tissue).__name__}")
+    d = Diagram(dt=DT, name="palpation")
+    d.add("rig", rig_diagram(copy.deepcopy(tissue), palpation_controller(settings, amplitude, frequencies),
+                             settings.rig(), seed=seed))
     return d
 
 
@@ -410,7 +403,7 @@ class Palpator:
         started = time.perf_counter()
         self.sim = self.diagram.compile(log=[], progress=False, specialize=specialize)  # log=None trips the engine (see report)
         self.compile_time = time.perf_counter() - started
-        self.sm = self.diagram.blocks["sm"]
+        self.sm = self.diagram.blocks["rig"].blocks["ctrl"].blocks["sm"]
         self.seed = int(seed)
         self.count = 0
         self.amplitude = float(amplitude)
@@ -421,13 +414,13 @@ class Palpator:
         if amplitude is not None:
             if not (math.isfinite(amplitude) and amplitude > 0):
                 raise ValueError(f"amplitude must be a positive peak-to-peak amplitude in m, got {amplitude!r}")
-            self.sim.set_param("sm.amplitude", float(amplitude))
+            self.sim.set_param("rig.ctrl.sm.amplitude", float(amplitude))
             self.amplitude = float(amplitude)
         if frequencies is not None:
             freqs = np.asarray(frequencies, dtype=np.float64)
             if freqs.shape != (3,) or not np.all(np.isfinite(freqs) & (freqs > 0)):
                 raise ValueError(f"frequencies must be three positive frequencies in Hz, got {frequencies!r}")
-            self.sim.set_param("sm.frequencies", freqs)
+            self.sim.set_param("rig.ctrl.sm.frequencies", freqs)
             self.frequencies = tuple(freqs.tolist())
 
     def set_timing(self, **values) -> None:
@@ -437,7 +430,7 @@ class Palpator:
                 raise ValueError(f"set_timing: {name!r} is not a timing parameter; they are {TIMING_PARAMS}")
             if not (math.isfinite(value) and value > 0):
                 raise ValueError(f"set_timing: {name} must be positive and finite, got {value!r}")
-            self.sim.set_param(f"sm.{name}", float(value))
+            self.sim.set_param(f"rig.ctrl.sm.{name}", float(value))
         self.settings = PalpationSettings(**{**asdict(self.settings), **values})
 
     def __call__(self, point, normal) -> PalpationResult:
@@ -451,18 +444,18 @@ class Palpator:
         R = local_frame(normal)
         w = R[:, 2]
         sim = self.sim
-        sim.set_param("origin.value", point + self.settings.standoff * w)
-        sim.set_param("rot_in.gain", _blockdiag(R.T, 3))
-        sim.set_param("rot_out.gain", _blockdiag(R, 3))
-        sim.set_param("chain.sensor.seed", float(self.seed + self.count if seed is None else seed))
+        sim.set_param("rig.origin.value", point + self.settings.standoff * w)
+        sim.set_param("rig.ctrl.rot_in.gain", _blockdiag(R.T, 3))
+        sim.set_param("rig.ctrl.rot_out.gain", _blockdiag(R, 3))
+        sim.set_param("rig.chain.sensor.seed", float(self.seed + self.count if seed is None else seed))
         self.count += 1
         sim.reset()
         started = time.perf_counter()
         res = sim.run(duration=self.settings.max_duration, log=log, progress=False)
         wall = time.perf_counter() - started
-        state = sim.get_state("sm")
+        state = sim.get_state("rig.ctrl.sm")
         regs = self.sm.registers_of(state)
-        stopped = sim.stopped_by == "sm"
+        stopped = sim.stopped_by == "rig.ctrl.sm"
         code = int(round(float(regs["status"][0]))) if stopped else 4
         K_local = regs["K"].reshape(3, 3)
         entry = state["entry_times"]

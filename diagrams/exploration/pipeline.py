@@ -696,21 +696,21 @@ def _scan(tissue: Tissue, area, e_w, contact, pattern, spacing, speed, a, b, for
     p = tissue.params
     d = shape_diagram(tissue.surface, tissue.stiffness, path, normal=e_w, force=force, friction=float(p["friction"]),
                       seed=seed, noise=FILTERED_FORCE_NOISE, x0=x0, tissue=_tissue_kwargs(tissue))
-    logged = ["robot.p", "ctrl.mode", "ctrl.normal_force", "ctrl.motion_force", "path.line"]
+    logged = ["rig.robot.p", "rig.ctrl.mode", "rig.ctrl.normal_force", "rig.ctrl.motion_force", "path.line"]
     sim = d.compile(log=logged, log_every=int(round(1e-3 / BASE_PERIOD)), progress=False, specialize=True)
     started = time.perf_counter()
     res = sim.run(duration=1.2 * path.duration() + 60.0)
     wall = time.perf_counter() - started
     duration = float(sim.k * sim.dt)
-    robot = res["robot.p"]
+    robot = res["rig.robot.p"]
     odometer.add("scan", robot, duration)
-    on = float(d.blocks["ctrl"].params["contact_fraction"]) * force
-    fn = res["ctrl.normal_force"][:, 0]
-    contact_mask = (res["ctrl.mode"][:, 0] == FORCE_CONTROL) & (fn >= on)
+    on = float(d.blocks["rig"].blocks["ctrl"].params["contact_fraction"]) * force
+    fn = res["rig.ctrl.normal_force"][:, 0]
+    contact_mask = (res["rig.ctrl.mode"][:, 0] == FORCE_CONTROL) & (fn >= on)
     pts = robot[contact_mask]
-    motion = np.linalg.norm(res["ctrl.motion_force"][contact_mask], axis=1)
+    motion = np.linalg.norm(res["rig.ctrl.motion_force"][contact_mask], axis=1)
     info = {"pattern": pattern, "force": force, "spacing": spacing, "simulated_s": duration, "wall_s": wall,
-            "contact_points": int(pts.shape[0]), "retractions": int(sim.get_state("ctrl")["retractions"]),
+            "contact_points": int(pts.shape[0]), "retractions": int(sim.get_state("rig.ctrl")["retractions"]),
             "stopped_by": sim.stopped_by, "start": start, "origin": origin}
     return pts, motion, info
 

@@ -2,9 +2,11 @@
 
 :func:`shape_scan` assembles, on a 0.2 ms base tick (5 kHz)::
 
-    path (RasterPath | CycloidPath, 1 kHz, gated) --p_d, v_d, a_d--> ctrl (HybridForceMotion, 1 kHz)
-    ctrl.f --> robot (CartesianRobot, 5 kHz) --p, v--> tissue (Tissue, 5 kHz) --f--> chain (sensor_chain)
-    chain.f_filtered (1 kHz) --> ctrl.f_sensed;  robot.p, robot.v --> ctrl;  ctrl.scanning --> path.go
+    path (RasterPath | CycloidPath, 1 kHz, gated) --p_d, v_d, a_d--> rig (the rig around ctrl)
+    rig.scanning --> path.go
+
+with the rig of :mod:`palpate.diagrams.exploration.rig` (robot, tissue, sensor chain,
+position filter) around ``ctrl`` (HybridForceMotion, 1 kHz; its inner name is ``rig.ctrl``),
 
 runs it until the path has been travelled (the path stops the run), and then,
 exactly:
@@ -44,14 +46,13 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 
 from palpate.blocks.paper.hybrid import FORCE_CONTROL, HybridForceMotion
-from palpate.blocks.paper.projections import tangent_frame
 from palpate.blocks.paper.paths import CycloidPath, RasterPath, plane_area
+from palpate.blocks.paper.projections import tangent_frame
+from palpate.diagrams.diagram import Diagram
 from palpate.plants.fields import HeightMap, StiffnessMap
-from palpate.plants.robot import CartesianRobot
 from palpate.plants.tissue import Tissue
 
-from palpate.diagrams.diagram import Diagram
-from .sensing import raw_noise_for, sensor_chain
+from .rig import BASE_PERIOD, CONTROL_PERIOD, FILTERED_FORCE_NOISE, ROBOT_MASS, ROBOT_VISCOUS, RigSettings, rig_diagram
 from .surface_fit import gridfit
 
 __all__ = ["shape_scan", "shape_diagram", "ShapeScanResult", "pattern_study", "direction_asymmetry", "PATTERNS",
@@ -59,23 +60,15 @@ __all__ = ["shape_scan", "shape_diagram", "ShapeScanResult", "pattern_study", "d
            "MOTION_BANDWIDTH_HZ", "FILTERED_FORCE_NOISE", "MOTION_FORCE_THRESHOLD", "SCAN_SPEED", "BASE_PERIOD"]
 
 PATTERNS = ("cycloid", "raster")
-BASE_PERIOD = 2e-4
-"""Base tick, s (5 kHz: the robot, the tissue and the force sensor)."""
-ROBOT_MASS = 0.5
-"""Moving mass per axis of the simulated Cartesian robot, kg."""
-ROBOT_VISCOUS = 2.0
-"""Viscous friction per axis, N s/m (modelled exactly by the controller's inverse dynamics)."""
 MOTION_BANDWIDTH_HZ = 10.0
 """Natural frequency of the motion space's critically damped error dynamics, Hz."""
-FILTERED_FORCE_NOISE = 0.01
-"""Standard deviation of the filtered force per axis, N: the paper's 0.01 N resolution."""
 MOTION_FORCE_THRESHOLD = 0.02
 """The paper's threshold on the motion-space force error of a cycloid point, N."""
 SCAN_SPEED = 2e-3
 """Tangential speed along the path, m/s."""
 INNER_MARGIN = 1e-3
 """Margin, m, of the inner region over which ``inner_max`` and ``inner_rms`` are taken."""
-LOGGED = ("robot.p", "ctrl.mode", "ctrl.normal_force", "ctrl.motion_force", "path.line", "path.v")
+LOGGED = ("rig.robot.p", "rig.ctrl.mode", "rig.ctrl.normal_force", "rig.ctrl.motion_force", "path.line", "path.v")
 
 
 def _stiffness_map(surface: HeightMap, stiffness) -> StiffnessMap:
@@ -89,35 +82,32 @@ def _stiffness_map(surface: HeightMap, stiffness) -> StiffnessMap:
 
 def shape_diagram(surface: HeightMap, stiffness, path, *, normal, force=0.075, friction=0.1, seed=0,
                   noise=FILTERED_FORCE_NOISE, x0=(0.0, 0.0, 0.0), controller: dict | None = None,
-                  tissue: dict | None = None) -> Diagram:
+                  tissue: dict | None = None, rig: RigSettings | None = None) -> Diagram:
     """The scan diagram of the module docstring around a ready path block (``gated=True``).
 
     stiffness: a StiffnessMap or a uniform stiffness (N/m); noise: the filtered
     force noise standard deviation (N) the sensor's raw noise is set to give;
     x0: the robot's initial position (m); controller, tissue: extra keyword
-    arguments of HybridForceMotion and Tissue.
+    arguments of HybridForceMotion and Tissue; rig: the rig's constants (default
+    :class:`~palpate.diagrams.exploration.rig.RigSettings` with ``filtered_noise=noise``).
+    The controller's inverse dynamics use the rig's robot model (mass, viscous and
+    Coulomb friction).
     """
+    settings = RigSettings(filtered_noise=noise) if rig is None else rig
     wn = 2 * math.pi * MOTION_BANDWIDTH_HZ
-    ctrl_kw = dict(mass=ROBOT_MASS, kp=wn * wn, kd=2 * wn, normal=normal, force=force, viscous=ROBOT_VISCOUS)
+    ctrl_kw = dict(mass=settings.robot_mass, kp=wn * wn, kd=2 * wn, normal=normal, force=force,
+                   viscous=settings.robot_viscous, coulomb=settings.robot_coulomb, sample_time=CONTROL_PERIOD)
     ctrl_kw.update(controller or {})
     tissue_kw = dict(friction=friction)
     tissue_kw.update(tissue or {})
-    raw_noise = float(raw_noise_for(noise)) if noise > 0 else 0.0
     d = Diagram(BASE_PERIOD, name="shape_scan")
     d.add("path", path)
-    d.add("ctrl", HybridForceMotion(**ctrl_kw))
-    d.add("robot", CartesianRobot(ROBOT_MASS, viscous=ROBOT_VISCOUS, x0=x0))
-    d.add("tissue", Tissue(surface, _stiffness_map(surface, stiffness), **tissue_kw))
-    d.add("chain", sensor_chain(noise_std=raw_noise, seed=seed))
-    d.connect("path.p", "ctrl.p_d")
-    d.connect("path.v", "ctrl.v_d")
-    d.connect("path.a", "ctrl.a_d")
-    d.connect("robot.p", "ctrl.p", "tissue.p")
-    d.connect("robot.v", "ctrl.v", "tissue.v")
-    d.connect("chain.f_filtered", "ctrl.f_sensed")
-    d.connect("ctrl.f", "robot.f")
-    d.connect("tissue.f", "robot.f_ext", "chain.f")
-    d.connect("ctrl.scanning", "path.go")
+    d.add("rig", rig_diagram(Tissue(surface, _stiffness_map(surface, stiffness), **tissue_kw),
+                             HybridForceMotion(**ctrl_kw), settings, seed=seed, x0=x0))
+    d.connect("path.p", "rig.p_d")
+    d.connect("path.v", "rig.v_d")
+    d.connect("path.a", "rig.a_d")
+    d.connect("rig.scanning", "path.go")
     return d
 
 
@@ -361,16 +351,16 @@ def shape_scan(surface: HeightMap, area, pattern: str = "cycloid", normal=(0.0, 
     wall = time.perf_counter() - t0
     simulated_time = sim.k * sim.dt
 
-    on_threshold = float(d.blocks["ctrl"].params["contact_fraction"]) * force
-    normal_force = res["ctrl.normal_force"][:, 0]
-    in_contact = (res["ctrl.mode"][:, 0] == FORCE_CONTROL) & (normal_force >= on_threshold)
-    contact = res["robot.p"][in_contact]
+    on_threshold = float(d.blocks["rig"].blocks["ctrl"].params["contact_fraction"]) * force
+    normal_force = res["rig.ctrl.normal_force"][:, 0]
+    in_contact = (res["rig.ctrl.mode"][:, 0] == FORCE_CONTROL) & (normal_force >= on_threshold)
+    contact = res["rig.robot.p"][in_contact]
     velocity = res["path.v"][in_contact]
     speed_now = np.linalg.norm(velocity, axis=1, keepdims=True)
     samples = {"line": res["path.line"][in_contact, 0],
                "direction": np.divide(velocity, speed_now, out=np.zeros_like(velocity), where=speed_now > 0),
                "normal_force": normal_force[in_contact],
-               "motion_force": np.linalg.norm(res["ctrl.motion_force"][in_contact], axis=1),
+               "motion_force": np.linalg.norm(res["rig.ctrl.motion_force"][in_contact], axis=1),
                "t": res.t[in_contact]}
     del res, normal_force, in_contact, velocity, speed_now
     settings = dict(force=force, spacing=spacing, a=a, b=b, friction=float(friction), seed=seed, speed=speed,
@@ -381,7 +371,7 @@ def shape_scan(surface: HeightMap, area, pattern: str = "cycloid", normal=(0.0, 
         raise ValueError(f"the scan made contact at {contact.shape[0]} controller ticks; nothing to fit")
     kept, grid, Z_true, errors = _fit(contact, samples["motion_force"], area, settings)
     return ShapeScanResult(pattern, contact[kept], contact, kept, grid, Z_true, errors, samples, e_w, area,
-                           simulated_time, wall, compile_time, int(sim.get_state("ctrl")["retractions"]),
+                           simulated_time, wall, compile_time, int(sim.get_state("rig.ctrl")["retractions"]),
                            sim.stopped_by, settings)
 
 
