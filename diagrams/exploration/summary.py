@@ -44,8 +44,9 @@ from pathlib import Path
 SCHEMA_VERSION = 1
 
 STATUSES = ("ok", "failed", "skipped", "interrupted", "not_run")
-"""``meta.experiments.<name>.status``: finished; raised an error; its module does
-not exist yet; stopped by Ctrl-C; not reached because the run was stopped."""
+"""``meta.experiments.<name>.status``: finished; raised an error; skipped (written by
+versions before 0.3, whose registry skipped an experiment whose module did not exist;
+this one fails instead); stopped by Ctrl-C; not reached because the run was stopped."""
 
 
 @dataclass(frozen=True)
