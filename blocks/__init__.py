@@ -23,3 +23,17 @@ __all__ = [
     "RLS",
     "Machine", "StateMachine",
 ]
+
+_MOVED_TO_PAPER = (
+    "HybridForceMotion", "constraint_projection", "motion_projection", "tangent_frame", "surface_bases",
+    "RasterPath", "CycloidPath", "plane_area", "ImpedanceModel", "ImpedanceEstimator",
+    "LeastConstraint", "ForceCorrector", "CleftMonitor", "TargetRamp", "StickSlipFriction",
+)
+
+
+def __getattr__(name: str):
+    if name in _MOVED_TO_PAPER:
+        raise ImportError(f"palpate.blocks.{name} is one of the paper's blocks and moved in 0.3: "
+                          f"from palpate.blocks.paper import {name}", name=name)
+    raise AttributeError(f"module 'palpate.blocks' has no attribute {name!r}")
+

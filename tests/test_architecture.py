@@ -147,8 +147,17 @@ def test_the_generic_blocks_export_no_paper_block_and_the_engine_no_paper_name()
     import palpate.diagrams as diagrams
 
     for name in paper.__all__:
-        assert not hasattr(blocks, name), f"palpate.blocks exports the paper's {name}"
+        assert name not in vars(blocks), f"palpate.blocks exports the paper's {name}"
     assert "sensor_chain" not in diagrams.__all__ and not hasattr(diagrams, "sensor_chain")
+
+
+def test_a_moved_paper_block_says_where_it_went():
+    with pytest.raises(ImportError, match=r"from palpate\.blocks\.paper import HybridForceMotion"):
+        from palpate.blocks import HybridForceMotion  # noqa: F401
+    import palpate.blocks as blocks
+
+    with pytest.raises(AttributeError):
+        blocks.NoSuchBlock
 
 
 def test_no_import_circles():
