@@ -11,13 +11,12 @@ can import them.
 from __future__ import annotations
 
 import math
-import os
 import sys
-import tempfile
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from palpate.diagrams.io import write_atomically
 from palpate.diagrams.sweep import run_sweep, seeds_from
 
 
@@ -98,19 +97,7 @@ class Context:
 
 def save_png_atomically(fig, path: Path, dpi: int = 120) -> None:
     """Write ``fig`` to ``path`` as a PNG through a temporary file and a rename."""
-    path = Path(path)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    umask = os.umask(0)
-    os.umask(umask)
-    os.chmod(tmp, 0o666 & ~umask)
-    try:
-        with os.fdopen(fd, "wb") as fh:
-            fig.savefig(fh, format="png", dpi=dpi)
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
+    write_atomically(path, lambda fh: fig.savefig(fh, format="png", dpi=dpi))
 
 
 @dataclass
