@@ -419,3 +419,144 @@ def kidney_fissure(spacing: float = 0.25 * MM) -> KidneyFissure:
     stiffness = StiffnessMap.uniform(gx, gy, KIDNEY_STIFFNESS)
     return KidneyFissure(surface, stiffness, cleft, (float(lo[0]), float(hi[0]), float(lo[1]), float(hi[1])),
                          dome_radius, groove_depth, groove_width, wet, sticky, sticky_x)
+
+
+# ----------------------------------------------------------------------------
+# stiff round inclusions in a soft matrix
+
+@dataclass(frozen=True, eq=False)
+class InclusionPhantom:
+    """Flat silicone phantom: Shore A 41 discs (the inclusions) in a Shore A 27 matrix.
+
+    Usable wherever a :class:`StiffnessPhantom` is (``surface``, ``stiffness``,
+    ``bounds``, ``is_hard``, ``hard_stiffness``, ``soft_stiffness``, ``friction``,
+    ``hard_area``); the boundary is the set of circles of ``centres`` (m) and
+    ``radii`` (m), which lie inside ``bounds`` and do not touch one another.
+    """
+
+    surface: HeightMap
+    stiffness: StiffnessMap
+    bounds: tuple[float, float, float, float]
+    hard_shore_a: float
+    soft_shore_a: float
+    hard_youngs_modulus: float
+    soft_youngs_modulus: float
+    hard_stiffness: float
+    soft_stiffness: float
+    centres: tuple
+    radii: tuple
+    friction: float = 0.3
+    """Probe-phantom friction coefficient, as :class:`StiffnessPhantom`'s."""
+
+    @property
+    def stiffness_ratio(self) -> float:
+        """Hard over soft normal stiffness."""
+        return self.hard_stiffness / self.soft_stiffness
+
+    def _radial(self, x, y) -> np.ndarray:
+        """Distance (m) of (x, y) from each centre, shape (n_inclusions,) + broadcast shape."""
+        x = np.asarray(x, dtype=np.float64)
+        y = np.asarray(y, dtype=np.float64)
+        return np.stack([np.hypot(x - cx, y - cy) for cx, cy in self.centres])
+
+    def is_hard(self, x, y) -> np.ndarray:
+        """True where (x, y) m lies strictly inside an inclusion (Shore A 41)."""
+        return np.any(self._radial(x, y) < np.reshape(self.radii, (-1,) + (1,) * np.broadcast(x, y).ndim),
+                      axis=0)
+
+    def distance_to_boundary(self, x, y) -> np.ndarray:
+        """Exact distance (m) from (x, y) m to the nearest inclusion's circle."""
+        r = np.reshape(self.radii, (-1,) + (1,) * np.broadcast(x, y).ndim)
+        return np.min(np.abs(self._radial(x, y) - r), axis=0)
+
+    def boundary(self, samples: int = 361) -> list:
+        """The circles as closed polylines, a list of (samples, 2) arrays, m."""
+        t = np.linspace(0.0, 2 * np.pi, samples)
+        return [np.column_stack([cx + r * np.cos(t), cy + r * np.sin(t)])
+                for (cx, cy), r in zip(self.centres, self.radii, strict=True)]
+
+    @property
+    def hard_area(self) -> float:
+        """Exact area (m^2) of the inclusions (all inside ``bounds``, disjoint)."""
+        return float(np.pi * np.sum(np.square(self.radii)))
+
+
+def inclusion_phantom(centres, radii, bounds=(0.0, 16.0 * MM, 0.0, 16.0 * MM), spacing: float = 0.25 * MM,
+                      indentation: float = 0.2 * MM, tensor: bool = False, relation: str = "mean",
+                      margin: float = 4.0 * MM) -> InclusionPhantom:
+    """Stiff round inclusions (Shore A 41) in a soft flat phantom (Shore A 27), explored over ``bounds``.
+
+    ``centres`` (n, 2) and ``radii`` (n,) in m (a single radius applies to every
+    inclusion); each disc must lie inside ``bounds = (x_min, x_max, y_min, y_max)``
+    (m) and the discs must not touch. Materials, probe and map as in
+    :func:`stiffness_phantom`: Hertz tangent stiffness of the 6.5 mm probe at
+    ``indentation`` (m), moduli from Shore A by ``relation``, a scalar map (or
+    diag(2/3 k, 2/3 k, k) with ``tensor=True``) of step ``spacing`` (m) whose nodes
+    take the material of the exact mask ``is_hard``, covering ``bounds`` plus
+    ``margin`` (m) on each side; flat at z = 0.
+    """
+    spacing = _positive("spacing", spacing)
+    indentation = _positive("indentation", indentation)
+    margin = _positive("margin", margin)
+    try:
+        box = tuple(float(v) for v in bounds)
+    except (TypeError, ValueError):
+        raise ValueError(f"bounds: expected (x_min, x_max, y_min, y_max) in m, got {bounds!r}") from None
+    if len(box) != 4 or not all(np.isfinite(box)) or not (box[1] > box[0] and box[3] > box[2]):
+        raise ValueError(f"bounds: expected four finite numbers with x_max > x_min and y_max > y_min (m), "
+                         f"got {bounds!r}")
+    c = np.asarray(centres, dtype=np.float64)
+    if c.ndim == 1 and c.size == 2:
+        c = c.reshape(1, 2)
+    if c.ndim != 2 or c.shape[1] != 2 or c.shape[0] < 1 or not np.all(np.isfinite(c)):
+        raise ValueError(f"centres: expected finite (n, 2) coordinates in m, n >= 1, got {centres!r}")
+    r = np.broadcast_to(np.asarray(radii, dtype=np.float64), (c.shape[0],)) if np.ndim(radii) == 0 else \
+        np.asarray(radii, dtype=np.float64)
+    if r.shape != (c.shape[0],):
+        raise ValueError(f"radii: expected one radius per centre ({c.shape[0]}), got {radii!r}")
+    if not np.all(np.isfinite(r) & (r > 0)):
+        raise ValueError(f"radii: expected positive finite radii (m), got {radii!r}")
+    for n, ((cx, cy), rn) in enumerate(zip(c, r, strict=True)):
+        if cx - rn < box[0] or cx + rn > box[1] or cy - rn < box[2] or cy + rn > box[3]:
+            raise ValueError(f"centres[{n}], radii[{n}]: the inclusion at ({cx:g}, {cy:g}) m of radius {rn:g} m "
+                             f"does not lie inside bounds {box}")
+        for m in range(n):
+            if np.hypot(*(c[n] - c[m])) <= rn + r[m]:
+                raise ValueError(f"centres, radii: inclusions {m} and {n} touch or overlap; expected disjoint discs")
+    hard_e, soft_e = shore_a_to_youngs_modulus(41, relation), shore_a_to_youngs_modulus(27, relation)
+    hard_k = float(hertz_contact_stiffness(hard_e, indentation))
+    soft_k = float(hertz_contact_stiffness(soft_e, indentation))
+
+    def material(k):
+        return np.diag([MINDLIN_SHEAR_RATIO * k, MINDLIN_SHEAR_RATIO * k, k]) if tensor else k
+
+    gx = _grid(box[0] - margin, box[1] + margin, spacing)
+    gy = _grid(box[2] - margin, box[3] + margin, spacing)
+    draft = InclusionPhantom(None, None, box, 41.0, 27.0, hard_e, soft_e, hard_k, soft_k,
+                             tuple((float(a), float(b)) for a, b in c), tuple(float(v) for v in r))
+    node_x, node_y = np.meshgrid(gx, gy)
+    stiffness = StiffnessMap.from_label_image(gx, gy, draft.is_hard(node_x, node_y),
+                                              [material(soft_k), material(hard_k)])
+    surface = HeightMap(gx, gy, np.zeros((gy.size, gx.size)))
+    return InclusionPhantom(surface, stiffness, box, 41.0, 27.0, hard_e, soft_e, hard_k, soft_k,
+                            draft.centres, draft.radii)
+
+
+ROUND_INCLUSION_MM = (((7.4, 8.6),), (4.3,))
+"""(centres, radii) in mm of :func:`round_inclusion_phantom`: one disc, 23 % of the 16 x 16 mm area."""
+TWO_INCLUSIONS_MM = (((4.6, 4.9), (11.1, 10.8)), (2.9, 3.4))
+"""(centres, radii) in mm of :func:`two_inclusion_phantom`: two discs, 24 % of the 16 x 16 mm area."""
+
+
+def round_inclusion_phantom(**options) -> InclusionPhantom:
+    """A 16 x 16 mm phantom with one round stiff inclusion (``ROUND_INCLUSION_MM``); options of
+    :func:`inclusion_phantom`."""
+    centres, radii = ROUND_INCLUSION_MM
+    return inclusion_phantom(np.multiply(centres, MM), np.multiply(radii, MM), **options)
+
+
+def two_inclusion_phantom(**options) -> InclusionPhantom:
+    """A 16 x 16 mm phantom with two round stiff inclusions (``TWO_INCLUSIONS_MM``); options of
+    :func:`inclusion_phantom`."""
+    centres, radii = TWO_INCLUSIONS_MM
+    return inclusion_phantom(np.multiply(centres, MM), np.multiply(radii, MM), **options)

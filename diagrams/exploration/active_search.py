@@ -1,0 +1,488 @@
+"""Active palpation: a Gaussian-process level-set search for the boundary between two materials.
+
+:func:`active_search` is a planner beside :func:`~palpate.diagrams.exploration.kernel_search.kernel_search`
+(the same kinds of field, the same node evaluation, the same result type). After a
+coarse design it palpates, one node at a time, the candidate whose material is most in
+doubt, discounted by the robot's travel to it, until every candidate's material is
+known with a stated confidence.
+
+The exact rules implemented
+---------------------------
+Candidates. ``area = (x_min, x_max, y_min, y_max)`` in m, both extents integer
+multiples of ``step_min``; the candidates are the nodes ``(x_min + i step_min, y_min + j
+step_min)``, 0 <= i <= n_x = W / step_min, 0 <= j <= n_y = H / step_min, of that full
+grid. A node is palpated at most once.
+
+Design (``levels`` 0). ``design_step = step_min 2^k``, ``k = max(0, floor(log2(min(n_x,
+n_y) / 4)))``: the largest power-of-two multiple of step_min with at least 4 intervals
+along the shorter side (16 mm at 1 mm: 4 mm, a 5 x 5 design). The design nodes are the
+grid nodes whose indices i and j are both multiples of 2^k (plus the last index of an
+axis that is not one), palpated in the kernel search's serpentine raster (rows of
+increasing y, alternating +x and -x). Any disc of radius above ``design_step /
+sqrt(2)`` inside the area holds a design node, so an inclusion that size is always seen.
+
+Evaluation. Each node is evaluated by the kernel search's own evaluator
+(``kernel_search._Evaluator``): the same placement (``surface=``), palpation, criterion
+(``"V"``, ``"K_nn"`` or a callable of K) and failure rules. Modelled value ``g = log c``
+of the criterion c (``log_criterion=True``, the default: V is a product of three
+stiffnesses, so the two materials differ by a ratio -- about 7 on the Fig. 11 phantom --
+and a relative estimation error has one size on both sides), or ``g = c``. A node whose c
+is NaN (failed) or, on the log scale, not positive is palpated but not modelled.
+
+Level and materials (after every palpation). ``h`` = the two-means split
+(:func:`~palpate.diagrams.exploration.criteria.two_means_threshold`) of the
+modelled g; the *stiff* group is g > h. ``D`` = mean g of the stiff group minus that of
+the other; ``s_w`` = 1.4826 x the median over the modelled nodes of |g - median of its
+group|; ``G`` = the gap between the groups (lowest stiff g minus highest other g).
+Two materials are present when both groups are non-empty and ``D > separation s_w``
+(default 6: each group's mean more than 3 robust spreads from the split, the rule of
+the stiffness feature of :func:`~palpate.diagrams.exploration.pipeline.explore`) or ``G >
+separation s_w / 2`` (a clean gap; it keeps a small inclusion, whose few nodes barely
+move D, from being taken for noise). On
+Gaussian noise alone (one material, 25 nodes) the first fires for about 1 % of designs,
+the second for about 0.3 %. Otherwise the search stops (``"one_material"``) and
+``is_stiff`` is False everywhere.
+
+The Gaussian process. ``sklearn.gaussian_process.GaussianProcessRegressor`` with the
+kernel ``C Matern(l, nu) + W``, inputs the lattice indices (units of step_min), ``nu``
+1.5 by default; C and l (and W where said) are fitted by maximum marginal likelihood
+after every palpation: L-BFGS-B from the previous fit plus one restart from a
+log-uniform random point (the first fit from C = 1, l = design_step, with two
+restarts; restarts seeded by ``seed``); l in [0.5, the area's diagonal]. What it models
+(``model``):
+
+* ``"boundary"`` (default): an implicit function of the boundary, the GP-implicit-surface
+  construction (Williams and Fitzgibbon 2007) on the criterion's classification. Node i
+  gets ``y_i = s_i d_i / 2``: ``s_i = +1`` in the stiff group, -1 otherwise, ``d_i`` its
+  distance (step_min) to the nearest modelled node of the other group -- the boundary
+  lies between them, so ``|y|`` estimates the distance to it. A signed distance is
+  smooth where the criterion jumps, so a stationary kernel fits it. Prior mean 0 (an
+  unexplored point is on the boundary), C in [1e-2, 1e4] step_min^2, W fitted in
+  [1e-4, 1e2] step_min^2 (the misfit of the distance estimate). Level 0.
+* ``"criterion"``: the modelled g itself, standardised (sample mean 0, std 1), prior mean
+  0, C in [1e-2, 1e2]; W is fixed to the measurement noise ``max(s_w, D / 100)^2``
+  (standardised), not fitted (the likelihood explains a two-valued field as noise and
+  then never becomes confident). Level ``h`` standardised. Kept for comparison: a
+  stationary GP fits a jump poorly, so its posterior stays unsure in every region
+  between samples and the stop rule rarely fires before the cap.
+
+The posterior is the latent function's: mean mu(x), std sigma(x) (W left out). The
+misclassification probability of a node is ``p(x) = Phi(-|mu(x) - level| / sigma(x))``.
+
+Acquisition (``acquisition``). ``"U"`` (default; Echard et al. 2011's learning function,
+the level-set form of uncertainty sampling): ``a(x) = -|mu(x) - level| / sigma(x)``,
+dimensionless, largest where p is. ``"straddle"`` (Bryan et al. 2005): ``a(x) = (beta
+sigma(x) - |mu(x) - level|) / sqrt(C)``, beta = 1.96, in units of the fitted prior
+standard deviation. Eligible: the unpalpated candidates with ``p(x) > tolerance``.
+
+Travel cost. The next node is the eligible candidate that maximises ``a(x) -
+travel_cost |x - x_last| / step_min``, x_last the node palpated last: ``travel_cost``
+(default 0.05, dimensionless) is the acquisition one step_min of travel costs (with
+``"U"``: 0.05 posterior standard deviations of margin per step_min; crossing a 16 mm area
+at 1 mm costs 0.8). Ties go to the lowest flat index ``j (n_x + 1) + i``.
+
+Stop (``extras["stop_reason"]``). ``"confident"``: no unpalpated candidate has ``p(x) >
+tolerance`` (default ``Phi(-beta)`` = 0.025: every node's material known at 97.5 %; with
+``"U"`` this is Echard's ``min U >= 1.96``); ``"max_palpations"`` at ``max_palpations``
+nodes (default half the grid, at least the design: past that a raster costs at most
+twice as much); ``"exhausted"`` when every candidate is palpated; ``"one_material"``
+(above); ``"no_model"`` when fewer than 3 nodes can be modelled.
+
+Classifier. ``result.is_stiff(x, y)``: ``mu(x, y) > level`` of the final Gaussian process
+(fitted on every palpated node), defined anywhere; all False for ``"one_material"`` and
+``"no_model"``.
+
+Result. A :class:`~palpate.diagrams.exploration.kernel_search.KernelSearchResult`:
+``levels`` 0 for the design and 1 for the active picks, ``levels_total = 1``,
+``step_max = design_step``, ``eps`` NaN and ``pairs`` empty (nothing is compared pairwise;
+``steps`` does not apply). ``extras``: ``"planner"`` ("active"), ``"model"``,
+``"acquisition"``, ``"stop_reason"``, ``"threshold"`` (h on the g scale),
+``"threshold_criterion"`` (the criterion value at h), ``"level"`` (the GP's level),
+``"contrast"`` (D), ``"spread"`` (s_w), ``"gp"`` (the final GaussianProcessRegressor; inputs
+are ``(x - x_min, y - y_min) / step_min``), ``"kernel"`` (its fitted kernel, text),
+``"y_mean"``, ``"y_std"`` (the criterion model's standardisation), ``"max_p"`` (the largest p
+over unpalpated candidates before every pick and at the end), ``"design_step"``,
+``"tolerance"``, ``"travel_cost"``, ``"beta"``, ``"log_criterion"``, ``"separation"``, and
+``"grid_history"``: a list of ``(n_palpated, stiff)``, the classifier's verdict ``mu > level``
+on every grid node (bool, shape ``grid_shape``) each time the model was fitted (the last
+is the final classifier's).
+
+The GP's linear algebra runs on one BLAS thread (``threadpoolctl``): its matrices are
+small, and threads only contend on a shared machine.
+"""
+
+from __future__ import annotations
+
+import math
+import numbers
+import time
+import warnings
+from typing import Callable
+
+import numpy as np
+from threadpoolctl import threadpool_limits
+
+from .kernel_search import KernelSearchResult, _area, _Evaluator, _positive
+from .criteria import two_means_threshold
+
+__all__ = [
+    "active_search", "design_nodes", "straddle", "u_function", "misclassification_probability",
+    "material_groups", "implicit_targets", "BETA", "DEFAULT_TRAVEL_COST", "DEFAULT_TOLERANCE",
+    "MODELS", "ACQUISITIONS",
+]
+
+BETA = 1.96
+"""Straddle width, posterior standard deviations."""
+DEFAULT_TRAVEL_COST = 0.05
+"""Acquisition lost per step_min travelled (dimensionless)."""
+DEFAULT_TOLERANCE = 0.5 * math.erfc(BETA / math.sqrt(2.0))
+"""Phi(-BETA) = 0.025: the largest misclassification probability a candidate may keep."""
+SEPARATION = 6.0
+"""Two materials when the contrast D exceeds SEPARATION robust within-group spreads."""
+MODELS = ("boundary", "criterion")
+ACQUISITIONS = ("U", "straddle")
+
+
+def straddle(mu, sigma, level: float, beta: float = BETA) -> np.ndarray:
+    """The straddle acquisition ``beta sigma - |mu - level|`` (units of mu), elementwise."""
+    return beta * np.asarray(sigma, dtype=np.float64) - np.abs(np.asarray(mu, dtype=np.float64) - level)
+
+
+def u_function(mu, sigma, level: float) -> np.ndarray:
+    """Echard's U: ``|mu - level| / sigma``, dimensionless (inf where sigma = 0 < |mu - level|, 0 where both are 0)."""
+    mu = np.asarray(mu, dtype=np.float64)
+    sigma = np.asarray(sigma, dtype=np.float64)
+    gap = np.abs(mu - level)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        return np.where(sigma > 0, gap / np.where(sigma > 0, sigma, 1.0), np.where(gap > 0, np.inf, 0.0))
+
+
+def misclassification_probability(mu, sigma, level: float) -> np.ndarray:
+    """``Phi(-|mu - level| / sigma)``: the posterior probability that the side of ``level`` is wrong."""
+    from scipy.special import ndtr
+
+    return ndtr(-u_function(mu, sigma, level))
+
+
+def material_groups(g, separation: float = SEPARATION) -> dict:
+    """The two-means split of modelled values ``g`` (module docstring): ``threshold`` h, ``stiff``
+    (bool per value), ``contrast`` D, ``spread`` s_w, ``gap`` G, ``two_materials`` (``D > separation
+    s_w`` or ``G > separation s_w / 2``)."""
+    g = np.asarray(g, dtype=np.float64).reshape(-1)
+    h = two_means_threshold(g)
+    stiff = g > h
+    hi, lo = g[stiff], g[~stiff]
+    both = bool(hi.size and lo.size)
+    contrast = float(hi.mean() - lo.mean()) if both else 0.0
+    gap = float(hi.min() - lo.max()) if both else 0.0
+    dev = np.concatenate([np.abs(grp - np.median(grp)) for grp in (hi, lo) if grp.size])
+    spread = 1.4826 * float(np.median(dev))
+    two = both and (contrast > separation * spread or gap > 0.5 * separation * spread)
+    return {"threshold": float(h), "stiff": stiff, "contrast": contrast, "spread": spread, "gap": gap,
+            "two_materials": bool(two)}
+
+
+def implicit_targets(positions, stiff) -> np.ndarray:
+    """``s d / 2`` per node: +1/-1 for stiff/soft times half the distance to the nearest node of the other group.
+
+    ``positions`` (n, 2) in any length unit (the result is in it); ``stiff`` (n,) bool with
+    both groups non-empty.
+    """
+    from scipy.spatial import cKDTree
+
+    pos = np.asarray(positions, dtype=np.float64).reshape(-1, 2)
+    stiff = np.asarray(stiff, dtype=bool).reshape(-1)
+    if stiff.all() or not stiff.any():
+        raise ValueError("stiff: both groups must be non-empty to place a boundary between them")
+    d = np.empty(pos.shape[0])
+    for side in (True, False):
+        own = stiff == side
+        d[own] = cKDTree(pos[~own]).query(pos[own])[0]
+    return np.where(stiff, 0.5, -0.5) * d
+
+
+def design_nodes(nx: int, ny: int, step_min: float, design_step: float | None = None):
+    """``(nodes, design_step)``: the design's lattice indices (i, j) in serpentine order and its spacing (m).
+
+    ``nx``, ``ny``: intervals of the full grid along x and y; the rule is the module docstring's.
+    """
+    if design_step is None:
+        m = 2 ** max(0, math.floor(math.log2(min(nx, ny) / 4.0))) if min(nx, ny) >= 4 else 1
+    else:
+        ratio = design_step / step_min
+        m = int(round(ratio))
+        if m < 1 or abs(ratio - m) > 1e-9 * ratio:
+            raise ValueError(f"design_step must be a positive integer multiple of step_min = {step_min:g} m, "
+                             f"got {design_step!r}")
+
+    def axis(n):
+        idx = list(range(0, n + 1, m))
+        return idx if idx[-1] == n else idx + [n]
+
+    cols, nodes = axis(nx), []
+    for r, j in enumerate(axis(ny)):
+        nodes += [(i, j) for i in (cols if r % 2 == 0 else cols[::-1])]
+    return nodes, m * step_min
+
+
+def _fraction(field: str, value, what: str) -> float:
+    if isinstance(value, bool) or not isinstance(value, numbers.Real) or not (math.isfinite(value) and 0 < value < 1):
+        raise ValueError(f"{field} must be {what} strictly between 0 and 1, got {value!r}")
+    return float(value)
+
+
+def _nonnegative(field: str, value, what: str) -> float:
+    if isinstance(value, bool) or not isinstance(value, numbers.Real) or not (math.isfinite(value) and value >= 0):
+        raise ValueError(f"{field} must be {what} >= 0, got {value!r}")
+    return float(value)
+
+
+def _choice(field: str, value, options) -> str:
+    if value not in options:
+        raise ValueError(f"{field} must be one of {', '.join(repr(o) for o in options)}, got {value!r}")
+    return value
+
+
+class _Model:
+    """The Gaussian process of ``model``, refitted after every palpation (module docstring)."""
+
+    def __init__(self, model: str, design_length: float, diagonal: float, nu: float, seed: int):
+        self.model = model
+        self.design_length = design_length
+        self.diagonal = max(diagonal, 1.0)
+        self.nu = nu
+        self.rng = np.random.default_rng(seed)
+        self.gp = None
+        self.level = 0.0
+        self.y_mean, self.y_std = 0.0, 1.0
+
+    def _kernel(self, noise: float | None):
+        from sklearn.gaussian_process.kernels import ConstantKernel, Matern, WhiteKernel
+
+        c_bounds = (1e-2, 1e4) if self.model == "boundary" else (1e-2, 1e2)
+        if self.gp is None:
+            c0, l0 = 1.0, self.design_length
+        else:
+            c0 = float(np.clip(self.gp.kernel_.k1.k1.constant_value, *c_bounds))
+            l0 = float(self.gp.kernel_.k1.k2.length_scale)
+        white = WhiteKernel(1e-2, (1e-4, 1e2)) if noise is None else WhiteKernel(noise, "fixed")
+        if noise is None and self.gp is not None:
+            white = WhiteKernel(float(self.gp.kernel_.k2.noise_level), (1e-4, 1e2))
+        return (ConstantKernel(c0, c_bounds) * Matern(l0, (0.5, self.diagonal), nu=self.nu) + white)
+
+    def fit(self, lattice: np.ndarray, g: np.ndarray, groups: dict) -> None:
+        from sklearn.exceptions import ConvergenceWarning
+        from sklearn.gaussian_process import GaussianProcessRegressor
+
+        if self.model == "boundary":
+            y = implicit_targets(lattice, groups["stiff"])
+            self.level, noise = 0.0, None
+        else:
+            self.y_mean = float(g.mean())
+            self.y_std = float(g.std()) or 1.0
+            y = (g - self.y_mean) / self.y_std
+            self.level = (groups["threshold"] - self.y_mean) / self.y_std
+            noise = max(groups["spread"], 0.01 * groups["contrast"]) ** 2 / self.y_std ** 2
+        gp = GaussianProcessRegressor(kernel=self._kernel(noise), normalize_y=False,
+                                      n_restarts_optimizer=2 if self.gp is None else 1,
+                                      random_state=int(self.rng.integers(2**31 - 1)))
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", ConvergenceWarning)
+            gp.fit(lattice, y)
+        self.gp = gp
+
+    @property
+    def prior_std(self) -> float:
+        return math.sqrt(float(self.gp.kernel_.k1.k1.constant_value))
+
+    def latent(self, X: np.ndarray):
+        """Posterior mean and latent std (white noise left out) at X (step_min units)."""
+        mu, sd = self.gp.predict(X, return_std=True)
+        noise = float(self.gp.kernel_.k2.noise_level)
+        return mu, np.sqrt(np.maximum(sd * sd - noise, 0.0))
+
+
+def active_search(field, area, step_min: float, palpate=None, *, criterion="V", surface=None,
+                  model: str = "boundary", acquisition: str = "U", design_step: float | None = None,
+                  log_criterion: bool = True, travel_cost: float = DEFAULT_TRAVEL_COST,
+                  tolerance: float = DEFAULT_TOLERANCE, beta: float = BETA, max_palpations: int | None = None,
+                  nu: float = 1.5, separation: float = SEPARATION, accept_unconverged: bool = True,
+                  progress: Callable | None = None, seed: int = 0) -> KernelSearchResult:
+    """Locate the boundary between two materials with a Gaussian-process level-set search.
+
+    Args:
+        field: a ``palpate.plants.Tissue`` (each node palpated physically) or a function
+            ``f(x, y)`` (m) returning V ((N/m)^3) or K (3x3, N/m), as for ``kernel_search``.
+        area: ``(x_min, x_max, y_min, y_max)`` in m, extents integer multiples of step_min.
+        step_min: spacing of the candidate grid, m.
+        palpate: for a Tissue, ``palpate(point (3,), normal (3,))`` (default: a
+            :class:`~palpate.diagrams.exploration.palpation.Palpator` of the tissue).
+        criterion: ``"V"`` (Eq. 18, default), ``"K_nn"`` (N/m) or a callable of K.
+        surface: for a Tissue, where the nodes are placed (``height(x, y)`` m,
+            ``normal(x, y)``); default the tissue's own HeightMap.
+        model: ``"boundary"`` (default) or ``"criterion"``: what the GP models (module docstring).
+        acquisition: ``"U"`` (default) or ``"straddle"``.
+        design_step: spacing of the initial design, m, a multiple of step_min (default:
+            the module docstring's rule, from area and step_min only).
+        log_criterion: model log(criterion) (default True) or the criterion itself.
+        travel_cost: >= 0, dimensionless: acquisition lost per step_min of travel from
+            the node palpated last.
+        tolerance: in (0, 1): stop when no unpalpated candidate's misclassification
+            probability exceeds it (default Phi(-beta) = 0.025).
+        beta: straddle width, posterior standard deviations (> 0).
+        max_palpations: cap on the nodes palpated (default half the grid's nodes, at
+            least the design's).
+        nu: Matern smoothness, one of 0.5, 1.5, 2.5, inf.
+        separation: two materials when their contrast exceeds this many robust
+            within-group spreads (> 0; module docstring).
+        accept_unconverged: as for ``kernel_search``.
+        progress: optional callback ``progress(n_done, node_xy)`` after each node.
+        seed: seed of the hyperparameter fit's random restarts.
+
+    Returns: a :class:`~palpate.diagrams.exploration.kernel_search.KernelSearchResult`
+    (module docstring: levels, extras, classifier). Raises ValueError naming the bad argument.
+    """
+    step_min = _positive("step_min", step_min)
+    area, nx, ny = _area(area, step_min, step_min)
+    if design_step is not None:
+        design_step = _positive("design_step", design_step)
+    model = _choice("model", model, MODELS)
+    acquisition = _choice("acquisition", acquisition, ACQUISITIONS)
+    travel_cost = _nonnegative("travel_cost", travel_cost, "a dimensionless cost per step_min of travel")
+    tolerance = _fraction("tolerance", tolerance, "a misclassification probability")
+    if isinstance(beta, bool) or not isinstance(beta, numbers.Real) or not (math.isfinite(beta) and beta > 0):
+        raise ValueError(f"beta must be a positive finite number of standard deviations, got {beta!r}")
+    beta = float(beta)
+    if isinstance(nu, bool) or nu not in (0.5, 1.5, 2.5, math.inf):
+        raise ValueError(f"nu must be one of 0.5, 1.5, 2.5, inf (the Matern smoothness), got {nu!r}")
+    if isinstance(separation, bool) or not isinstance(separation, numbers.Real) or not (
+            math.isfinite(separation) and separation > 0):
+        raise ValueError(f"separation must be a positive finite number of within-group spreads, got {separation!r}")
+    separation = float(separation)
+    if not isinstance(log_criterion, bool):
+        raise ValueError(f"log_criterion must be True or False, got {log_criterion!r}")
+    if isinstance(seed, bool) or not isinstance(seed, numbers.Integral):
+        raise ValueError(f"seed must be an integer, got {seed!r}")
+    design, design_step = design_nodes(nx, ny, step_min, design_step)
+    n_full = (nx + 1) * (ny + 1)
+    if max_palpations is None:
+        max_palpations = max(len(design), n_full // 2)
+    elif (isinstance(max_palpations, bool) or not isinstance(max_palpations, numbers.Integral)
+          or not len(design) <= max_palpations <= n_full):
+        raise ValueError(f"max_palpations must be an integer from the design's {len(design)} nodes to the "
+                         f"grid's {n_full}, got {max_palpations!r}")
+    max_palpations = int(max_palpations)
+    evaluate = _Evaluator(field, palpate, criterion, accept_unconverged, surface)
+    x0, _, y0, _ = area
+    started = time.perf_counter()
+
+    gi, gj = np.meshgrid(np.arange(nx + 1), np.arange(ny + 1))
+    grid = np.column_stack([gi.ravel(), gj.ravel()]).astype(np.float64)
+    palpated = np.zeros(grid.shape[0], dtype=bool)
+    rows: list[tuple] = []
+
+    def explore(node, level):
+        i, j = node
+        out = evaluate(x0 + i * step_min, y0 + j * step_min)
+        palpated[j * (nx + 1) + i] = True
+        rows.append((node, level) + out)
+        if progress is not None:
+            progress(len(rows), (x0 + i * step_min, y0 + j * step_min))
+
+    for node in design:
+        explore(node, 0)
+
+    gp_model = _Model(model, design_step / step_min, math.hypot(nx, ny), nu, seed)
+    max_p: list[float] = []
+    history: list = []
+    groups: dict = {}
+
+    def refit() -> str | None:
+        lat = np.array([r[0] for r in rows], dtype=np.float64)
+        c = np.array([r[6] for r in rows], dtype=np.float64)
+        with np.errstate(invalid="ignore"):
+            ok = np.isfinite(c) & ((c > 0) if log_criterion else True)
+        if ok.sum() < 3:
+            return "no_model"
+        g = np.log(c[ok]) if log_criterion else c[ok]
+        groups.clear()
+        groups.update(material_groups(g, separation))
+        if not groups["two_materials"]:
+            return "one_material"
+        gp_model.fit(lat[ok], g, groups)
+        return None
+
+    while True:
+        with threadpool_limits(1):
+            stop_reason = refit()
+            if stop_reason is not None:
+                history.append((len(rows), np.zeros((ny + 1, nx + 1), dtype=bool)))
+                break
+            mu, sd = gp_model.latent(grid)
+        level = gp_model.level
+        history.append((len(rows), (mu > level).reshape(ny + 1, nx + 1)))
+        p = misclassification_probability(mu, sd, level)
+        open_ = ~palpated
+        max_p.append(float(p[open_].max()) if open_.any() else 0.0)
+        eligible = open_ & (p > tolerance)
+        if not open_.any():
+            stop_reason = "exhausted"
+            break
+        if not eligible.any():
+            stop_reason = "confident"
+            break
+        if len(rows) >= max_palpations:
+            stop_reason = "max_palpations"
+            break
+        if acquisition == "U":
+            score = -u_function(mu, sd, level)
+        else:
+            score = straddle(mu, sd, level, beta) / gp_model.prior_std
+        last = np.asarray(rows[-1][0], dtype=np.float64)
+        score = score - travel_cost * np.hypot(grid[:, 0] - last[0], grid[:, 1] - last[1])
+        score[~eligible] = -np.inf
+        k = int(np.argmax(score))
+        explore((int(grid[k, 0]), int(grid[k, 1])), 1)
+
+    n = len(rows)
+    lattice = np.array([r[0] for r in rows], dtype=np.int64).reshape(n, 2)
+    extras = {"planner": "active", "model": model, "acquisition": acquisition, "stop_reason": stop_reason,
+              "max_p": max_p, "log_criterion": log_criterion, "design_step": design_step, "tolerance": tolerance,
+              "travel_cost": travel_cost, "beta": beta, "separation": separation, "grid_history": history}
+    if groups:
+        h = groups["threshold"]
+        extras.update(threshold=h, threshold_criterion=float(np.exp(h)) if log_criterion else h,
+                      contrast=groups["contrast"], spread=groups["spread"])
+    if stop_reason in ("no_model", "one_material"):
+        def classifier(x, y):
+            return np.zeros(np.shape(x), dtype=bool)
+    else:
+        gp, level = gp_model.gp, gp_model.level
+        extras.update(gp=gp, level=level, kernel=str(gp.kernel_), y_mean=gp_model.y_mean, y_std=gp_model.y_std)
+
+        def classifier(x, y):
+            q = np.column_stack([(np.ravel(x) - x0) / step_min, (np.ravel(y) - y0) / step_min])
+            with threadpool_limits(1):
+                return (gp.predict(q) > level).reshape(np.shape(x))
+
+    return KernelSearchResult(
+        area=area, step_min=step_min, step_max=design_step, eps=math.nan, levels_total=1,
+        positions=np.column_stack([x0 + lattice[:, 0] * step_min, y0 + lattice[:, 1] * step_min]),
+        lattice=lattice,
+        levels=np.array([r[1] for r in rows], dtype=np.int64),
+        K=np.array([r[2] for r in rows]).reshape(n, 3, 3),
+        B=np.array([r[3] for r in rows]).reshape(n, 3, 3),
+        M=np.array([r[4] for r in rows]).reshape(n, 3, 3),
+        V=np.array([r[5] for r in rows], dtype=np.float64),
+        criterion=np.array([r[6] for r in rows], dtype=np.float64),
+        failed=np.array([r[7] for r in rows], dtype=bool),
+        durations=np.array([r[8] for r in rows], dtype=np.float64),
+        points=np.array([r[9] for r in rows]).reshape(n, 3),
+        pairs=[],
+        grid_shape=(ny + 1, nx + 1),
+        wall_time=time.perf_counter() - started,
+        details=[r[10] for r in rows],
+        status=[r[11] for r in rows],
+        classifier=classifier,
+        extras=extras,
+    )
