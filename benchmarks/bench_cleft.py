@@ -17,6 +17,7 @@ import os
 import platform
 import sys
 import time
+from dataclasses import replace
 from pathlib import Path
 
 import numba
@@ -30,7 +31,6 @@ from palpate.diagrams.exploration.cleft import (
     phantom_start,
     phantom_tissue,
 )
-from palpate.diagrams.exploration.palpation import PalpationSettings
 from palpate.diagrams.exploration.sensing import predicted_noise_std, raw_noise_for
 from palpate.plants.cleft import Cleft
 from palpate.plants.phantoms import foam_cleft, kidney_fissure
@@ -154,7 +154,8 @@ def main(argv=None) -> int:
     for T, n_seeds in ((5.0, 3), (10.0, 3), (20.0, 2)):
         if quick and T > 5:
             continue
-        noisy = PalpationSettings(excite_min=T, excite_max=T, sensor_noise=float(np.max(raw_noise_for(0.01))))
+        noisy = replace(CleftSettings().palpation, excite_min=T, excite_max=T,
+                        sensor_noise=float(np.max(raw_noise_for(0.01))))
         f, rr, _ = foam_case(5 * MM, 40 * MM, 40 * MM, seeds[:n_seeds], CleftSettings(eps_f=0.03, palpation=noisy))
         mx = max(r.max_error for r in rr)
         rms = float(np.sqrt(np.mean(np.concatenate([r.error[r.followed] ** 2 for r in rr]))))

@@ -74,7 +74,7 @@ def fig12(out: Path, quick: bool) -> dict:
     follower = CleftFollower(tissue)
     compile_s = time.perf_counter() - t0
     distance = 8 * MM if quick else foam.cleft.length - 1.5 * MM  # 45.6 mm of arclength along the sine
-    r = follower.run(start, heading, distance, seed=0, log=["world.y", "sm.mode"], log_every=5)
+    r = follower.run(start, heading, distance, seed=0, log=["rig.p_world", "rig.ctrl.sm.mode"], log_every=5)
     print(f"fig 12 (foam): {r.summary()}; compile {compile_s:.1f} s, run {r.wall_time:.1f} s")
 
     fig = plt.figure(figsize=(12, 8.5))
@@ -115,8 +115,8 @@ def fig12(out: Path, quick: bool) -> dict:
 
     ax = fig.add_subplot(gs[1, 1])
     log = r.log
-    xy = 1e3 * log["world.y"][:, :2]
-    mode = log["sm.mode"][:, 0]
+    xy = 1e3 * log["rig.p_world"][:, :2]
+    mode = log["rig.ctrl.sm.mode"][:, 0]
     names = follower.sm.modes
     # one predictor-corrector cycle: the node reached with the most corrector steps
     i = int(np.nanargmax(np.where(r.followed, r.corrections, -1)))

@@ -1,7 +1,7 @@
 """Frequency and stability analysis of the 1 kHz force loop against the environment's stiffness.
 
-The hybrid controller's force loop (``palpate.diagrams.exploration.force_loop``: robot, Kelvin-Voigt
-tissue, the paper's sensor chain, PI force control) is linearized at 1 kHz around its contact
+The hybrid controller's force loop (``palpate.diagrams.exploration.force_loop``: the rig's robot,
+Kelvin-Voigt tissue and sensor chain around PI force control) is linearized at 1 kHz around its contact
 equilibrium for stiffnesses from liver-like 10 N/m to silicone-like 5000 N/m. The example prints
 the gain and phase margins for the recommended gains and for a faster PI, finds the stiffness at
 which the faster PI loses stability, confirms it by simulating the nonlinear diagram just below and

@@ -10,16 +10,20 @@ quasi-static geometric model of a cleft (ground-truth K and wall force of
 ``palpate.plants.cleft``): milliseconds per path, for testing the logic and mapping
 the failure boundary.
 
-The diagram (``Diagram(dt=2e-4)``; the robot's state is relative to ``origin``,
-the insertion point, so ``reset()`` puts the probe back there) ::
+The diagram (``Diagram(dt=2e-4)``) is one block, ``rig``: the rig of
+:mod:`palpate.diagrams.exploration.rig` (robot, ``origin``, tissue, sensor chain, position
+filter; the robot's state is relative to ``origin``, ``lift`` above the insertion point, so
+``reset()`` puts the probe back there), with the deprecated adhesion as its extra contact
+element (``rig.contact``, a ``StickSlipFriction``), around the follower's controller
+:func:`cleft_controller` (``rig.ctrl``, 1 kHz) ::
 
-    robot.p --+--> world = robot.p + origin --> tissue --(+ stick.f)--> f --> sensor_chain --> f_filt (1 kHz)
-              +--> pf_fast -> pf_dec -> pf_slow (the same filter as the force) --> p_filt
-    sm (1 kHz): target, speed --> ramp (TargetRamp) --> ramp.p + exc_p, ramp.v + exc_v, exc_a --> ct --> robot
-                est_p = p_filt - p0, est_f = -f_filt, reset --> est (ImpedanceEstimator, with bias) --> K
-    K, sm.heading, monitor.step_length --> pred (LeastConstraint) --> direction, step, valid --> sm
-    f_filt, sm.cdir, sm.clen --> corr (ForceCorrector) --> step, direction, |P f| --> sm
-    sm.node, sm.n_nodes, ... --> monitor (CleftMonitor): path length, cycling, remedy, done, node table
+    rig:  robot.p --> world = robot.p + origin --> tissue --(+ contact.f)--> sensor chain --> f_sensed (1 kHz)
+          robot.p --> the same filter as the force --> p_filtered
+    ctrl: sm: target, speed --> ramp (TargetRamp) --> ramp.p + exc_p, ramp.v + exc_v, exc_a --> ct --> f (robot)
+          est_p = p_filtered - p0, est_f = -f_sensed, reset --> est (ImpedanceEstimator, with bias) --> K
+          K, sm.heading, monitor.step_length --> pred (LeastConstraint) --> direction, step, valid --> sm
+          f_sensed, sm.cdir, sm.clen --> corr (ForceCorrector) --> step, direction, |P f| --> sm
+          sm.node, sm.n_nodes, ... --> monitor (CleftMonitor): path length, cycling, remedy, done, node table
 
 The state machine (modes; every number is a parameter of ``sm``)
 -----------------------------------------------------------------
@@ -93,8 +97,8 @@ are sticky (``kidney_fissure``: 8 <= x <= 10 mm); the remedy's larger steps
 break the friction. While the walls stick, palpation feels them along the
 cleft with ``r_s = 2/3`` of their stiffness across it, so the cleft test
 accepts an anisotropy up to 0.8 (bulk tissue is isotropic in the plane: 1).
-An :class:`Adhesion` (the ``stick`` block, always in the diagram, mu = 0 by
-default) is deprecated: it adds a separate elasto-plastic layer on top of the
+An :class:`Adhesion` (the ``rig.contact`` block, always in the diagram, mu = 0
+by default) is deprecated: it adds a separate elasto-plastic layer on top of the
 tissue's own stick-slip.
 """
 
@@ -109,7 +113,7 @@ from dataclasses import asdict, dataclass, field, replace
 
 import numpy as np
 
-from palpate.blocks import ComputedTorque, Constant, Decimate, MovingAverage, Sum
+from palpate.blocks import Constant, Sum
 from palpate.blocks.paper.cleft_following import (
     CleftMonitor,
     ForceCorrector,
@@ -123,29 +127,20 @@ from palpate.blocks.paper.cleft_following import (
 )
 from palpate.blocks.paper.estimation import ImpedanceEstimator
 from palpate.blocks.supervisory import Machine, StateMachine, concat
+from palpate.diagrams.diagram import Diagram
 from palpate.plants.cleft import Cleft
 from palpate.plants.contact import MINDLIN_SHEAR_RATIO, probe_reach_array
-from palpate.plants.robot import CartesianRobot
 from palpate.plants.tissue import Tissue
 
-from palpate.diagrams.diagram import Diagram
-from .sensing import (
-    DECIMATION,
-    FAST_TAPS,
-    SAMPLE_PERIOD,
-    SLOW_TAPS,
-    predicted_noise_std,
-    sensor_chain,
-)
 from .palpation import PalpationSettings, local_frame
+from .rig import BASE_PERIOD, CONTROL_PERIOD, rig_diagram
 
 __all__ = [
     "CleftSettings", "CleftResult", "Adhesion", "CleftFollower", "follow_cleft", "follow_cleft_model",
-    "cleft_machine", "cleft_diagram", "phantom_tissue", "phantom_start", "REASONS", "MODES",
+    "cleft_machine", "cleft_controller", "cleft_diagram", "phantom_tissue", "phantom_start", "REASONS", "MODES",
+    "CLEFT_ROBOT_COULOMB",
 ]
 
-DT = SAMPLE_PERIOD
-CONTROL_PERIOD = 1e-3
 MODES = ("insert", "relax", "release", "settle", "palpate", "predict", "check", "correct", "lost", "finished",
          "force_limit")
 REASONS = ("distance", "max_nodes", "feature_lost", "no_cleft_at_start", "force_limit", "timeout")
@@ -154,6 +149,20 @@ failed at a later node (the cleft's end, or a bend the predictor left); it faile
 cleft there); the force limit; the time limit."""
 
 MM = 1e-3
+
+CLEFT_ROBOT_COULOMB = 0.05
+"""Coulomb friction per axis of the follower's robot, N (the rig's robot, ``rig.ROBOT_COULOMB``, has none).
+
+The excitation is one pure sinusoid per axis, so a robot that tracks it exactly moves with position and
+acceleration collinear on every axis, and the impedance RLS separates K from M only through what is not
+sinusoidal in the motion: the force noise then trades K against M. Dry friction, compensated by the
+computed torque's model (the smoothed sign of the desired velocity), makes the robot stick for a moment at
+each reversal (tracking error 1.7 um instead of 0.3 um), and that separates them. Measured on the straight
+150 N/m cleft of ``tests/system/test_follow_cleft.py``, 6 sensor seeds: the singular values of K within
+2.7 % of the walls' with 0.05 N, up to 6.9 % off without; on its bulk tissue (4 seeds) the estimated M
+within 0.07 kg of 0 with it, up to 0.33 kg off without. A palpation that excited each axis at two
+frequencies would not need it.
+"""
 
 
 # ----------------------------------------------------------------------------
@@ -231,7 +240,8 @@ class CleftSettings:
     u, v, w) of the excitation, the paper's 0.1 mm and 0.8, 0.9, 1.0 Hz; the
     robot, sensor, estimator and the ``settle``, ``excite_min``, ``excite_max``,
     ``approach_speed`` (insertion), ``force_limit`` timings from ``palpation``
-    (a :class:`~palpate.diagrams.exploration.palpation.PalpationSettings`).
+    (a :class:`~palpate.diagrams.exploration.palpation.PalpationSettings`; by default the
+    rig's robot with :data:`CLEFT_ROBOT_COULOMB` of Coulomb friction, 5 s excitations).
     """
 
     mu_p: float = 1.0 * MM
@@ -257,7 +267,8 @@ class CleftSettings:
     relax: float = 1.5
     amplitude: float = 0.1 * MM
     frequencies: tuple = (0.8, 0.9, 1.0)
-    palpation: PalpationSettings = field(default_factory=lambda: PalpationSettings(excite_min=5.0, excite_max=5.0))
+    palpation: PalpationSettings = field(default_factory=lambda: PalpationSettings(
+        excite_min=5.0, excite_max=5.0, robot_coulomb=CLEFT_ROBOT_COULOMB))
 
     def __post_init__(self):
         for name in ("mu_p", "mu_c", "eps_f", "move_speed", "check", "lift", "amplitude", "boost_max",
@@ -731,41 +742,28 @@ def _region(a: Adhesion) -> tuple:
     return tuple(a.region) if a.region is not None else (-np.inf, np.inf, -np.inf, np.inf)
 
 
-def cleft_diagram(tissue: Tissue, settings: CleftSettings = CleftSettings(), adhesion: Adhesion | None = None,
-                  seed: int = 0) -> Diagram:
-    """The follower's diagram of the module docstring on ``Diagram(dt=2e-4)`` (a copy of ``tissue`` inside).
+def cleft_controller(settings: CleftSettings = CleftSettings()) -> Diagram:
+    """The follower's controller (module docstring) as a nested diagram at 1 kHz, for the rig.
 
-    Blocks: ``robot``, ``origin``, ``world``, ``tissue``, ``stick`` (the
-    adhesion; without one its mu is 0 and its force exactly 0), ``contact_sum``,
-    ``chain`` (nested sensor chain), ``pf_fast``, ``pf_dec``, ``pf_slow``, ``sm``,
-    ``ramp``, ``p_d``, ``v_d``, ``ct``, ``f_extra``, ``est``, ``pred``, ``corr``,
-    ``monitor``.
+    Exported inputs ``p`` (m), ``v`` (m/s) of the robot, ``f_sensed`` (the filtered force, N) and
+    ``p_filtered`` (m); output ``f``, the actuator force (N). Blocks: ``sm``, ``ramp``, ``p_d``,
+    ``v_d``, ``ct``, ``f_extra``, ``est``, ``pred``, ``corr``, ``monitor``. The computed torque's
+    model and the estimator's noise are the rig's of ``settings.palpation``.
     """
-    if not isinstance(tissue, Tissue):
-        raise ValueError(f"tissue: expected a plants.Tissue, got {type(tissue).__name__}")
-    if adhesion is not None and not isinstance(adhesion, Adhesion):
-        raise ValueError(f"adhesion: expected an Adhesion or None, got {type(adhesion).__name__}")
+    if not isinstance(settings, CleftSettings):
+        raise ValueError(f"settings: expected a CleftSettings, got {type(settings).__name__}")
     s, ps = settings, settings.palpation
+    rig = ps.rig()
     n = s.normal
     Tc = CONTROL_PERIOD
-    d = Diagram(dt=DT, name="cleft_follower")
-    d.add("robot", CartesianRobot(mass=ps.robot_mass, viscous=ps.robot_viscous, coulomb=ps.robot_coulomb))
-    d.add("origin", Constant(np.zeros(3)))
-    d.add("world", Sum("++", width=3))
-    d.add("tissue", copy.deepcopy(tissue))
-    d.add("chain", sensor_chain(noise_std=ps.sensor_noise, resolution=ps.sensor_resolution, seed=seed))
-    d.add("pf_fast", MovingAverage(FAST_TAPS, sample_time=DT))
-    d.add("pf_dec", Decimate(DECIMATION, mode="sample", sample_time=DT))
-    d.add("pf_slow", MovingAverage(SLOW_TAPS, sample_time=DT * DECIMATION))
+    d = Diagram(dt=None, name="cleft_controller")
     d.add("sm", StateMachine(cleft_machine(s), sample_time=Tc))
     d.add("ramp", TargetRamp(np.zeros(3), sample_time=Tc))
     d.add("p_d", Sum("++", width=3, sample_time=Tc))
     d.add("v_d", Sum("++", width=3, sample_time=Tc))
-    d.add("ct", ComputedTorque.critically_damped(ps.robot_mass, ps.bandwidth, viscous=ps.robot_viscous,
-                                                 coulomb=ps.robot_coulomb, sample_time=Tc))
+    d.add("ct", rig.computed_torque(ps.bandwidth, sample_time=Tc))
     d.add("f_extra", Constant(np.zeros(3)))
-    noise = float(np.max(predicted_noise_std(ps.sensor_noise, ps.sensor_resolution)))
-    d.add("est", ImpedanceEstimator(Tc, force_noise_std=noise, with_reset=True,
+    d.add("est", ImpedanceEstimator(Tc, force_noise_std=rig.force_noise_std, with_reset=True,
                                     convergence_window=ps.convergence_window, change_tol=ps.change_tol,
                                     std_tol=ps.std_tol))
     d.add("pred", LeastConstraint(n, s.anisotropy_max, s.wall_ratio_min, sample_time=Tc))
@@ -773,24 +771,10 @@ def cleft_diagram(tissue: Tissue, settings: CleftSettings = CleftSettings(), adh
     d.add("monitor", CleftMonitor(s.mu_p, 1.0, max_nodes=s.max_nodes, window=s.window,
                                   progress_fraction=s.progress_fraction, boost=s.boost, boost_max=s.boost_max,
                                   remedy=s.remedy, sample_time=Tc))
-
-    d.connect("robot.p", "world.u1", "pf_fast.u", "ct.p")
-    d.connect("origin.y", "world.u2")
-    d.connect("world.y", "tissue.p")
-    d.connect("robot.v", "tissue.v", "ct.v")
-    a = adhesion if adhesion is not None else Adhesion(1.0, 0.0)
-    d.add("stick", StickSlipFriction(a.stiffness, a.mu, a.mu_outside, _region(a),
-                                     normal=n if n is not None else (0.0, 0.0, 1.0)))
-    d.add("contact_sum", Sum("++", width=3))
-    d.connect("world.y", "stick.p")
-    d.connect("tissue.f", "stick.f_tissue", "contact_sum.u1")
-    d.connect("tissue.in_contact", "stick.in_contact")
-    d.connect("stick.f", "contact_sum.u2")
-    d.connect("contact_sum.y", "chain.f", "robot.f_ext")
-    d.connect("pf_fast.y", "pf_dec.u")
-    d.connect("pf_dec.y", "pf_slow.u")
-    d.connect("chain.f_filtered", "sm.f", "corr.f")
-    d.connect("pf_slow.y", "sm.pf")
+    d.export_input("p", "ct.p", width=3)
+    d.export_input("v", "ct.v", width=3)
+    d.export_input("f_sensed", "sm.f", "corr.f", width=3)
+    d.export_input("p_filtered", "sm.pf", width=3)
     d.connect("sm.target", "ramp.target")
     d.connect("ramp.p", "sm.ramp")
     d.connect("sm.speed", "ramp.speed")
@@ -802,7 +786,6 @@ def cleft_diagram(tissue: Tissue, settings: CleftSettings = CleftSettings(), adh
     d.connect("v_d.y", "ct.v_d")
     d.connect("sm.exc_a", "ct.a_d")
     d.connect("f_extra.y", "ct.f_extra")
-    d.connect("ct.f", "robot.f")
     d.connect("ramp.arrived", "sm.arrived")
     d.connect("sm.est_p", "est.p")
     d.connect("sm.est_f", "est.f")
@@ -826,6 +809,33 @@ def cleft_diagram(tissue: Tissue, settings: CleftSettings = CleftSettings(), adh
     d.connect("sm.n_nodes", "monitor.n_nodes")
     d.connect("sm.n_corr", "monitor.corrections")
     d.connect("sm.palpating", "monitor.palpating")
+    d.export_output("f", "ct.f")
+    return d
+
+
+def _stick(adhesion: Adhesion | None, normal) -> StickSlipFriction:
+    a = adhesion if adhesion is not None else Adhesion(1.0, 0.0)
+    return StickSlipFriction(a.stiffness, a.mu, a.mu_outside, _region(a),
+                             normal=normal if normal is not None else (0.0, 0.0, 1.0))
+
+
+def cleft_diagram(tissue: Tissue, settings: CleftSettings = CleftSettings(), adhesion: Adhesion | None = None,
+                  seed: int = 0) -> Diagram:
+    """The follower's diagram of the module docstring on ``Diagram(dt=2e-4)`` (a copy of ``tissue`` inside).
+
+    One block, ``rig``: :func:`~palpate.diagrams.exploration.rig.rig_diagram` with the robot and
+    sensor of ``settings.palpation`` (its :meth:`~PalpationSettings.rig`) around
+    :func:`cleft_controller` (inner names ``rig.ctrl.sm``, ``rig.ctrl.monitor``, ...), its extra
+    contact element ``rig.contact`` the adhesion (a ``StickSlipFriction``; without an adhesion
+    its mu is 0 and its force exactly 0). seed: the sensor's noise seed.
+    """
+    if not isinstance(tissue, Tissue):
+        raise ValueError(f"tissue: expected a plants.Tissue, got {type(tissue).__name__}")
+    if adhesion is not None and not isinstance(adhesion, Adhesion):
+        raise ValueError(f"adhesion: expected an Adhesion or None, got {type(adhesion).__name__}")
+    d = Diagram(dt=BASE_PERIOD, name="cleft_follower")
+    d.add("rig", rig_diagram(copy.deepcopy(tissue), cleft_controller(settings), settings.palpation.rig(), seed=seed,
+                             extra_contact=_stick(adhesion, settings.normal)))
     return d
 
 
@@ -865,8 +875,9 @@ class CleftFollower:
         started = time.perf_counter()
         self.sim = self.diagram.compile(log=[], progress=False, specialize=specialize)
         self.compile_time = time.perf_counter() - started
-        self.sm = self.diagram.blocks["sm"]
-        self.monitor = self.diagram.blocks["monitor"]
+        ctrl = self.diagram.blocks["rig"].blocks["ctrl"]
+        self.sm = ctrl.blocks["sm"]
+        self.monitor = ctrl.blocks["monitor"]
 
     def set(self, **values) -> None:
         """Change settings (names in ``TUNABLE``) for later runs without recompiling."""
@@ -875,24 +886,24 @@ class CleftFollower:
             raise ValueError(f"set: {sorted(unknown)} cannot change without a new compile; tunable: {self.TUNABLE}")
         new = replace(self.settings, **values)  # validates
         sim = self.sim
-        sim.set_param("sm.mu_c", new.mu_c)
-        sim.set_param("sm.eps_f", new.eps_f)
-        sim.set_param("sm.max_corr", float(new.max_corrector_steps))
-        sim.set_param("sm.retries", float(new.palpation_retries))
-        sim.set_param("sm.move_speed", new.move_speed)
-        sim.set_param("sm.check", new.check)
-        sim.set_param("sm.relax", new.relax)
-        sim.set_param("sm.release_max", new.release_max)
-        sim.set_param("sm.release_speed", new.release_speed)
-        sim.set_param("sm.amplitude", new.amplitude)
-        sim.set_param("corr.shrink", new.shrink)
-        sim.set_param("pred.anisotropy_max", new.anisotropy_max)
-        sim.set_param("pred.wall_ratio_min", new.wall_ratio_min)
-        sim.set_param("monitor.mu_p", new.mu_p)
-        sim.set_param("monitor.progress_fraction", new.progress_fraction)
-        sim.set_param("monitor.boost", new.boost)
-        sim.set_param("monitor.boost_max", new.boost_max)
-        sim.set_param("monitor.remedy", 1.0 if new.remedy else 0.0)
+        sim.set_param("rig.ctrl.sm.mu_c", new.mu_c)
+        sim.set_param("rig.ctrl.sm.eps_f", new.eps_f)
+        sim.set_param("rig.ctrl.sm.max_corr", float(new.max_corrector_steps))
+        sim.set_param("rig.ctrl.sm.retries", float(new.palpation_retries))
+        sim.set_param("rig.ctrl.sm.move_speed", new.move_speed)
+        sim.set_param("rig.ctrl.sm.check", new.check)
+        sim.set_param("rig.ctrl.sm.relax", new.relax)
+        sim.set_param("rig.ctrl.sm.release_max", new.release_max)
+        sim.set_param("rig.ctrl.sm.release_speed", new.release_speed)
+        sim.set_param("rig.ctrl.sm.amplitude", new.amplitude)
+        sim.set_param("rig.ctrl.corr.shrink", new.shrink)
+        sim.set_param("rig.ctrl.pred.anisotropy_max", new.anisotropy_max)
+        sim.set_param("rig.ctrl.pred.wall_ratio_min", new.wall_ratio_min)
+        sim.set_param("rig.ctrl.monitor.mu_p", new.mu_p)
+        sim.set_param("rig.ctrl.monitor.progress_fraction", new.progress_fraction)
+        sim.set_param("rig.ctrl.monitor.boost", new.boost)
+        sim.set_param("rig.ctrl.monitor.boost_max", new.boost_max)
+        sim.set_param("rig.ctrl.monitor.remedy", 1.0 if new.remedy else 0.0)
         self.settings = new
 
     def max_duration(self, distance: float) -> float:
@@ -911,18 +922,18 @@ class CleftFollower:
             raise ValueError(f"adhesion: expected an Adhesion or None, got {type(adhesion).__name__}")
         _warn_adhesion(adhesion)
         a = adhesion if adhesion is not None else Adhesion(1.0, 0.0)
-        self.sim.set_param("stick.stiffness", a.stiffness)
-        self.sim.set_param("stick.mu_stick", a.mu)
-        self.sim.set_param("stick.mu_outside", a.mu_outside)
-        self.sim.set_param("stick.region", np.asarray(_region(a), dtype=np.float64))
+        self.sim.set_param("rig.contact.stiffness", a.stiffness)
+        self.sim.set_param("rig.contact.mu_stick", a.mu)
+        self.sim.set_param("rig.contact.mu_outside", a.mu_outside)
+        self.sim.set_param("rig.contact.region", np.asarray(_region(a), dtype=np.float64))
         self.adhesion = adhesion
 
     def run(self, start, heading, distance, seed: int = 0, log=None, log_every: int = 5,
             max_duration: float | None = None, score: bool = True) -> CleftResult:
         """Explore from ``start`` along ``heading`` for ``distance`` m; returns a :class:`CleftResult`.
 
-        seed: the force sensor's noise seed. log: signals to record (e.g. ``["world.y",
-        "sm.mode", "chain.f_filtered"]``), every ``log_every`` ticks. max_duration:
+        seed: the force sensor's noise seed. log: signals to record (e.g. ``["rig.p_world",
+        "rig.ctrl.sm.mode", "rig.f_sensed"]``), every ``log_every`` ticks. max_duration:
         simulated time limit, s (default :meth:`max_duration`); reaching it gives
         the reason "timeout". score: compute ``CleftResult.error`` from the tissue's clefts
         (ground truth, default True); False leaves it None, so that a run reads nothing
@@ -933,23 +944,23 @@ class CleftFollower:
         n = s.normal if s.normal is not None else np.array([0.0, 0.0, 1.0])
         origin = start + s.lift * n
         sim = self.sim
-        sim.set_param("origin.value", origin)
-        sim.set_param("sm.start", start - origin)
-        sim.set_param("sm.heading", h)
-        sim.set_param("monitor.distance", distance)
-        sim.set_param("chain.sensor.seed", float(seed))
+        sim.set_param("rig.origin.value", origin)
+        sim.set_param("rig.ctrl.sm.start", start - origin)
+        sim.set_param("rig.ctrl.sm.heading", h)
+        sim.set_param("rig.ctrl.monitor.distance", distance)
+        sim.set_param("rig.chain.sensor.seed", float(seed))
         sim.reset()
         limit = self.max_duration(distance) if max_duration is None else _positive("max_duration", max_duration)
         started = time.perf_counter()
         res = sim.run(duration=limit, log=log if log is not None else [], log_every=log_every, progress=False)
         wall = time.perf_counter() - started
-        state = sim.get_state("sm")
+        state = sim.get_state("rig.ctrl.sm")
         mode = self.sm.modes[int(round(float(state["mode"])))]
         entry = state["entry_times"]
         phases = {m_: float(entry[i]) for i, m_ in enumerate(self.sm.modes) if entry[i] >= 0}
-        rec = self.monitor.records(sim.get_state("monitor"))
+        rec = self.monitor.records(sim.get_state("rig.ctrl.monitor"))
         nodes = rec["node"].shape[0]
-        if sim.stopped_by != "sm":
+        if sim.stopped_by != "rig.ctrl.sm":
             reason = "timeout"
         elif mode == "lost":
             reason = "no_cleft_at_start" if nodes <= 1 else "feature_lost"

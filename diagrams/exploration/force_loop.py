@@ -34,18 +34,25 @@ through the sensor chain's 18.4 ms delay: a stiffer environment puts a lighter
 damped resonance closer to the delay-limited crossover, and the loop loses
 stability above a critical stiffness that falls as the gains rise.
 
+The diagram is the rig of :mod:`palpate.diagrams.exploration.rig` (robot, tissue, sensor
+chain; its constants are the rig's) around the controller (``rig.ctrl``, a nested diagram
+with inputs ``p``, ``v``, ``f_sensed`` and output ``f``), so the signals are named
+``rig.ctrl.pi.u``, ``rig.ctrl.normal.y``, ``rig.tissue.f``, ... (:data:`LOOP_BREAK`,
+:data:`NORMAL_FORCE`).
+
 Linearization: the diagram is multirate (robot, tissue, sensor and 40-tap
 average at 5 kHz; controller and 30-tap average at 1 kHz; the decimation in
 between), so it is linearized lifted to the 1 kHz control period
 (``linearize(..., period=1e-3)``), which is exact at the controller's ports; the
-loop transfer is cut at the PI's input (``loop_break="pi.u"``). The operating
+loop transfer is cut at the PI's input (``loop_break="rig.ctrl.pi.u"``); the rig's
+position filter, on no path of the loop, is left out. The operating
 point is the contact equilibrium: the probe at rest at depth ``f_d / k``, with
 friction at rest (viscous below its regularization velocity). The tissue is
 linear in contact, so its Jacobian is that of the equilibrium from the first
 tick; the blocks between are linear (the sensor is ideal: noise 0, a 1e-14 N
 resolution; a real quantizer has no derivative).
 
-The same loop with the shape scan's ``palpate.blocks.control.HybridForceMotion`` in
+The same loop with the shape scan's ``palpate.blocks.paper.hybrid.HybridForceMotion`` in
 force-control mode (``controller="hybrid"``) is the same linear system: the
 controller's 3 x 9 gain from position, velocity and sensed force to the
 actuator force agrees to 1e-6 (tests/system/test_force_loop.py).
@@ -80,23 +87,24 @@ import scipy.optimize
 from palpate.blocks.computed_torque import ComputedTorque
 from palpate.blocks.control import PID
 from palpate.blocks.math import Gain, Sum
+from palpate.blocks.paper.hybrid import FORCE_CONTROL, FORCE_KI, FORCE_KP, FORCE_KV, HybridForceMotion
 from palpate.blocks.routing import Selector
 from palpate.blocks.sources import Constant
-from palpate.plants.fields import HeightMap, StiffnessMap
-from palpate.plants.robot import CartesianRobot
-from palpate.plants.tissue import Tissue
-
 from palpate.diagrams.analysis import linearize, margins, poles
 from palpate.diagrams.diagram import Diagram
-from .sensing import SAMPLE_PERIOD, sensor_chain
+from palpate.plants.fields import HeightMap, StiffnessMap
+from palpate.plants.tissue import Tissue
+
+from .rig import BASE_PERIOD, CONTROL_PERIOD, ROBOT_MASS, ROBOT_VISCOUS, RigSettings, rig_diagram
 
 __all__ = [
     "FORCE_SETPOINT", "STIFFNESS_RANGE", "CONTROL_PERIOD", "BASE_PERIOD", "ROBOT_MASS", "ROBOT_VISCOUS",
     "TISSUE_DAMPING", "TISSUE_FRICTION", "NORMAL_DAMPING", "TANGENT_BANDWIDTH_HZ", "FORCE_KP", "FORCE_KI",
-    "FAST_FORCE_KP", "FAST_FORCE_KI", "IDEAL_RESOLUTION",
-    "CONTROLLERS", "force_loop", "force_controller", "force_loop_sim", "loop_transfer", "plant_transfer",
-    "pi_transfer", "closed_loop_poles",
-    "StudyPoint", "study_point", "margin_sweep", "spectral_radius", "critical_stiffness", "unstable_intervals", "TimeResponse", "simulate",
+    "FAST_FORCE_KP", "FAST_FORCE_KI", "IDEAL_RESOLUTION", "LOOP_BREAK", "NORMAL_FORCE",
+    "CONTROLLERS", "force_loop", "force_loop_controller", "force_controller", "force_loop_sim", "loop_transfer",
+    "plant_transfer", "pi_transfer", "closed_loop_poles",
+    "StudyPoint", "study_point", "margin_sweep", "spectral_radius", "critical_stiffness", "unstable_intervals",
+    "TimeResponse", "simulate",
 ]
 
 FORCE_SETPOINT = 0.075
@@ -105,35 +113,18 @@ FORCE_SETPOINT = 0.075
 STIFFNESS_RANGE = (10.0, 5000.0)
 """Environment stiffness studied, N/m: liver-like 0.01 N/mm to silicone-like 5 N/mm."""
 
-CONTROL_PERIOD = 1e-3
-"""Period of the controller and of the filtered force, s (1 kHz)."""
-
-BASE_PERIOD = SAMPLE_PERIOD
-"""Base period of the diagram, s (5 kHz: robot, tissue, sensor)."""
-
-ROBOT_MASS = 0.5
-"""Moving mass per axis, kg."""
-
-ROBOT_VISCOUS = 2.0
-"""Robot viscous friction per axis, N s/m (compensated by the computed torque's model)."""
-
 TISSUE_DAMPING = 1.0
 """Kelvin-Voigt damping of the tissue, N s/m."""
 
 TISSUE_FRICTION = 0.1
 """Probe-tissue friction coefficient."""
 
-NORMAL_DAMPING = 5.0
-"""Active damping along the normal (the force space's velocity term), N s/m."""
+NORMAL_DAMPING = FORCE_KV * ROBOT_MASS
+"""Active damping along the normal (the force space's velocity term), N s/m: the shape scan's
+``FORCE_KV`` (1/s) times the rig's mass, 5 N s/m."""
 
 TANGENT_BANDWIDTH_HZ = 10.0
 """Natural frequency of the critically damped position loop in the free directions, Hz."""
-
-FORCE_KP = 0.05
-"""Recommended proportional gain of the force PI, N/N: stable with margins over all of STIFFNESS_RANGE."""
-
-FORCE_KI = 2.0
-"""Recommended integral gain of the force PI, 1/s (N per N s of error)."""
 
 FAST_FORCE_KP = 0.5
 """A faster PI (N/N) that loses stability inside STIFFNESS_RANGE: the study's example of a boundary."""
@@ -157,16 +148,28 @@ def _flat_surface(stiffness: float):
 
 CONTROLLERS = ("blocks", "hybrid")
 
+LOOP_BREAK = {"blocks": "rig.ctrl.pi.u", "hybrid": "rig.ctrl.hybrid.f_sensed"}
+"""Where :func:`force_loop`'s loop is cut for its loop transfer, per controller: the PI's input, or
+the hybrid block's sensed-force input."""
 
-def _add_controller(d: Diagram, controller: str, kp: float, ki: float, setpoint: float, normal_damping: float,
-                    mass: float, viscous: float, hold, p: str, v: str, f_sensed: str) -> str:
-    """Add the force-motion controller to ``d``, reading ``p``, ``v``, ``f_sensed``; returns its force output port.
+NORMAL_FORCE = "rig.ctrl.normal.y"
+"""The measured normal force in :func:`force_loop` with the library-blocks controller, N."""
+
+
+def force_loop_controller(controller: str = "blocks", kp: float = FORCE_KP, ki: float = FORCE_KI, *,
+                          setpoint: float = FORCE_SETPOINT, normal_damping: float = NORMAL_DAMPING,
+                          mass: float = ROBOT_MASS, viscous: float = ROBOT_VISCOUS, hold=(0.0, 0.0, 0.0)) -> Diagram:
+    """The force-motion controller as a nested diagram at the 1 kHz control period, for the rig.
+
+    Exported inputs ``p`` (m), ``v`` (m/s) and ``f_sensed`` (N); output ``f``, the actuator force (N).
+    kp (N/N), ki (1/s): the force PI. setpoint: N. normal_damping: N s/m. mass (kg), viscous (N s/m):
+    the robot model. hold: the position held in the free directions, m.
 
     ``"blocks"``: ``normal`` (z of the sensed force), ``setpoint``, ``error`` (f_d - f_n), ``pi``
     (PID with kd = 0), ``command`` (f_d + PI), ``to_axis`` ((0, 0, -command)), ``ct`` (computed torque
     with kp = 0 and kd = normal_damping / mass along z), ``hold`` (the position held), ``zero``.
-    ``"hybrid"``: ``hybrid``, the shape scan's ``palpate.blocks.control.HybridForceMotion`` in force-control
-    mode with the normal along z, fed by ``hold`` and ``zero``. All at the 1 kHz control period.
+    ``"hybrid"``: ``hybrid``, the shape scan's ``HybridForceMotion`` in force-control mode with the
+    normal along z, fed by ``hold`` and ``zero``.
     """
     if controller not in CONTROLLERS:
         raise ValueError(f"controller must be one of {CONTROLLERS}, got {controller!r}")
@@ -174,20 +177,20 @@ def _add_controller(d: Diagram, controller: str, kp: float, ki: float, setpoint:
         raise ValueError(f"normal_damping must be a non-negative number of N s/m, got {normal_damping!r}")
     T = CONTROL_PERIOD
     kp_t, kd_t = ComputedTorque.gains(TANGENT_BANDWIDTH_HZ)
-    d.add("hold", Constant(hold, sample_time=T))
+    d = Diagram(dt=None, name=f"force_{controller}")
+    d.add("hold", Constant(np.asarray(hold, dtype=np.float64), sample_time=T))
     d.add("zero", Constant(np.zeros(3), sample_time=T))
     if controller == "hybrid":
-        from palpate.blocks.paper.hybrid import FORCE_CONTROL, HybridForceMotion
-
         d.add("hybrid", HybridForceMotion(mass, kp_t, kd_t, normal=(0.0, 0.0, 1.0), force=setpoint, force_kp=kp,
                                           force_ki=ki, force_kv=normal_damping / mass, viscous=viscous,
                                           initial_mode=FORCE_CONTROL, sample_time=T))
         d.connect("hold.y", "hybrid.p_d")
         d.connect("zero.y", "hybrid.v_d", "hybrid.a_d")
-        d.connect(p, "hybrid.p")
-        d.connect(v, "hybrid.v")
-        d.connect(f_sensed, "hybrid.f_sensed")
-        return "hybrid.f"
+        d.export_input("p", "hybrid.p", width=3)
+        d.export_input("v", "hybrid.v", width=3)
+        d.export_input("f_sensed", "hybrid.f_sensed", width=3)
+        d.export_output("f", "hybrid.f")
+        return d
     d.add("normal", Selector([2], sample_time=T))
     d.add("setpoint", Constant([setpoint], sample_time=T))
     d.add("error", Sum("+-", sample_time=T))
@@ -196,9 +199,9 @@ def _add_controller(d: Diagram, controller: str, kp: float, ki: float, setpoint:
     d.add("to_axis", Gain([[0.0], [0.0], [-1.0]], sample_time=T))
     d.add("ct", ComputedTorque(mass, kp=[kp_t, kp_t, 0.0], kd=[kd_t, kd_t, normal_damping / mass],
                                viscous=viscous, sample_time=T))
-    d.connect(p, "ct.p")
-    d.connect(v, "ct.v")
-    d.connect(f_sensed, "normal.u")
+    d.export_input("p", "ct.p", width=3)
+    d.export_input("v", "ct.v", width=3)
+    d.export_input("f_sensed", "normal.u", width=3)
     d.connect("setpoint.y", "error.u1", "command.u1")
     d.connect("normal.y", "error.u2")
     d.connect("error.y", "pi.u")
@@ -207,7 +210,8 @@ def _add_controller(d: Diagram, controller: str, kp: float, ki: float, setpoint:
     d.connect("to_axis.y", "ct.f_extra")
     d.connect("hold.y", "ct.p_d")
     d.connect("zero.y", "ct.v_d", "ct.a_d")
-    return "ct.f"
+    d.export_output("f", "ct.f")
+    return d
 
 
 def force_loop(stiffness: float, kp: float = FORCE_KP, ki: float = FORCE_KI, *, setpoint: float = FORCE_SETPOINT,
@@ -219,27 +223,26 @@ def force_loop(stiffness: float, kp: float = FORCE_KP, ki: float = FORCE_KI, *, 
 
     kp (N/N), ki (1/s): the force PI. setpoint: N. normal_damping: N s/m. mass: kg.
     viscous: robot viscous friction, N s/m. tissue_damping: N s/m. friction: coefficient.
-    depth: initial indentation, m (default ``setpoint / stiffness``: the equilibrium).
-    noise_std, resolution, seed: the force sensor (default ideal).
-    controller: ``"blocks"`` (default, the loop is cut at ``"pi.u"``) or ``"hybrid"`` (cut at
-    ``"hybrid.f_sensed"``), see :func:`force_controller`. Blocks besides the controller's:
-    ``robot``, ``tissue``, ``chain`` (the nested sensor chain).
+    depth: initial indentation, m (default ``setpoint / stiffness``: the equilibrium), where
+    the robot starts at rest and the controller holds it in the free directions.
+    noise_std (raw, N), resolution (N), seed: the force sensor (default ideal).
+    controller: ``"blocks"`` (default) or ``"hybrid"``, :func:`force_loop_controller`; the loop
+    is cut at :data:`LOOP_BREAK` of it. One block, ``rig``: the rig
+    (:func:`~palpate.diagrams.exploration.rig.rig_diagram`, ``RigSettings(robot_mass=mass,
+    robot_viscous=viscous, sensor_noise=noise_std, sensor_resolution=resolution)``) around the
+    controller, ``rig.ctrl``.
     """
     if not (np.isfinite(stiffness) and stiffness > 0):
         raise ValueError(f"stiffness must be a positive number of N/m, got {stiffness!r}")
     depth = setpoint / stiffness if depth is None else float(depth)
     surface, field = _flat_surface(stiffness)
     start = np.array([0.0, 0.0, -depth])
+    ctrl = force_loop_controller(controller, kp, ki, setpoint=setpoint, normal_damping=normal_damping, mass=mass,
+                                 viscous=viscous, hold=start)
+    rig = RigSettings(robot_mass=mass, robot_viscous=viscous, sensor_noise=noise_std, sensor_resolution=resolution)
     d = Diagram(dt=BASE_PERIOD, name="force_loop")
-    d.add("robot", CartesianRobot(mass, viscous=viscous, x0=start))
-    d.add("tissue", Tissue(surface, field, damping=tissue_damping, friction=friction))
-    d.add("chain", sensor_chain(noise_std, resolution, seed=seed))
-    d.connect("robot.p", "tissue.p")
-    d.connect("robot.v", "tissue.v")
-    d.connect("tissue.f", "chain.f", "robot.f_ext")
-    force = _add_controller(d, controller, kp, ki, setpoint, normal_damping, mass, viscous, start,
-                            "robot.p", "robot.v", "chain.f_filtered")
-    d.connect(force, "robot.f")
+    d.add("rig", rig_diagram(Tissue(surface, field, damping=tissue_damping, friction=friction), ctrl, rig,
+                             seed=seed, x0=start))
     return d
 
 
@@ -248,20 +251,24 @@ def force_controller(kp: float = FORCE_KP, ki: float = FORCE_KI, *, setpoint: fl
                      controller: str = "blocks") -> tuple[Diagram, str]:
     """The controller of :func:`force_loop` alone, at 1 kHz, and the name of its force output.
 
-    ``controller="blocks"``: assembled from library blocks (PID with kd = 0 for the force PI, a
-    computed torque for the damping and the free directions); ``"hybrid"``: the shape scan's
-    ``HybridForceMotion`` in force-control mode. Its measurements come from constants ``p_meas``
-    (at the origin), ``v_meas`` (at rest) and ``f_meas`` (the setpoint along z), so
-    ``linearize(d, ["p_meas.y", "v_meas.y", "f_meas.y"], output)`` gives the controller's 3 x 9 gain
-    from position, velocity and sensed force to the actuator force: the same for both.
+    ``ctrl`` is :func:`force_loop_controller` (``controller="blocks"``: library blocks, a PID with
+    kd = 0 for the force PI and a computed torque for the damping and the free directions;
+    ``"hybrid"``: the shape scan's ``HybridForceMotion`` in force-control mode), holding the origin.
+    Its measurements come from constants ``p_meas`` (at the origin), ``v_meas`` (at rest) and
+    ``f_meas`` (the setpoint along z), so ``linearize(d, ["p_meas.y", "v_meas.y", "f_meas.y"],
+    output)`` gives the controller's 3 x 9 gain from position, velocity and sensed force to the
+    actuator force (``output`` = ``"ctrl.f"``, N): the same for both.
     """
     d = Diagram(dt=CONTROL_PERIOD, name="force_controller")
     d.add("p_meas", Constant(np.zeros(3)))
     d.add("v_meas", Constant(np.zeros(3)))
     d.add("f_meas", Constant([0.0, 0.0, setpoint]))
-    force = _add_controller(d, controller, kp, ki, setpoint, normal_damping, mass, viscous, np.zeros(3),
-                            "p_meas.y", "v_meas.y", "f_meas.y")
-    return d, force
+    d.add("ctrl", force_loop_controller(controller, kp, ki, setpoint=setpoint, normal_damping=normal_damping,
+                                        mass=mass, viscous=viscous))
+    d.connect("p_meas.y", "ctrl.p")
+    d.connect("v_meas.y", "ctrl.v")
+    d.connect("f_meas.y", "ctrl.f_sensed")
+    return d, "ctrl.f"
 
 
 def force_loop_sim(stiffness: float, kp: float = FORCE_KP, ki: float = FORCE_KI, log=(), **kw):
@@ -270,8 +277,12 @@ def force_loop_sim(stiffness: float, kp: float = FORCE_KP, ki: float = FORCE_KI,
 
 
 def loop_transfer(stiffness: float, kp: float = FORCE_KP, ki: float = FORCE_KI, **kw) -> control.StateSpace:
-    """The loop transfer ``L`` at the PI's input, lifted to 1 kHz (negative-feedback sign)."""
-    return linearize(force_loop_sim(stiffness, kp, ki, **kw), loop_break="pi.u", period=CONTROL_PERIOD)
+    """The loop transfer ``L`` cut at :data:`LOOP_BREAK` (the PI's input), lifted to 1 kHz (negative-feedback sign)."""
+    controller = kw.get("controller", "blocks")
+    if controller not in CONTROLLERS:
+        raise ValueError(f"controller must be one of {CONTROLLERS}, got {controller!r}")
+    return linearize(force_loop_sim(stiffness, kp, ki, **kw), loop_break=LOOP_BREAK[controller],
+                     period=CONTROL_PERIOD)
 
 
 def plant_transfer(stiffness: float, **kw) -> control.StateSpace:
@@ -283,7 +294,7 @@ def plant_transfer(stiffness: float, **kw) -> control.StateSpace:
     if kw.get("controller", "blocks") != "blocks":
         raise ValueError("plant_transfer cuts the loop between the PID block and its readers: controller='blocks' only")
     sim = force_loop_sim(stiffness, **kw)
-    return linearize(sim, "command.u2", "error.y", loop_break="pi.y", period=CONTROL_PERIOD)
+    return linearize(sim, "rig.ctrl.command.u2", "rig.ctrl.error.y", loop_break="rig.ctrl.pi.y", period=CONTROL_PERIOD)
 
 
 def pi_transfer(kp: float, ki: float) -> control.TransferFunction:
@@ -295,7 +306,7 @@ def pi_transfer(kp: float, ki: float) -> control.TransferFunction:
 def closed_loop_poles(stiffness: float, kp: float = FORCE_KP, ki: float = FORCE_KI, **kw):
     """Poles of the closed loop from a setpoint perturbation to the measured normal force (1 kHz)."""
     sim = force_loop_sim(stiffness, kp, ki, **kw)
-    return poles(sim, "setpoint.y", "normal.y", period=CONTROL_PERIOD)
+    return poles(sim, "rig.ctrl.setpoint.y", NORMAL_FORCE, period=CONTROL_PERIOD)
 
 
 @dataclass
@@ -450,11 +461,11 @@ def simulate(stiffness: float, kp: float = FORCE_KP, ki: float = FORCE_KI, durat
     The filtered force starts at 0 and the PI winds up while the chain fills (38 ms): that kick
     excites the loop, which then settles or oscillates with a growing amplitude.
     """
-    sim = force_loop_sim(stiffness, kp, ki, log=["normal.y", "tissue.f"], setpoint=setpoint, **kw)
+    sim = force_loop_sim(stiffness, kp, ki, log=[NORMAL_FORCE, "rig.tissue.f"], setpoint=setpoint, **kw)
     every = int(round(CONTROL_PERIOD / BASE_PERIOD))
     res = sim.run(duration=duration, log_every=every)
-    force = res["normal.y"][:, 0]
-    contact = res["tissue.f"][:, 2]
+    force = res[NORMAL_FORCE][:, 0]
+    contact = res["rig.tissue.f"][:, 2]
     n = force.size
     error = np.abs(force - setpoint)
     early = float(error[n // 4:n // 2].max())

@@ -34,12 +34,12 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
-from palpate.blocks import Block, Constant, Decimate, MovingAverage, Sum
+from palpate.blocks import Block, ComputedTorque, Constant, Decimate, MovingAverage, Sum
 from palpate.diagrams.diagram import Diagram
 from palpate.plants.robot import CartesianRobot
 from palpate.plants.tissue import Tissue
 
-from .sensing import DECIMATION, FAST_TAPS, SAMPLE_PERIOD, SLOW_TAPS, raw_noise_for, sensor_chain
+from .sensing import DECIMATION, FAST_TAPS, SAMPLE_PERIOD, SLOW_TAPS, predicted_noise_std, raw_noise_for, sensor_chain
 
 __all__ = [
     "RigSettings", "rig_diagram", "controller_ports", "BASE_PERIOD", "CONTROL_PERIOD", "ROBOT_MASS", "ROBOT_VISCOUS",
@@ -101,11 +101,26 @@ class RigSettings:
         """The raw sensor noise standard deviation, N."""
         if self.sensor_noise is not None:
             return float(self.sensor_noise)
-        return float(raw_noise_for(self.filtered_noise)) if self.filtered_noise > 0 else 0.0
+        if self.filtered_noise == 0:
+            return 0.0
+        return float(raw_noise_for(self.filtered_noise, self.sensor_resolution))
+
+    @property
+    def force_noise_std(self) -> float:
+        """The standard deviation of the filtered force an estimator should assume, N: the raw noise and
+        the quantization through the chain (:func:`~palpate.diagrams.exploration.sensing.predicted_noise_std`),
+        largest axis."""
+        return float(np.max(predicted_noise_std(self.raw_noise, self.sensor_resolution)))
 
     def robot(self, x0=(0.0, 0.0, 0.0)) -> CartesianRobot:
         """The robot block, starting at rest at ``x0`` (m, robot frame)."""
         return CartesianRobot(self.robot_mass, viscous=self.robot_viscous, coulomb=self.robot_coulomb, x0=x0)
+
+    def computed_torque(self, bandwidth: float, sample_time: float = CONTROL_PERIOD) -> ComputedTorque:
+        """A computed-torque position controller with this robot's model (mass, viscous and Coulomb
+        friction), critically damped at ``bandwidth`` Hz, running every ``sample_time`` s."""
+        return ComputedTorque.critically_damped(self.robot_mass, bandwidth, viscous=self.robot_viscous,
+                                                coulomb=self.robot_coulomb, sample_time=sample_time)
 
 
 def controller_ports(controller) -> tuple[list[str], list[str]]:

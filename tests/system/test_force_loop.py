@@ -79,10 +79,10 @@ def test_the_linearization_does_not_depend_on_where_in_contact_it_is_taken():
     """At the constructed equilibrium (filters empty) and after the nonlinear loop settled there."""
     k = 300.0
     sim = fl.force_loop_sim(k)
-    at_start = linearize(sim, loop_break="pi.u", period=fl.CONTROL_PERIOD)
+    at_start = linearize(sim, loop_break="rig.ctrl.pi.u", period=fl.CONTROL_PERIOD)
     sim.run(duration=1.5)
     assert sim.k % 5 == 0
-    settled = linearize(sim, loop_break="pi.u", period=fl.CONTROL_PERIOD)
+    settled = linearize(sim, loop_break="rig.ctrl.pi.u", period=fl.CONTROL_PERIOD)
     a, b = evaluate(at_start, W)[0, 0], evaluate(settled, W)[0, 0]
     np.testing.assert_allclose(a, b, rtol=1e-5, atol=1e-9 * np.abs(b).max())
     assert margins(settled).gain_margin_db == pytest.approx(margins(at_start).gain_margin_db, abs=1e-4)
@@ -90,15 +90,12 @@ def test_the_linearization_does_not_depend_on_where_in_contact_it_is_taken():
 
 def test_the_library_blocks_controller_equals_the_shape_scan_controller():
     """PID + computed torque (the study's loop) against HybridForceMotion in force control: one 3 x 9 gain."""
-    control_module = pytest.importorskip("palpate.blocks.control")
-    if not hasattr(control_module, "HybridForceMotion"):
-        pytest.skip("palpate.blocks.control.HybridForceMotion is not in this tree")
     ports = ["p_meas.y", "v_meas.y", "f_meas.y"]
     d, out = fl.force_controller(controller="blocks")
     blocks = linearize(pad(d).compile(log=[]), ports, out)
     d, out = fl.force_controller(controller="hybrid")
     hybrid, info = linearize(d, ports, out, return_info=True)
-    assert "hybrid.mode[0]" in info.discrete_states  # the supervisor's mode stays in force control
+    assert "ctrl.hybrid.mode[0]" in info.discrete_states  # the supervisor's mode stays in force control
     assert blocks.nstates == hybrid.nstates == 1  # the force integral
     w = W[::10]
     np.testing.assert_allclose(evaluate(blocks, w), evaluate(hybrid, w), rtol=1e-6, atol=1e-9)

@@ -4,8 +4,9 @@ from __future__ import annotations
 
 
 from ..force_loop import (
-    FAST_FORCE_KI, FAST_FORCE_KP, FORCE_KI, FORCE_KP, FORCE_SETPOINT, ROBOT_MASS, STIFFNESS_RANGE, critical_stiffness, margin_sweep, simulate,
+    FAST_FORCE_KI, FAST_FORCE_KP, FORCE_KI, FORCE_KP, FORCE_SETPOINT, STIFFNESS_RANGE, critical_stiffness, margin_sweep, simulate,
 )
+from ..rig import ROBOT_MASS
 
 from .base import Context, Experiment, ExperimentResult, Single
 
