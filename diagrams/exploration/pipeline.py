@@ -595,8 +595,8 @@ class _Probe:
         self.palpator.set_timing(**values)
 
     def palpate(self, point, normal):
-        r = self.palpator.palpate(point, normal, log=["world.y"])
-        world = r.log["world.y"]
+        r = self.palpator.palpate(point, normal, log=["rig.world.y"])
+        world = r.log["rig.world.y"]
         r.log = None
         self.odometer.add(self.stage, world, r.duration)
         contact = (r.point - r.contact_depth * r.normal) if math.isfinite(r.contact_depth) else np.full(3, np.nan)
@@ -1081,9 +1081,9 @@ def _follow_groove(tissue, surface, groove, area, cleft_depth, seed, odometer, p
     distance = 2.0 * ((area[1] - area[0]) + (area[3] - area[2]))
     follower = CleftFollower(tissue, CleftSettings())
     started = time.perf_counter()
-    r = follower.run(start, heading, distance, seed=seed, log=["world.y"], score=False)
+    r = follower.run(start, heading, distance, seed=seed, log=["rig.world.y"], score=False)
     wall = time.perf_counter() - started
-    odometer.add("cleft", r.log["world.y"], r.duration)
+    odometer.add("cleft", r.log["rig.world.y"], r.duration)
     r.log = None
     for i in range(r.n_nodes):
         K = r.stiffness[i]
