@@ -125,7 +125,6 @@ from palpate.blocks.paper.cleft_following import (
     monitor_node,
     stick_slip_anchor,
 )
-from palpate.blocks.paper.estimation import ImpedanceEstimator
 from palpate.blocks.supervisory import Machine, StateMachine, concat
 from palpate.diagrams.diagram import Diagram
 from palpate.plants.cleft import Cleft
@@ -763,9 +762,7 @@ def cleft_controller(settings: CleftSettings = CleftSettings()) -> Diagram:
     d.add("v_d", Sum("++", width=3, sample_time=Tc))
     d.add("ct", rig.computed_torque(ps.bandwidth, sample_time=Tc))
     d.add("f_extra", Constant(np.zeros(3)))
-    d.add("est", ImpedanceEstimator(Tc, force_noise_std=rig.force_noise_std, with_reset=True,
-                                    convergence_window=ps.convergence_window, change_tol=ps.change_tol,
-                                    std_tol=ps.std_tol))
+    d.add("est", ps.estimator())
     d.add("pred", LeastConstraint(n, s.anisotropy_max, s.wall_ratio_min, sample_time=Tc))
     d.add("corr", ForceCorrector(n, s.shrink, sample_time=Tc))
     d.add("monitor", CleftMonitor(s.mu_p, 1.0, max_nodes=s.max_nodes, window=s.window,

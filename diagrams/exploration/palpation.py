@@ -80,7 +80,7 @@ from dataclasses import asdict, dataclass, field
 
 import numpy as np
 
-from palpate.blocks import ComputedTorque, Constant, Demux, Gain, Mux
+from palpate.blocks import Constant, Demux, Gain, Mux
 from palpate.blocks.paper.estimation import ImpedanceEstimator
 from palpate.blocks.supervisory import Machine, StateMachine, concat
 from palpate.diagrams.diagram import Diagram
@@ -88,7 +88,7 @@ from palpate.plants.tissue import Tissue
 
 from .criteria import stiffness_volume
 from .rig import CONTROL_PERIOD, ROBOT_COULOMB, ROBOT_MASS, ROBOT_VISCOUS, SENSOR_RESOLUTION, RigSettings, rig_diagram
-from .sensing import SAMPLE_PERIOD, predicted_noise_std
+from .sensing import SAMPLE_PERIOD
 
 __all__ = ["Palpator", "PalpationResult", "PalpationSettings", "palpate", "palpation_machine",
            "palpation_diagram", "palpation_controller", "local_frame", "STATUS"]
@@ -171,6 +171,13 @@ class PalpationSettings:
         return RigSettings(robot_mass=self.robot_mass, robot_viscous=self.robot_viscous,
                            robot_coulomb=self.robot_coulomb, sensor_noise=self.sensor_noise,
                            sensor_resolution=self.sensor_resolution)
+
+    def estimator(self) -> ImpedanceEstimator:
+        """The impedance estimator of a palpation: 1 kHz, with a reset input, this sensor's filtered
+        force noise, and the convergence rule of these settings."""
+        return ImpedanceEstimator(CONTROL_PERIOD, force_noise_std=self.rig().force_noise_std, with_reset=True,
+                                  convergence_window=self.convergence_window, change_tol=self.change_tol,
+                                  std_tol=self.std_tol)
 
     @property
     def max_duration(self) -> float:
@@ -293,13 +300,9 @@ def palpation_controller(settings: PalpationSettings = PalpationSettings(), ampl
     d.add("sm", StateMachine(palpation_machine(s, amplitude, frequencies), sample_time=CONTROL_PERIOD))
     d.add("rot_out", Gain(np.eye(9), sample_time=CONTROL_PERIOD))
     d.add("split", Demux([3, 3, 3], sample_time=CONTROL_PERIOD))
-    d.add("ct", ComputedTorque.critically_damped(s.robot_mass, s.bandwidth, viscous=s.robot_viscous,
-                                                 coulomb=s.robot_coulomb, sample_time=CONTROL_PERIOD))
+    d.add("ct", s.rig().computed_torque(s.bandwidth))
     d.add("f_extra", Constant(np.zeros(3)))
-    noise = float(np.max(predicted_noise_std(s.sensor_noise, s.sensor_resolution)))
-    d.add("est", ImpedanceEstimator(CONTROL_PERIOD, force_noise_std=noise, with_reset=True,
-                                    convergence_window=s.convergence_window, change_tol=s.change_tol,
-                                    std_tol=s.std_tol))
+    d.add("est", s.estimator())
     d.add("mux_est", Mux([9, 9, 9, 9, 1, 1, 3, 3], sample_time=CONTROL_PERIOD))
     d.export_input("f_sensed", "mux_in.u1", width=3)
     d.export_input("p_filtered", "mux_in.u2", width=3)
