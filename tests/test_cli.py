@@ -66,7 +66,7 @@ def test_negative_force_names_the_option_and_its_range(tmp_path, capsys):
     (["reproduce", "--seed", "x"], "--seed must be an integer in [0, 4294967295], got 'x'"),
     (["reproduce", "--workers", "0"], "--workers must be in [1, 256], got 0"),
     (["reproduce", "--only", "shape,bogus"],
-     "--only must name experiments among shape, fig6, kernel_search, cleft, stability, explore, got 'bogus'"),
+     "--only must name experiments among shape, fig6, kernel_search, cleft, stability, explore, active, got 'bogus'"),
     (["explore", "--phantom", "liver"], "--phantom must be one of two-material, kidney-inclusion, got 'liver'"),
     (["explore", "--area-mm", "0,16,0"],
      "--area-mm must be 4 comma-separated numbers, each in [-100, 100] mm, got '0,16,0'"),
@@ -160,6 +160,30 @@ def test_palpate_command_writes_its_numbers(tmp_path, capsys):
     assert record["values"]["status"] == "ok"
     assert abs(record["values"]["K_nn_n_per_mm"] / record["values"]["true_K_nn_n_per_mm"] - 1) < 0.1
     assert "K_nn" in capsys.readouterr().out
+
+
+def test_active_search_command_writes_its_numbers_and_figure(tmp_path, capsys):
+    import json
+
+    import numpy as np
+
+    from palpate.plants.phantoms import round_inclusion_phantom
+
+    cfg = tmp_path / "active.toml"
+    cfg.write_text('[active-search]\nphantom = "round"\nmode = "function"\nrelative_noise = 0.05\n')
+    assert main(["active-search", "--config", str(cfg), "--out", str(tmp_path / "o")]) == 0
+    record = json.loads((tmp_path / "o" / "active-search.json").read_text())
+    assert record["params"] == {"phantom": "round", "mode": "function", "relative_noise": 0.05, "compare": False,
+                                "seed": 0}
+    v = record["values"]
+    phantom = round_inclusion_phantom()
+    x0, x1, y0, y1 = phantom.bounds
+    gx, gy = np.meshgrid(np.arange(x0, x1 + 5e-4, 1e-3), np.arange(y0, y1 + 5e-4, 1e-3))
+    assert v["grid_nodes"] == gx.size == 289
+    assert 0 < v["palpated"] < 0.5 * gx.size and v["ratio_palpated"] == v["palpated"] / gx.size
+    assert v["misclassified_rate"] <= 0.02 and v["simulated_s"] > 0
+    assert (tmp_path / "o" / "active_search.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert "palpated" in capsys.readouterr().out
 
 
 def test_explore_command_writes_its_numbers_and_figure(tmp_path, capsys):

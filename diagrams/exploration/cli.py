@@ -2,11 +2,11 @@
 
     palpate reproduce [--quick] [--out DIR] [--seed N] [--dask tcp://host:8786] [--workers N] [--only KEY,...]
     palpate demo [--out DIR] [--duration S]
-    palpate scan | palpate | kernel-search | follow-cleft | explore [--config FILE] [--out DIR] [options]
+    palpate scan | palpate | kernel-search | follow-cleft | explore | active-search [--config FILE] [--out DIR] [options]
     palpate bench [--quick] [--only NAME ...] [--list]
 
-Exit codes: 0 success; 1 a failed experiment (or one whose module does not
-exist yet); 2 bad arguments or configuration, with a one-line message naming
+Exit codes: 0 success; 1 a failed experiment (or one that cannot be
+imported); 2 bad arguments or configuration, with a one-line message naming
 the field and its allowed range; 130 interrupted. No traceback for user errors
 (``palpate --debug ...`` shows the traceback of a failed experiment).
 
@@ -207,8 +207,17 @@ EXPLORE_PARAMS = (
     Param("quick", "bool", False, "scan lines 3 mm apart instead of 2 mm"),
     SEED,
 )
+ACTIVE_SEARCH_PARAMS = (
+    Param("phantom", "str", "fig11", "the phantom: fig11 (the two-material phantom of Fig. 11), round (one stiff "
+          "disc) or two (two stiff discs), each 16 x 16 mm", choices=("fig11", "round", "two")),
+    Param("mode", "str", "physical", "physical: palpate every node chosen; function: read K from the phantom's map "
+          "with relative noise", choices=("physical", "function")),
+    Param("relative_noise", "float", 0.05, "function mode: relative noise on K's entries", "", 0.0, 1.0),
+    Param("compare", "bool", False, "also run the kernel search on the same phantom"),
+    SEED,
+)
 COMMAND_PARAMS = {"scan": SCAN_PARAMS, "palpate": PALPATE_PARAMS, "kernel-search": KERNEL_SEARCH_PARAMS,
-                  "follow-cleft": CLEFT_PARAMS, "explore": EXPLORE_PARAMS}
+                  "follow-cleft": CLEFT_PARAMS, "explore": EXPLORE_PARAMS, "active-search": ACTIVE_SEARCH_PARAMS}
 COMMAND_HELP = {
     "scan": "shape scan of the kidney-lobe phantom: raster and cycloid (Figs. 9, 10)",
     "palpate": "palpate one point of the two-material phantom: K, B, M and V",
@@ -216,6 +225,7 @@ COMMAND_HELP = {
     "follow-cleft": "follow a cleft with the predictor-corrector (Figs. 12, 13)",
     "explore": "the whole system on an unknown organ: shape scan, stiffness on the estimated surface, "
                "the features found; every setting sensed",
+    "active-search": "locate a stiffness boundary with a Gaussian-process level-set planner (beyond the paper)",
 }
 
 
@@ -297,7 +307,7 @@ def _parser() -> argparse.ArgumentParser:
     rep.add_argument("--workers", default=None,
                      help="local worker processes (default: one per core; 1: in this process)")
     rep.add_argument("--only", default=None, metavar="KEY,...", help="run only these experiments "
-                     "(keys: shape, fig6, kernel_search, cleft, stability, explore)")
+                     "(keys: shape, fig6, kernel_search, cleft, stability, explore, active)")
     rep.add_argument("--progress", action=argparse.BooleanOptionalAction, default=None,
                      help="a progress bar per experiment (default: when stderr is a terminal)")
 

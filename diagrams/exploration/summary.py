@@ -13,6 +13,7 @@ new :data:`SCHEMA_VERSION`. A summary is a JSON object::
       "cleft":         {"max_error_mm": 0.9, "rms_error_mm": 0.4, ...},
       "stability":     {"critical_stiffness_n_per_mm": 3.2, ...},
       "explore":       {"misclassified_rate": 0.003, "surface_max_error_mm": 0.004, ...},
+      "active":        {"ratio_searched": 0.15, "misclassified_rate": 0.0, "simulated_s": 200.0},
       "meta":          {"seed": 0, "quick": false, "wall_time_s": 612.0,
                         "versions": {"palpate": "0.1.0", "python": "3.11.9", ...},
                         "experiments": {"shape": {"status": "ok", "wall_time_s": 41.2,
@@ -105,6 +106,15 @@ FIELDS: tuple[Field, ...] = (
     Field("explore.path_length_m", "explore", "m",
           "explore() on the two-material phantom: the robot's path length (the simulated runs, and straight "
           "transits between them)", 0.0),
+    Field("active.ratio_searched", "active", "1",
+          "active (Gaussian-process level-set) search of the two-material phantom, physical palpation: nodes "
+          "palpated over the nodes of the 1 mm grid", 0.0, 1.0),
+    Field("active.misclassified_rate", "active", "1",
+          "active search of the two-material phantom: fraction of the 1 mm grid's nodes whose is_stiff (the "
+          "planner's Gaussian-process classifier) differs from the ground truth", 0.0, 1.0),
+    Field("active.simulated_s", "active", "s",
+          "active search of the two-material phantom: simulated time of the palpations plus the straight moves "
+          "between them at 5 mm/s", 0.0),
 )
 
 FIELD_BY_PATH = {f.path: f for f in FIELDS}
@@ -152,6 +162,10 @@ PAPER: dict[str, Reference] = {
     "explore.palpations": Reference(None, "", "not reported for the staged system"),
     "explore.simulated_s": Reference(None, "", "not reported"),
     "explore.path_length_m": Reference(None, "", "not reported"),
+    "active.ratio_searched": Reference(
+        None, "", "beyond the paper; its kernel search palpated 85 % of the grid (Sec. 5.2, Fig. 11)"),
+    "active.misclassified_rate": Reference(None, "", "beyond the paper"),
+    "active.simulated_s": Reference(None, "", "beyond the paper"),
 }
 
 
@@ -328,6 +342,9 @@ TABLE_ROWS: tuple[tuple[str, str], ...] = (
     ("explore.palpations", "Whole system: palpations"),
     ("explore.simulated_s", "Whole system: simulated time"),
     ("explore.path_length_m", "Whole system: robot path length"),
+    ("active.ratio_searched", "Active search: nodes palpated (Fig. 11 phantom)"),
+    ("active.misclassified_rate", "Active search: misclassified nodes"),
+    ("active.simulated_s", "Active search: simulated time"),
 )
 
 

@@ -6,17 +6,18 @@ An experiment that is missing or fails to import is an import error here, so
 
 from __future__ import annotations
 
-from . import cleft, explore, fig6, shape, stability, stiffness
+from . import active, cleft, explore, fig6, shape, stability, stiffness
 from .base import Context, Experiment, ExperimentResult, Progress, Single, save_png_atomically
 
 EXPERIMENTS: tuple[Experiment, ...] = (
     shape.EXPERIMENT, fig6.EXPERIMENT, stiffness.EXPERIMENT, cleft.EXPERIMENT, stability.EXPERIMENT,
-    explore.EXPERIMENT,
+    explore.EXPERIMENT, active.EXPERIMENT,
 )
 """Every experiment of the reproduction, in the order it runs."""
 
 SINGLE_RUNS: dict[str, Single] = {
     **shape.SINGLE_RUNS, **stiffness.SINGLE_RUNS, **cleft.SINGLE_RUNS, **explore.SINGLE_RUNS,
+    **active.SINGLE_RUNS,
 }
 """The CLI's experiment commands (``palpate scan`` ...), by command."""
 

@@ -69,5 +69,5 @@ def _single_explore(params: dict, ctx: Context) -> ExperimentResult:
 
 
 EXPERIMENT = Experiment("explore", "The whole system on an unknown organ: shape, stiffness on the estimated surface, "
-                        "features", _run_explore, 30.0, 90.0)
+                        "features", _run_explore, 20.0, 90.0)
 SINGLE_RUNS = {"explore": Single("explore", _single_explore)}

@@ -38,5 +38,5 @@ def _run_fig6(ctx: Context) -> ExperimentResult:
     return ExperimentResult(details={"rows": rows, "seeds": seeds}, text=text)
 
 
-EXPERIMENT = Experiment("fig6", "Kernel search efficiency on random fields (Fig. 6)", _run_fig6, 10.0, 10.0)
+EXPERIMENT = Experiment("fig6", "Kernel search efficiency on random fields (Fig. 6)", _run_fig6, 5.0, 10.0)
 SINGLE_RUNS: dict[str, Single] = {}

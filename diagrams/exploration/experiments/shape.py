@@ -364,5 +364,5 @@ def _single_scan(params: dict, ctx: Context) -> ExperimentResult:
                                                              for r in rows]}, text="\n".join(lines))
 
 
-EXPERIMENT = Experiment("shape", "Shape scanning: raster against cycloid (Figs. 9, 10)", _run_shape, 30.0, 60.0)
+EXPERIMENT = Experiment("shape", "Shape scanning: raster against cycloid (Figs. 9, 10)", _run_shape, 25.0, 60.0)
 SINGLE_RUNS = {"scan": Single("scan", _single_scan)}

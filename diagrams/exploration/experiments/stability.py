@@ -222,5 +222,5 @@ def _run_stability(ctx: Context) -> ExperimentResult:
         notes={"stability.critical_stiffness_n_per_mm": note.strip()}, text=text)
 
 
-EXPERIMENT = Experiment("stability", "Force-loop stability against environment stiffness", _run_stability, 30.0, 30.0)
+EXPERIMENT = Experiment("stability", "Force-loop stability against environment stiffness", _run_stability, 25.0, 30.0)
 SINGLE_RUNS: dict[str, Single] = {}
