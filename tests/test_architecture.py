@@ -160,6 +160,22 @@ def test_a_moved_paper_block_says_where_it_went():
         blocks.NoSuchBlock
 
 
+def test_no_package_attribute_shadows_its_submodule():
+    """``import palpate.x.y as m`` gives the module y, never a function of x's __init__ named y."""
+    import importlib
+    import types
+
+    shadowed = []
+    for module in _sources():
+        parent, _, last = module.rpartition(".")
+        if parent in ("", "palpate") or last == "__main__":
+            continue
+        importlib.import_module(module)
+        if not isinstance(getattr(importlib.import_module(parent), last), types.ModuleType):
+            shadowed.append(module)
+    assert not shadowed, f"package attributes hide these submodules: {shadowed}"
+
+
 def test_no_import_circles():
     found = cycles(import_graph())
     assert not found, "import circles:\n" + "\n".join(" -> ".join(c) for c in found)

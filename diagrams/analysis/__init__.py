@@ -13,9 +13,9 @@
 python-control is imported only here: ``import diagrams`` stays light.
 """
 
-from .export import block_system, export, lti_blocks, transfer_function
+from .lti_export import block_system, export, lti_blocks, transfer_function
 from .jacobian import FD_STEP, block_jacobian
-from .linearize import LinearizationInfo, linearize
+from .linearization import LinearizationInfo, linearize
 from .ports import signal_label
 from .response import FrequencyResponse, Margins, Poles, evaluate, frequency_response, margins, poles
 

@@ -1,7 +1,7 @@
 """Frequency response, stability margins and poles, as plain data, plotted by python-control.
 
 Each function takes either a python-control LTI system (e.g. from
-:func:`~palpate.diagrams.analysis.linearize.linearize`) or a Diagram / Simulator with
+:func:`~palpate.diagrams.analysis.linearization.linearize`) or a Diagram / Simulator with
 the arguments of ``linearize`` (``inputs``, ``outputs``, ``loop_break``,
 ``operating_point``, ``period``, ...), and returns a dataclass of numpy arrays
 and floats whose ``plot()`` draws it with python-control's own plotting
@@ -44,7 +44,7 @@ def _system(target, inputs=None, outputs=None, **linearize_kw):
         if inputs is not None or outputs is not None or linearize_kw:
             raise DiagramError("a python-control system takes no inputs/outputs/linearize arguments; index it instead")
         return target if isinstance(target, control.StateSpace) else control.ss(target)
-    from .linearize import linearize
+    from .linearization import linearize
 
     return linearize(target, inputs, outputs, **linearize_kw)
 

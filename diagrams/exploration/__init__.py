@@ -7,6 +7,10 @@ loop against the environment's stiffness; following a cleft by the
 predictor-corrector of Algorithm 2 (Sec. 4.4, 5.3); and :func:`explore`, the
 whole system on an unknown organ (shape, then stiffness on the estimated
 surface, then the features found), scored separately by :func:`score_exploration`.
+
+Functions named like their module are not re-exported here, so that
+``palpate.diagrams.exploration.kernel_search`` stays the module: import them from it,
+``from palpate.diagrams.exploration.kernel_search import kernel_search``.
 """
 
 from .cleft import Adhesion, CleftFollower, CleftResult, CleftSettings, follow_cleft, follow_cleft_model
@@ -21,7 +25,7 @@ from .force_loop import (
 )
 
 from .kernel_search import (
-    KernelSearchResult, fig6_study, kernel_search, plot_fig6, plot_kernel_search, random_criterion_field,
+    KernelSearchResult, fig6_study, plot_fig6, plot_kernel_search, random_criterion_field,
     ratio_gradients, stiffness_volume,
 )
 from .palpation import (
@@ -37,7 +41,7 @@ __all__ = [
     "shape_scan", "shape_diagram", "ShapeScanResult", "pattern_study", "direction_asymmetry", "gridfit",
     "palpate", "Palpator", "PalpationResult", "PalpationSettings", "palpation_machine", "palpation_diagram",
     "local_frame",
-    "kernel_search", "KernelSearchResult", "stiffness_volume", "ratio_gradients", "random_criterion_field",
+    "KernelSearchResult", "stiffness_volume", "ratio_gradients", "random_criterion_field",
     "fig6_study", "plot_fig6", "plot_kernel_search",
     "fig11_study", "run_stiffness_map", "segment", "phantom_field", "phantom_tissue", "plot_fig11",
     "two_means_threshold",

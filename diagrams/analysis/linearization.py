@@ -66,7 +66,7 @@ import numpy as np
 from ..compiler import FlatBlock, Layout, build_layout
 from ..diagram import Diagram
 from ..errors import DiagramError
-from .export import lti_state_names, port_names, state_entry_names
+from .lti_export import lti_state_names, port_names, state_entry_names
 from .jacobian import FD_STEP, block_jacobian
 from .ports import Point, path_blocks, rate_groups, resolve, signal_label
 
