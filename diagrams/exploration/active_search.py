@@ -3,8 +3,9 @@
 :func:`active_search` is a planner beside :func:`~palpate.diagrams.exploration.kernel_search.kernel_search`
 (the same kinds of field, the same node evaluation, the same result type). After a
 coarse design it palpates, one node at a time, the candidate whose material is most in
-doubt, discounted by the robot's travel to it, until every candidate's material is
-known with a stated confidence.
+doubt, discounted by the robot's travel to it, until the expected number of grid nodes
+it gets wrong falls to a stated fraction of the grid (or every candidate's material is
+known with a stated confidence).
 
 The exact rules implemented
 ---------------------------
@@ -43,6 +44,17 @@ Gaussian noise alone (one material, 25 nodes) the first fires for about 1 % of d
 the second for about 0.3 %. Otherwise the search stops (``"one_material"``) and
 ``is_stiff`` is False everywhere.
 
+What the Gaussian process models, and why not the criterion. Issue 16 asks for a
+Gaussian process over the criterion (V or K_nn). The default (``model="boundary"``)
+departs from that: its GP regresses a signed distance built from the criterion's
+classification, not log V itself. The criterion still decides everything material:
+the level is estimated from the criterion data (the two-means split h of log V, below),
+and each node's side of the boundary is its criterion's side of h. The GP over log V
+itself is kept (``model="criterion"``) but measured much worse: on the 1 mm grid of the
+three 16 x 16 mm phantoms, palpated physically, it palpates 46.4, 45.0 and 49.8 % of
+the grid (the last at the cap), the boundary model 13.8, 15.2 and 23.2 % (numbers below), because a stationary GP fits a two-valued jump
+poorly and its posterior stays unsure between samples.
+
 The Gaussian process. ``sklearn.gaussian_process.GaussianProcessRegressor`` with the
 kernel ``C Matern(l, nu) + W``, inputs the lattice indices (units of step_min), ``nu``
 1.5 by default; C and l (and W where said) are fitted by maximum marginal likelihood
@@ -64,7 +76,7 @@ restarts; restarts seeded by ``seed``); l in [0.5, the area's diagonal]. What it
   (standardised), not fitted (the likelihood explains a two-valued field as noise and
   then never becomes confident). Level ``h`` standardised. Kept for comparison: a
   stationary GP fits a jump poorly, so its posterior stays unsure in every region
-  between samples and the stop rule rarely fires before the cap.
+  between samples (46.4, 45.0, 49.8 % of the grid palpated on the three phantoms).
 
 The posterior is the latent function's: mean mu(x), std sigma(x) (W left out). The
 misclassification probability of a node is ``p(x) = Phi(-|mu(x) - level| / sigma(x))``.
@@ -75,18 +87,50 @@ dimensionless, largest where p is. ``"straddle"`` (Bryan et al. 2005): ``a(x) = 
 sigma(x) - |mu(x) - level|) / sqrt(C)``, beta = 1.96, in units of the fitted prior
 standard deviation. Eligible: the unpalpated candidates with ``p(x) > tolerance``.
 
+Expected misclassification (after every fit). ``E = (sum over unobserved grid nodes of
+p(x) + the observed nodes where mu > level disagrees with their own material) / N``,
+N the grid's node count, a fraction of the grid: the posterior expectation of the
+fraction of grid nodes ``is_stiff`` gets wrong. A node is *observed* when it is
+palpated and modelled; its material is then its criterion's side of h (with materials
+about 7 times apart, measurement noise does not flip it), so it adds 0 or 1, not its p.
+Counting p at observed nodes instead would add about 1 % of the grid (the nodes beside
+the boundary keep p near 0.05 through the fitted white noise) that the data already
+settle.
+
 Travel cost. The next node is the eligible candidate that maximises ``a(x) -
 travel_cost |x - x_last| / step_min``, x_last the node palpated last: ``travel_cost``
 (default 0.05, dimensionless) is the acquisition one step_min of travel costs (with
 ``"U"``: 0.05 posterior standard deviations of margin per step_min; crossing a 16 mm area
 at 1 mm costs 0.8). Ties go to the lowest flat index ``j (n_x + 1) + i``.
 
-Stop (``extras["stop_reason"]``). ``"confident"``: no unpalpated candidate has ``p(x) >
-tolerance`` (default ``Phi(-beta)`` = 0.025: every node's material known at 97.5 %; with
-``"U"`` this is Echard's ``min U >= 1.96``); ``"max_palpations"`` at ``max_palpations``
+Stop (``extras["stop_reason"]``), checked in this order after every fit.
+``"exhausted"`` when every candidate is palpated; ``"confident"``: no unpalpated
+candidate has ``p(x) > tolerance`` (default ``Phi(-beta)`` = 0.025: every node's material
+known at 97.5 %; with ``"U"`` this is Echard's ``min U >= 1.96``); ``"expected_error"``:
+``E <= expected_error`` (default ``DEFAULT_EXPECTED_ERROR`` = 0.01: the planner stops when
+it expects to get at most 1 % of the grid wrong, the error the issue allows;
+``expected_error=None`` leaves only the per-node rule); ``"max_palpations"`` at ``max_palpations``
 nodes (default half the grid, at least the design: past that a raster costs at most
-twice as much); ``"exhausted"`` when every candidate is palpated; ``"one_material"``
-(above); ``"no_model"`` when fewer than 3 nodes can be modelled.
+twice as much); ``"one_material"`` (above); ``"no_model"`` when fewer than 3 nodes can be
+modelled.
+
+Measured (``active_study``: the 16 x 16 mm phantoms on the 1 mm grid, 289 nodes; function
+fields at relative noise 0.05 and 0.1, seeds 0-4, 10 runs; physical: each node palpated by
+the compiled Palpator; misclassified % of the grid / palpated % of the grid / simulated s
+with moves at 5 mm/s). Fig. 11: active 0.69 / 13.8 / 176 physical (function 0.69 / 13.8
+/ 178, every run), kernel search 0.35 / 36.3 / 434, raster 0 / 100 / 1120. Round
+inclusion: active 0.35 / 15.2 / 191 (function 0.35 / 15.2 / 192, every run), kernel 0 / 40.1 / 474. Two
+inclusions: active 0.35 / 23.2 / 287 (function 0.35 / 21.1-24.2 / 266-306), kernel 0 /
+58.1 / 688. The per-node rule alone (``expected_error=None``) stops later with nothing
+misclassified: 19.0 / 20.8 / 27.0 % palpated. With ``expected_error=0.005`` the Fig. 11
+search stops at 45 nodes (15.6 %, 0.69 % wrong), the round inclusion at 17.6 %, two
+inclusions at 24.6 %. E is the model's own estimate, not a guarantee: at the stop the
+realised error was below it on these phantoms, but on a 12 mm disc (169 nodes, test
+field) the 1 % rule stopped with 3 nodes wrong (1.8 %) at E = 0.9 %; the per-node rule is
+the stricter one. Tried and not kept: travel_cost 0, 0.02, 0.1, straddle, nu 0.5 or 2.5
+(Fig. 11 at 0.005: 14.5-19.4 % palpated, none both within 15 % and 1 %), and a one-step
+look-ahead acquisition minimising the expected E after the next palpation (Fig. 11 stops
+at 14.5 % with 1.4 % wrong: its posterior grows confident while one node stays wrong).
 
 Classifier. ``result.is_stiff(x, y)``: ``mu(x, y) > level`` of the final Gaussian process
 (fitted on every palpated node), defined anywhere; all False for ``"one_material"`` and
@@ -101,7 +145,8 @@ Result. A :class:`~palpate.diagrams.exploration.kernel_search.KernelSearchResult
 ``"contrast"`` (D), ``"spread"`` (s_w), ``"gp"`` (the final GaussianProcessRegressor; inputs
 are ``(x - x_min, y - y_min) / step_min``), ``"kernel"`` (its fitted kernel, text),
 ``"y_mean"``, ``"y_std"`` (the criterion model's standardisation), ``"max_p"`` (the largest p
-over unpalpated candidates before every pick and at the end), ``"design_step"``,
+over unpalpated candidates before every pick and at the end), ``"expected_misclassified"``
+(E, a fraction of the grid, at the same times), ``"expected_error"``, ``"design_step"``,
 ``"tolerance"``, ``"travel_cost"``, ``"beta"``, ``"log_criterion"``, ``"separation"``, and
 ``"grid_history"``: a list of ``(n_palpated, stiff)``, the classifier's verdict ``mu > level``
 on every grid node (bool, shape ``grid_shape``) each time the model was fitted (the last
@@ -137,6 +182,8 @@ DEFAULT_TRAVEL_COST = 0.05
 """Acquisition lost per step_min travelled (dimensionless)."""
 DEFAULT_TOLERANCE = 0.5 * math.erfc(BETA / math.sqrt(2.0))
 """Phi(-BETA) = 0.025: the largest misclassification probability a candidate may keep."""
+DEFAULT_EXPECTED_ERROR = 0.01
+"""Stop when the grid's expected misclassified fraction falls to this (the 1 % the search may get wrong)."""
 SEPARATION = 6.0
 """Two materials when the contrast D exceeds SEPARATION robust within-group spreads."""
 MODELS = ("boundary", "criterion")
@@ -307,7 +354,8 @@ def active_search(field, area, step_min: float, palpate=None, *, criterion="V", 
                   log_criterion: bool = True, travel_cost: float = DEFAULT_TRAVEL_COST,
                   tolerance: float = DEFAULT_TOLERANCE, beta: float = BETA, max_palpations: int | None = None,
                   nu: float = 1.5, separation: float = SEPARATION, accept_unconverged: bool = True,
-                  progress: Callable | None = None, seed: int = 0) -> KernelSearchResult:
+                  progress: Callable | None = None, seed: int = 0,
+                  expected_error: float | None = DEFAULT_EXPECTED_ERROR) -> KernelSearchResult:
     """Locate the boundary between two materials with a Gaussian-process level-set search.
 
     Args:
@@ -327,8 +375,11 @@ def active_search(field, area, step_min: float, palpate=None, *, criterion="V", 
         log_criterion: model log(criterion) (default True) or the criterion itself.
         travel_cost: >= 0, dimensionless: acquisition lost per step_min of travel from
             the node palpated last.
-        tolerance: in (0, 1): stop when no unpalpated candidate's misclassification
-            probability exceeds it (default Phi(-beta) = 0.025).
+        tolerance: in (0, 1): the per-node rule: only candidates whose misclassification
+            probability exceeds it are eligible, and the search stops when none is
+            (default Phi(-beta) = 0.025).
+        expected_error: in (0, 1) or None: stop when the expected misclassified fraction
+            of the grid (module docstring) is at most this (default 0.01); None: no such stop.
         beta: straddle width, posterior standard deviations (> 0).
         max_palpations: cap on the nodes palpated (default half the grid's nodes, at
             least the design's).
@@ -350,6 +401,8 @@ def active_search(field, area, step_min: float, palpate=None, *, criterion="V", 
     acquisition = _choice("acquisition", acquisition, ACQUISITIONS)
     travel_cost = _nonnegative("travel_cost", travel_cost, "a dimensionless cost per step_min of travel")
     tolerance = _fraction("tolerance", tolerance, "a misclassification probability")
+    if expected_error is not None:
+        expected_error = _fraction("expected_error", expected_error, "a fraction of the grid")
     if isinstance(beta, bool) or not isinstance(beta, numbers.Real) or not (math.isfinite(beta) and beta > 0):
         raise ValueError(f"beta must be a positive finite number of standard deviations, got {beta!r}")
     beta = float(beta)
@@ -394,6 +447,8 @@ def active_search(field, area, step_min: float, palpate=None, *, criterion="V", 
 
     gp_model = _Model(model, design_step / step_min, math.hypot(nx, ny), nu, seed)
     max_p: list[float] = []
+    expected: list[float] = []
+    observed = np.full(grid.shape[0], -1, dtype=np.int64)
     history: list = []
     groups: dict = {}
 
@@ -410,6 +465,9 @@ def active_search(field, area, step_min: float, palpate=None, *, criterion="V", 
         if not groups["two_materials"]:
             return "one_material"
         gp_model.fit(lat[ok], g, groups)
+        observed[:] = -1
+        flat = (lat[ok, 1] * (nx + 1) + lat[ok, 0]).astype(np.int64)
+        observed[flat] = groups["stiff"]
         return None
 
     while True:
@@ -424,6 +482,9 @@ def active_search(field, area, step_min: float, palpate=None, *, criterion="V", 
         p = misclassification_probability(mu, sd, level)
         open_ = ~palpated
         max_p.append(float(p[open_].max()) if open_.any() else 0.0)
+        seen = observed >= 0
+        wrong_seen = int(np.sum((mu[seen] > level) != (observed[seen] == 1)))
+        expected.append((float(p[~seen].sum()) + wrong_seen) / p.size)
         eligible = open_ & (p > tolerance)
         if not open_.any():
             stop_reason = "exhausted"
@@ -431,15 +492,19 @@ def active_search(field, area, step_min: float, palpate=None, *, criterion="V", 
         if not eligible.any():
             stop_reason = "confident"
             break
+        if expected_error is not None and expected[-1] <= expected_error:
+            stop_reason = "expected_error"
+            break
         if len(rows) >= max_palpations:
             stop_reason = "max_palpations"
             break
+        last = np.asarray(rows[-1][0], dtype=np.float64)
+        travel = np.hypot(grid[:, 0] - last[0], grid[:, 1] - last[1])
         if acquisition == "U":
             score = -u_function(mu, sd, level)
         else:
             score = straddle(mu, sd, level, beta) / gp_model.prior_std
-        last = np.asarray(rows[-1][0], dtype=np.float64)
-        score = score - travel_cost * np.hypot(grid[:, 0] - last[0], grid[:, 1] - last[1])
+        score = score - travel_cost * travel
         score[~eligible] = -np.inf
         k = int(np.argmax(score))
         explore((int(grid[k, 0]), int(grid[k, 1])), 1)
@@ -447,7 +512,8 @@ def active_search(field, area, step_min: float, palpate=None, *, criterion="V", 
     n = len(rows)
     lattice = np.array([r[0] for r in rows], dtype=np.int64).reshape(n, 2)
     extras = {"planner": "active", "model": model, "acquisition": acquisition, "stop_reason": stop_reason,
-              "max_p": max_p, "log_criterion": log_criterion, "design_step": design_step, "tolerance": tolerance,
+              "max_p": max_p, "expected_misclassified": expected, "expected_error": expected_error,
+              "log_criterion": log_criterion, "design_step": design_step, "tolerance": tolerance,
               "travel_cost": travel_cost, "beta": beta, "separation": separation, "grid_history": history}
     if groups:
         h = groups["threshold"]

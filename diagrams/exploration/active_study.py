@@ -172,7 +172,8 @@ def _positive(name: str, value) -> float:
 def active_study(phantoms=None, seeds=(0, 1, 2, 3, 4), relative_noise=(0.05, 0.1), physical: bool = True,
                  physical_phantoms=None, planners=("raster", "kernel", "active"), step_min: float = 1.0 * MM,
                  step_max: float = 4.0 * MM, eps_fraction: float = 0.5, move_speed: float = MOVE_SPEED,
-                 palpation_time: float = NOMINAL_PALPATION_TIME, progress=None) -> list[ActiveStudyRow]:
+                 palpation_time: float = NOMINAL_PALPATION_TIME, progress=None,
+                 active_options: dict | None = None) -> list[ActiveStudyRow]:
     """Run the study (module docstring); one :class:`ActiveStudyRow` per planner and run.
 
     phantoms: name -> factory ``f(tensor=bool)`` (default ``STUDY_PHANTOMS``). seeds,
@@ -181,7 +182,8 @@ def active_study(phantoms=None, seeds=(0, 1, 2, 3, 4), relative_noise=(0.05, 0.1
     0. planners: a subset of ``PLANNERS``. step_min, step_max: m. eps_fraction: the
     kernel search's eps as a fraction of the V contrast. move_speed: m/s.
     palpation_time: s per palpation on a function field. progress: optional
-    ``progress(row)`` after each run.
+    ``progress(row)`` after each run. active_options: extra keyword arguments of
+    ``active_search`` for both active planners (default none: its defaults).
     """
     phantoms = dict(STUDY_PHANTOMS if phantoms is None else phantoms)
     if not phantoms:
@@ -207,7 +209,8 @@ def active_study(phantoms=None, seeds=(0, 1, 2, 3, 4), relative_noise=(0.05, 0.1
         if planner == "kernel":
             return kernel_search(field_, area, step_min, step_max, eps, palpator, criterion="V")
         model = "criterion" if planner == "active_criterion" else "boundary"
-        return active_search(field_, area, step_min, palpator, criterion="V", model=model, seed=seed)
+        return active_search(field_, area, step_min, palpator, criterion="V", model=model, seed=seed,
+                             **dict(active_options or {}))
 
     def record(name, planner, mode, noise, seed, phantom, field_, eps, palpator):
         started = time.perf_counter()

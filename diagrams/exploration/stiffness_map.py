@@ -128,6 +128,12 @@ def _interpolate(points, values, qx, qy, method):
 
 
 def _distance_to_boundary(phantom: StiffnessPhantom, x, y) -> np.ndarray:
+    """Distance (m) from (x, y) m to the phantom's material boundary: the phantom's own
+    ``distance_to_boundary`` where it has one (the inclusion phantoms), else the nearest of
+    2001 points of ``boundary_y`` over ``bounds`` widened by 2 mm."""
+    if hasattr(phantom, "distance_to_boundary"):
+        return np.asarray(phantom.distance_to_boundary(np.asarray(x, dtype=np.float64),
+                                                       np.asarray(y, dtype=np.float64)), dtype=np.float64)
     xs = np.linspace(phantom.bounds[0] - 2 * MM, phantom.bounds[1] + 2 * MM, 2001)
     curve = np.column_stack([xs, phantom.boundary_y(xs)])
     from scipy.spatial import cKDTree

@@ -23,7 +23,7 @@ from palpate.diagrams.exploration.active_search import (
 )
 from palpate.diagrams.exploration.active_study import active_study, active_study_table, travel_length
 from palpate.diagrams.exploration.kernel_search import kernel_search
-from palpate.diagrams.exploration.stiffness_map import phantom_field, phantom_tissue
+from palpate.diagrams.exploration.stiffness_map import phantom_field, phantom_tissue, segment, volume_contrast
 from palpate.plants.phantoms import inclusion_phantom, stiffness_phantom
 
 MM = 1e-3
@@ -49,7 +49,7 @@ def grid_of(area, step):
 
 @pytest.fixture(scope="module")
 def disc_run():
-    return active_search(disc_field, AREA, 1 * MM)
+    return active_search(disc_field, AREA, 1 * MM, expected_error=None)  # the per-node rule alone
 
 
 def test_the_planner_finds_a_circular_boundary_to_within_one_grid_spacing(disc_run):
@@ -120,8 +120,8 @@ def test_acquisition_of_a_fitted_gp_peaks_where_its_mean_crosses_the_level(disc_
     assert dist[np.argmin(a)] > 2 * MM
 
 
-def test_the_stopping_rule_stops_before_the_cap_on_an_easy_field():
-    res = active_search(half_plane_field, AREA, 1 * MM, max_palpations=120)
+def test_the_per_node_rule_stops_before_the_cap_on_an_easy_field():
+    res = active_search(half_plane_field, AREA, 1 * MM, max_palpations=120, expected_error=None)
     assert res.extras["stop_reason"] == "confident"
     assert res.n_nodes < 120
     tol = res.extras["tolerance"]
@@ -131,6 +131,35 @@ def test_the_stopping_rule_stops_before_the_cap_on_an_easy_field():
     assert len(max_p) == res.n_nodes - int(np.sum(res.levels == 0)) + 1
     gx, gy = grid_of(AREA, 1 * MM)
     assert np.array_equal(res.is_stiff(gx, gy), gx < 5.5 * MM)
+
+
+def expected_misclassified(res):
+    """The grid's expected misclassified fraction, recomputed from the final GP: p = Phi(-|mu - level| /
+    sigma) through erfc at unobserved nodes, 0/1 disagreement with the node's own criterion at palpated ones."""
+    gp, level = res.extras["gp"], res.extras["level"]
+    ny, nx = res.grid_shape
+    gi, gj = np.meshgrid(np.arange(nx), np.arange(ny))
+    X = np.column_stack([gi.ravel(), gj.ravel()]).astype(float)
+    mu, sd = gp.predict(X, return_std=True)
+    sigma = np.sqrt(np.maximum(sd ** 2 - gp.kernel_.k2.noise_level, 0.0))
+    p = np.array([0.5 * math.erfc(abs(m - level) / (s * math.sqrt(2))) for m, s in zip(mu, sigma, strict=True)])
+    flat = res.lattice[:, 1] * nx + res.lattice[:, 0]
+    stiff = res.criterion > res.extras["threshold_criterion"]
+    observed = np.zeros(mu.size, dtype=bool)
+    observed[flat] = True
+    return (p[~observed].sum() + np.sum((mu[flat] > level) != stiff)) / mu.size
+
+
+def test_the_expected_error_rule_stops_first_and_only_below_its_threshold():
+    res = active_search(half_plane_field, AREA, 1 * MM, max_palpations=120)
+    assert res.extras["stop_reason"] == "expected_error" and res.n_nodes < 120
+    e = res.extras["expected_misclassified"]
+    assert res.extras["expected_error"] == 0.01
+    assert expected_misclassified(res) == pytest.approx(e[-1], rel=1e-6, abs=1e-12)
+    assert e[-1] <= 0.01 and all(v > 0.01 for v in e[:-1])
+    assert max(res.extras["max_p"][-1], 0.0) > res.extras["tolerance"]  # the per-node rule would palpate on
+    gx, gy = grid_of(AREA, 1 * MM)
+    assert np.mean(res.is_stiff(gx, gy) != (gx < 5.5 * MM)) <= 0.02
 
 
 def test_the_cap_stops_the_search():
@@ -174,6 +203,7 @@ def test_implicit_targets_are_half_the_distance_to_the_other_group():
     ({"area": (0.0, 12.5 * MM, 0.0, 12 * MM)}, "area"),
     ({"travel_cost": -0.1}, "travel_cost"),
     ({"tolerance": 1.5}, "tolerance"),
+    ({"expected_error": 0.0}, "expected_error"),
     ({"beta": 0}, "beta"),
     ({"model": "gaussian"}, "model"),
     ({"acquisition": "ei"}, "acquisition"),
@@ -225,6 +255,26 @@ def test_inclusion_phantom_geometry_and_map():
     assert ph.stiffness_ratio == pytest.approx(stiffness_phantom().stiffness_ratio)
     tensor = inclusion_phantom(centres, radii, tensor=True)
     np.testing.assert_allclose(tensor.stiffness.tensor(4 * MM, 5 * MM), np.diag([2 / 3, 2 / 3, 1]) * ph.hard_stiffness)
+
+
+def test_segment_scores_an_inclusion_phantom_by_its_circles():
+    centre, radius = (6.3 * MM, 5.8 * MM), 3.4 * MM
+    ph = inclusion_phantom([centre], [radius], bounds=AREA, tensor=True)
+    v_hard, v_soft = volume_contrast(ph)
+    res = kernel_search(phantom_field(ph), AREA, 1 * MM, 4 * MM, eps=0.5 * (v_hard - v_soft))
+    seg = segment(res, ph, resolution=0.1 * MM)
+    gx, gy = seg.grid
+    qx, qy = np.meshgrid(gx, gy)
+    assert np.array_equal(seg.true_hard, np.hypot(qx - centre[0], qy - centre[1]) < radius)
+    wrong = seg.estimated_hard != seg.true_hard
+    assert wrong.any()
+    # reference: brute force to 20000 points of the circle (chord error < 1e-7 m)
+    t = np.linspace(0.0, 2 * np.pi, 20000, endpoint=False)
+    circle = np.column_stack([centre[0] + radius * np.cos(t), centre[1] + radius * np.sin(t)])
+    pts = np.column_stack([qx[wrong], qy[wrong]])
+    worst = max(np.min(np.hypot(*(circle - q).T)) for q in pts)
+    assert seg.max_error_distance == pytest.approx(worst, abs=1e-6)
+    assert seg.symmetric_difference_area == pytest.approx(wrong.sum() * (0.1 * MM) ** 2)
 
 
 @pytest.mark.parametrize("centres, radii, name", [
