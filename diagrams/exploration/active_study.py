@@ -381,12 +381,13 @@ def plot_active_study(rows, path=None, phantoms=None):
     handles = [Line2D([], [], color=_COLOURS[p], lw=2, label=_LABELS[p]) for p in planners]
     handles += [Line2D([], [], color="k", lw=2.2, label="thick: physical (palpated) run"),
                 Line2D([], [], color="k", lw=0.7, alpha=0.5, label="thin: function field, one per noise and seed")]
-    fig.legend(handles=handles, loc="lower center", ncol=len(handles), fontsize=8, frameon=False)
+    wide = len(names) >= 3
+    fig.legend(handles=handles, loc="lower center", ncol=len(handles) if wide else 2, fontsize=8, frameon=False)
     speeds = [r.travel_m / r.move_s for r in rows if r.move_s > 0]
     moves = f"; moves at {speeds[0] / MM:.3g} mm/s" if speeds else ""
-    fig.suptitle(f"Active palpation against the kernel search and the full raster (grid {rows[0].n_grid} nodes"
-                 f"{moves})", fontsize=11)
-    fig.tight_layout(rect=(0, 0.03, 1, 0.97))
+    fig.suptitle(f"Active palpation against the kernel search and the full raster{' ' if wide else chr(10)}"
+                 f"(grid {rows[0].n_grid} nodes{moves})", fontsize=11)
+    fig.tight_layout(rect=(0, 0.03 if wide else 0.06, 1, 0.97 if wide else 0.95))
     if path is not None:
         fig.savefig(path, dpi=110)
     return fig
