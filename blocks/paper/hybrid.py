@@ -33,9 +33,11 @@ _HYBRID_PARAMS = Fields(
     "HybridForceMotion kernel parameters", ("mass", 3), ("kp", 1), ("kd", 1), ("viscous", 3), ("coulomb", 3),
     ("coulomb_smoothing", 1), ("w", 3), ("w_bar", 9), ("force", 1), ("force_kp", 1), ("force_ki_T", 1),
     ("force_kv", 1), ("integral_limit", 1), ("force_limit", 1), ("approach_speed", 1), ("retract_speed", 1),
-    ("contact_force", 1), ("release_force", 1), ("T", 1))
+    ("contact_force", 1), ("release_force", 1), ("T", 1), ("has_force_offset", 1))
 _HYBRID_INPUTS = Fields("HybridForceMotion inputs", ("p_d", 3), ("v_d", 3), ("a_d", 3), ("p", 3), ("v", 3),
                         ("f_sensed", 3))
+_HYBRID_INPUTS_OFFSET = Fields("HybridForceMotion inputs (force_input=True)", *_HYBRID_INPUTS.sizes().items(),
+                               ("force_offset", 1))
 _HYBRID_OUTPUTS = Fields("HybridForceMotion outputs", ("f", 3), ("mode", 1), ("normal_force", 1),
                          ("motion_force", 3), ("scanning", 1))
 _HYBRID_STATE = Fields("HybridForceMotion state", ("mode", 1), ("integral", 1), ("retractions", 1), ("w_ref", 1),
@@ -45,7 +47,9 @@ _HP_MASS, _HP_KP, _HP_KD, _HP_VISC, _HP_COUL, _HP_EPS, _HP_W, _HP_OMB = _HYBRID_
 _HP_FD, _HP_FKP, _HP_FKIT, _HP_FKV, _HP_IMAX, _HP_FMAX, _HP_VAPP, _HP_VRET, _HP_ON, _HP_OFF, _HP_T = (
     _HYBRID_PARAMS.offset("force", "force_kp", "force_ki_T", "force_kv", "integral_limit", "force_limit",
                           "approach_speed", "retract_speed", "contact_force", "release_force", "T"))
+_HP_HAS_OFFSET = _HYBRID_PARAMS.offset("has_force_offset")
 _HU_PD, _HU_VD, _HU_AD, _HU_P, _HU_V, _HU_F = _HYBRID_INPUTS.offset("p_d", "v_d", "a_d", "p", "v", "f_sensed")
+_HU_FOFF = _HYBRID_INPUTS_OFFSET.offset("force_offset")
 _HY_F, _HY_MODE, _HY_NORMAL, _HY_MOTION, _HY_SCAN = _HYBRID_OUTPUTS.offset("f", "mode", "normal_force",
                                                                          "motion_force", "scanning")
 _HX_MODE, _HX_I, _HX_RETRACTIONS, _HX_REF, _HX_REF_VALID = _HYBRID_STATE.offset("mode", "integral", "retractions",
@@ -69,8 +73,9 @@ def _hybrid_output(k, x, u, p, y):
     mode = int(x[_HX_MODE])
     ref = x[_HX_REF] if x[_HX_REF_VALID] != 0.0 else pw
     if mode == FORCE_CONTROL:
-        e = p[_HP_FD] - wf
-        fw = -(p[_HP_FD] + p[_HP_FKP] * e + x[_HX_I]) - mw * p[_HP_FKV] * vw
+        fd = p[_HP_FD] + u[_HU_FOFF] if p[_HP_HAS_OFFSET] != 0.0 else p[_HP_FD]
+        e = fd - wf
+        fw = -(fd + p[_HP_FKP] * e + x[_HX_I]) - mw * p[_HP_FKV] * vw
     elif mode == APPROACH:
         fw = mw * (kp * (ref - pw) + kd * (-p[_HP_VAPP] - vw))
     else:
@@ -108,7 +113,8 @@ def _hybrid_update(k, x, u, p):
             x[_HX_RETRACTIONS] += 1.0
             x[_HX_REF] = pw
         else:
-            i = x[_HX_I] + p[_HP_FKIT] * (p[_HP_FD] - wf)
+            fd = p[_HP_FD] + u[_HU_FOFF] if p[_HP_HAS_OFFSET] != 0.0 else p[_HP_FD]
+            i = x[_HX_I] + p[_HP_FKIT] * (fd - wf)
             lim = p[_HP_IMAX]
             if i > lim:
                 i = lim
@@ -175,7 +181,12 @@ class HybridForceMotion(Block):
 
     Ports (inputs all width 3): ``p_d``, ``v_d``, ``a_d`` (the desired motion, only
     its motion-space part acts), ``p``, ``v`` (the robot state), ``f_sensed`` (N, the
-    filtered force on the probe). Outputs: ``f`` (3, N, actuator command), ``mode`` (1),
+    filtered force on the probe); with ``force_input=True`` also ``force_offset`` (width 1,
+    N): then ``F_d`` in the force-control law and in the integrator's error above is
+    ``force + force_offset`` (a time-varying set-point, e.g. a small excitation for
+    estimating the contact while scanning), while the contact and release thresholds
+    and ``force_limit`` stay on the parameter ``force``. Without it (the default) the
+    block is exactly as before. Outputs: ``f`` (3, N, actuator command), ``mode`` (1),
     ``normal_force`` (1, N, ``f_w``), ``motion_force`` (3, N, ``W_bar f``: the
     force error in the motion space, whose desired value is 0), ``scanning``
     (1, 1.0 in force control: gates a path). ``mode`` and ``scanning`` come from
@@ -219,7 +230,7 @@ class HybridForceMotion(Block):
     def __init__(self, mass, kp, kd, normal=(0.0, 0.0, 1.0), force=0.075, force_kp=None, force_ki=None,
                  force_kv=None, integral_limit=0.15, force_limit=0.15, approach_speed=1e-3, retract_speed=2e-3,
                  contact_fraction=0.5, release_fraction=0.25, viscous=0.0, coulomb=0.0, coulomb_smoothing=1e-3,
-                 initial_mode: int = APPROACH, *, rate=None, offset=0, sample_time=None):
+                 initial_mode: int = APPROACH, *, force_input: bool = False, rate=None, offset=0, sample_time=None):
         if rate is None and sample_time is None:
             sample_time = 1e-3
         super().__init__(rate=1 if rate is None else rate, offset=offset, sample_time=sample_time)
@@ -233,12 +244,16 @@ class HybridForceMotion(Block):
                       approach_speed=approach_speed, retract_speed=retract_speed, contact_fraction=contact_fraction,
                       release_fraction=release_fraction, viscous=viscous, coulomb=coulomb,
                       coulomb_smoothing=coulomb_smoothing)
+        if not isinstance(force_input, bool):
+            raise ValueError(f"HybridForceMotion force_input must be True or False, got {force_input!r}")
+        self.force_input = force_input
         checked = self._check(values)
         for name, value in checked.items():
             self.declare_param(name, value)
-        _HYBRID_INPUTS.declare_inputs(self)
+        inputs = _HYBRID_INPUTS_OFFSET if force_input else _HYBRID_INPUTS
+        inputs.declare_inputs(self)
         _HYBRID_OUTPUTS.declare_outputs(self)
-        self.declare_direct_feedthrough(*[(name, "f") for name in self.INPUTS],
+        self.declare_direct_feedthrough(*[(name, "f") for name in inputs.names],
                                         ("f_sensed", "normal_force"), ("f_sensed", "motion_force"))
         _HYBRID_STATE.declare_states(self, mode=float(initial_mode), integral=0.0, retractions=0.0, w_ref=0.0,
                                      w_ref_valid=0.0)
@@ -304,4 +319,5 @@ class HybridForceMotion(Block):
             coulomb_smoothing=c["coulomb_smoothing"], w=w, w_bar=w_bar, force=F_d, force_kp=c["force_kp"],
             force_ki_T=float(c["force_ki"]) * T, force_kv=c["force_kv"], integral_limit=c["integral_limit"],
             force_limit=c["force_limit"], approach_speed=c["approach_speed"], retract_speed=c["retract_speed"],
-            contact_force=float(c["contact_fraction"]) * F_d, release_force=float(c["release_fraction"]) * F_d, T=T)
+            contact_force=float(c["contact_fraction"]) * F_d, release_force=float(c["release_fraction"]) * F_d, T=T,
+            has_force_offset=1.0 if self.force_input else 0.0)

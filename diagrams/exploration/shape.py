@@ -35,6 +35,21 @@ below the plane (the surface's offset plus the deflection), so where w is
 tilted the contact points are displaced by ``s w_xy`` from the planned path
 (about 0.7 mm on the kidney lobe): the raster's outer lines can fall short of
 the area's edge, while the cycloid sweeps b beyond them.
+
+Compensation (``compensate=True``; beyond the paper, issue 15): the diagram
+also holds a sine added to the force set-point and the continuous estimator of
+:mod:`palpate.diagrams.exploration.scan_estimator` (``excitation`` and ``est``, see
+:func:`shape_diagram`), and step 1 becomes: the *corrected* point ``est.surface`` =
+``p_filtered + delta w`` (the filtered position moved out of the tissue by the estimated
+indentation along w, Eq. (C4) of :mod:`palpate.blocks.paper.scan_estimation`) at every
+controller tick that meets the contact criterion above, at which the estimator is fed
+(``est.valid``) and whose indentation standard deviation (C5) is at most
+``continuous.max_point_std``; the result's ``point_std`` holds those standard deviations,
+``raw_contact`` the robot positions of the same ticks, ``estimates`` the stiffness,
+damping and indentation there, and ``stiffness_map`` the one-scan stiffness map
+(:class:`~palpate.diagrams.exploration.scan_estimator.ScanStiffnessMap`, from the same ticks
+whose stiffness standard deviation is at most ``continuous.max_relative_std`` of the estimate,
+placed ``continuous.map_lag`` s back along the path). Steps 2-4 are unchanged.
 """
 
 from __future__ import annotations
@@ -45,6 +60,7 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
+from palpate.blocks import Sine
 from palpate.blocks.paper.hybrid import FORCE_CONTROL, HybridForceMotion
 from palpate.blocks.paper.paths import CycloidPath, RasterPath, plane_area
 from palpate.blocks.paper.projections import tangent_frame
@@ -53,6 +69,7 @@ from palpate.plants.fields import HeightMap, StiffnessMap
 from palpate.plants.tissue import Tissue
 
 from .rig import BASE_PERIOD, CONTROL_PERIOD, FILTERED_FORCE_NOISE, ROBOT_MASS, ROBOT_VISCOUS, RigSettings, rig_diagram
+from .scan_estimator import EST_LOGGED, ContinuousSettings, ScanStiffnessMap, estimator_diagram, stiffness_map
 from .surface_fit import gridfit
 
 __all__ = ["shape_scan", "shape_diagram", "ShapeScanResult", "pattern_study", "direction_asymmetry", "PATTERNS",
@@ -82,7 +99,8 @@ def _stiffness_map(surface: HeightMap, stiffness) -> StiffnessMap:
 
 def shape_diagram(surface: HeightMap, stiffness, path, *, normal, force=0.075, friction=0.1, seed=0,
                   noise=FILTERED_FORCE_NOISE, x0=(0.0, 0.0, 0.0), controller: dict | None = None,
-                  tissue: dict | None = None, rig: RigSettings | None = None) -> Diagram:
+                  tissue: dict | None = None, rig: RigSettings | None = None,
+                  continuous: ContinuousSettings | None = None) -> Diagram:
     """The scan diagram of the module docstring around a ready path block (``gated=True``).
 
     stiffness: a StiffnessMap or a uniform stiffness (N/m); noise: the filtered
@@ -92,12 +110,21 @@ def shape_diagram(surface: HeightMap, stiffness, path, *, normal, force=0.075, f
     :class:`~palpate.diagrams.exploration.rig.RigSettings` with ``filtered_noise=noise``).
     The controller's inverse dynamics use the rig's robot model (mass, viscous and
     Coulomb friction).
+
+    continuous: with settings (:class:`~palpate.diagrams.exploration.scan_estimator.ContinuousSettings`)
+    the diagram also holds the excitation and the continuous estimator of
+    :mod:`palpate.diagrams.exploration.scan_estimator`: ``excitation`` (a 1 kHz Sine of
+    ``amplitude`` N at ``frequency`` Hz) drives ``rig.force_offset`` (the controller is built
+    with ``force_input=True``), and ``est`` (:func:`~palpate.diagrams.exploration.scan_estimator.estimator_diagram`)
+    reads ``rig.p_filtered``, ``rig.f_sensed`` and ``rig.scanning``. None (default): neither.
     """
     settings = RigSettings(filtered_noise=noise) if rig is None else rig
     wn = 2 * math.pi * MOTION_BANDWIDTH_HZ
     ctrl_kw = dict(mass=settings.robot_mass, kp=wn * wn, kd=2 * wn, normal=normal, force=force,
                    viscous=settings.robot_viscous, coulomb=settings.robot_coulomb, sample_time=CONTROL_PERIOD)
     ctrl_kw.update(controller or {})
+    if continuous is not None:
+        ctrl_kw["force_input"] = True
     tissue_kw = dict(friction=friction)
     tissue_kw.update(tissue or {})
     d = Diagram(BASE_PERIOD, name="shape_scan")
@@ -108,6 +135,13 @@ def shape_diagram(surface: HeightMap, stiffness, path, *, normal, force=0.075, f
     d.connect("path.v", "rig.v_d")
     d.connect("path.a", "rig.a_d")
     d.connect("rig.scanning", "path.go")
+    if continuous is not None:
+        d.add("excitation", Sine(continuous.amplitude, continuous.frequency, sample_time=CONTROL_PERIOD))
+        d.add("est", estimator_diagram(normal, force, continuous, settings))
+        d.connect("excitation.y", "rig.force_offset")
+        d.connect("rig.p_filtered", "est.p")
+        d.connect("rig.f_sensed", "est.f")
+        d.connect("rig.scanning", "est.gate")
     return d
 
 
@@ -128,6 +162,11 @@ class ShapeScanResult:
     samples: per contact point (1 kHz): ``line`` (path line, j + 0.5 on connectors),
         ``direction`` (3, unit direction of the desired motion), ``normal_force``,
         ``motion_force`` (``|W_bar f_filtered|``), ``t``.
+    With compensation (module docstring) ``contact`` holds the corrected points and
+    ``raw_contact`` (m, 3) the robot positions, ``point_std`` (m,) their standard deviations
+    along w, ``estimates`` per point ``stiffness``, ``stiffness_std`` (N/m), ``damping``,
+    ``damping_std`` (N s/m), ``indentation`` (m), ``p_filtered`` (m, 3), and
+    ``stiffness_map`` the scan's stiffness map; without, these are None / empty.
     """
 
     pattern: str
@@ -146,6 +185,10 @@ class ShapeScanResult:
     retractions: int
     stopped_by: str | None
     settings: dict = field(default_factory=dict)
+    raw_contact: np.ndarray | None = None
+    point_std: np.ndarray | None = None
+    estimates: dict = field(default_factory=dict)
+    stiffness_map: ScanStiffnessMap | None = None
 
     @property
     def real_time_factor(self) -> float:
@@ -286,9 +329,10 @@ def shape_scan(surface: HeightMap, area, pattern: str = "cycloid", normal=(0.0, 
                seed: int = 0, speed: float = SCAN_SPEED, stiffness=40.0, truth=None,
                filter_points: bool | None = None, motion_force_threshold: float = MOTION_FORCE_THRESHOLD,
                grid_step: float = 0.5e-3, smoothness: float = 1.0, noise: float = FILTERED_FORCE_NOISE,
-               clearance: float = 1e-3, cross_sections=(-5e-3, 0.0, 5e-3), specialize: bool = True,
+               clearance: float = 1e-3, cross_sections=(-5e-3, 0.0, 5e-3), specialize: bool | None = None,
                controller: dict | None = None, tissue: dict | None = None, progress: bool = False,
-               max_duration: float | None = None) -> ShapeScanResult:
+               max_duration: float | None = None, compensate: bool = False,
+               continuous: ContinuousSettings | None = None, map_step: float = 1e-3) -> ShapeScanResult:
     """Scan ``area`` of ``surface`` under hybrid force-motion control and fit the surface (module docstring).
 
     surface: a ``palpate.plants.HeightMap`` (m). area: (x_min, x_max, y_min, y_max), m, in the
@@ -298,13 +342,21 @@ def shape_scan(surface: HeightMap, area, pattern: str = "cycloid", normal=(0.0, 
     seed: the force sensor's noise seed. speed: tangential speed, m/s.
     stiffness: a StiffnessMap or N/m (default 40, ``palpate.plants.phantoms.KIDNEY_STIFFNESS``).
     truth: callable (x, y) -> true height (default ``surface.height``).
-    filter_points: apply the motion-space force filter (default: for the cycloid only, as the paper).
+    filter_points: apply the motion-space force filter (default: for the cycloid only, as the paper, and
+        only without compensation: the filter stood in for the varying indentation, which the
+        compensation takes out).
     motion_force_threshold: N. grid_step: m. smoothness: gridfit's. noise: filtered force noise std, N.
     clearance: start height above the surface, m. cross_sections: y offsets from the
-    area's centre, m. specialize: compile the loop for this layout (faster runs).
+    area's centre, m.
     controller, tissue: extra keyword arguments for HybridForceMotion / Tissue.
     max_duration: simulated-time cap, s (default: 1.2 x the path's duration + 60 s; the log is
         preallocated for it).
+    compensate: take the indentation out (module docstring, "Compensation"); False is the scan
+        exactly as before. continuous: the excitation and estimator settings
+        (:class:`~palpate.diagrams.exploration.scan_estimator.ContinuousSettings`, default its
+        defaults, chosen for soft tissue ~10-100 N/m). map_step: the stiffness map's grid step, m.
+    specialize: compile the loop for this layout (default: without compensation only; the
+        RLS kernel inlined into a specialized loop exceeds numba's SSA recursion limit).
     """
     if not isinstance(surface, HeightMap):
         raise ValueError(f"surface must be a plants.HeightMap, got {type(surface).__name__}")
@@ -326,7 +378,7 @@ def shape_scan(surface: HeightMap, area, pattern: str = "cycloid", normal=(0.0, 
         raise ValueError(str(exc)) from None
     truth = surface.height if truth is None else truth
     if filter_points is None:
-        filter_points = pattern == "cycloid"
+        filter_points = pattern == "cycloid" and not compensate
 
     xc, yc = 0.5 * (area[0] + area[1]), 0.5 * (area[2] + area[3])
     origin = np.array([xc, yc, float(surface.height(xc, yc))])
@@ -339,11 +391,18 @@ def shape_scan(surface: HeightMap, area, pattern: str = "cycloid", normal=(0.0, 
     if pattern == "cycloid":
         start = start - b * e_v
     x0 = start + e_w * ((float(surface.height(start[0], start[1])) - start[2]) / e_w[2] + clearance / e_w[2])
+    if not isinstance(compensate, bool):
+        raise ValueError(f"compensate must be True or False, got {compensate!r}")
+    if continuous is not None and not isinstance(continuous, ContinuousSettings):
+        raise ValueError(f"continuous must be a ContinuousSettings or None, got {type(continuous).__name__}")
+    cont = (ContinuousSettings() if continuous is None else continuous) if compensate else None
+    if specialize is None:
+        specialize = not compensate
     d = shape_diagram(surface, stiffness, path, normal=e_w, force=force, friction=float(friction), seed=seed,
-                      noise=float(noise), x0=x0, controller=controller, tissue=tissue)
+                      noise=float(noise), x0=x0, controller=controller, tissue=tissue, continuous=cont)
     t0 = time.perf_counter()
-    sim = d.compile(log=list(LOGGED), log_every=int(round(1e-3 / BASE_PERIOD)), progress=progress,
-                    specialize=specialize)
+    sim = d.compile(log=list(LOGGED) + (list(EST_LOGGED) if compensate else []),
+                    log_every=int(round(1e-3 / BASE_PERIOD)), progress=progress, specialize=specialize)
     compile_time = time.perf_counter() - t0
     duration = 1.2 * path.duration() + 60.0 if max_duration is None else _positive("max_duration", max_duration)
     t0 = time.perf_counter()
@@ -354,7 +413,11 @@ def shape_scan(surface: HeightMap, area, pattern: str = "cycloid", normal=(0.0, 
     on_threshold = float(d.blocks["rig"].blocks["ctrl"].params["contact_fraction"]) * force
     normal_force = res["rig.ctrl.normal_force"][:, 0]
     in_contact = (res["rig.ctrl.mode"][:, 0] == FORCE_CONTROL) & (normal_force >= on_threshold)
-    contact = res["rig.robot.p"][in_contact]
+    extra = {}
+    if compensate:
+        in_contact, contact, extra = _compensated(res, in_contact, cont, area, map_step)
+    else:
+        contact = res["rig.robot.p"][in_contact]
     velocity = res["path.v"][in_contact]
     speed_now = np.linalg.norm(velocity, axis=1, keepdims=True)
     samples = {"line": res["path.line"][in_contact, 0],
@@ -366,13 +429,40 @@ def shape_scan(surface: HeightMap, area, pattern: str = "cycloid", normal=(0.0, 
     settings = dict(force=force, spacing=spacing, a=a, b=b, friction=float(friction), seed=seed, speed=speed,
                     filter_points=bool(filter_points), threshold=threshold, grid_step=grid_step,
                     smoothness=smoothness, noise=noise, truth=truth, surface=surface,
-                    cross_sections=tuple(cross_sections), path_duration=path.duration(), stiffness=stiffness)
+                    cross_sections=tuple(cross_sections), path_duration=path.duration(), stiffness=stiffness,
+                    compensate=compensate, continuous=cont)
     if contact.shape[0] < 3:
         raise ValueError(f"the scan made contact at {contact.shape[0]} controller ticks; nothing to fit")
     kept, grid, Z_true, errors = _fit(contact, samples["motion_force"], area, settings)
     return ShapeScanResult(pattern, contact[kept], contact, kept, grid, Z_true, errors, samples, e_w, area,
                            simulated_time, wall, compile_time, int(sim.get_state("rig.ctrl")["retractions"]),
-                           sim.stopped_by, settings)
+                           sim.stopped_by, settings, **extra)
+
+
+def _compensated(res, in_contact, cont: ContinuousSettings, area, map_step):
+    """(selected ticks, corrected points, the result's extra fields) of a compensated scan."""
+    valid = in_contact & (res["est.valid"][:, 0] >= 0.5)
+    std = res["est.indentation_std"][:, 0]
+    chosen = valid & np.isfinite(std)
+    if cont.max_point_std is not None:
+        chosen &= std <= cont.max_point_std
+    n = valid.size
+    lag = int(round(cont.map_lag / CONTROL_PERIOD))
+    placed = res["est.position"][np.clip(np.arange(n) - lag, 0, n - 1)]
+    k, k_std = res["est.stiffness"][:, 0], res["est.stiffness_std"][:, 0]
+    mapped = valid & (k_std <= cont.max_relative_std * k)
+    try:
+        smap = stiffness_map(placed[mapped], k[mapped], k_std[mapped], area, map_step)
+    except ValueError:
+        smap = None
+    extra = dict(raw_contact=res["rig.robot.p"][chosen], point_std=std[chosen],
+                 estimates={"stiffness": res["est.stiffness"][chosen, 0],
+                            "stiffness_std": res["est.stiffness_std"][chosen, 0],
+                            "damping": res["est.damping"][chosen, 0], "damping_std": res["est.damping_std"][chosen, 0],
+                            "indentation": res["est.indentation"][chosen, 0],
+                            "p_filtered": res["est.position"][chosen]},
+                 stiffness_map=smap)
+    return chosen, res["est.surface"][chosen], extra
 
 
 SLOPE_BINS = ((0.1, 0.2), (0.2, 0.35), (0.35, 1.0))

@@ -1,0 +1,338 @@
+"""Continuous estimation of the normal contact while scanning: the regressor and the indentation correction
+around a generic :class:`palpate.blocks.RLS` (beyond the paper: its future work, concurrent shape and stiffness).
+
+Units: m, N, s, N/m, N s/m. Both blocks run at the controller's rate (1 kHz by default)
+and read the filtered position ``p`` and the filtered force ``f`` of the rig (the robot
+position and the sensor reading through the same 40-tap / decimate / 30-tap chain, so
+the chain's delay is common to both and drops out of the regression).
+
+The contact model along the a-priori normal w (unit, 3), exactly what is fitted::
+
+    phi(t) = k (s0(t) - s(t)) - c s'(t)                                              (C1)
+
+with ``s = w . p`` (m, the filtered probe position along w), ``phi = w . f`` (N, the
+filtered normal force the probe applies, > 0 pressing), ``s0`` (m) the position along w
+at which the force would vanish (the undeformed surface along w), ``k`` (N/m) the
+stiffness and ``c`` (N s/m) the damping seen along w. For the Kelvin-Voigt tissue of
+``palpate.plants.tissue`` with normal stiffness k_n and true normal n, and a contact
+sliding along the tangent t with friction mu, (C1) holds with
+``k = k_n (n . w)(n . w + mu t . w)`` (= k_n on a flat surface scanned along w = n) and
+``s0 - s = delta / (n . w)``, delta the penetration along n: the indentation along w
+is ``s0 - s = (phi + c s') / k`` whatever the contact's friction and tilt, which is
+what the correction needs. ``s0`` changes as the probe moves over the surface; it is
+removed, not fitted: the same high-pass H (4th-order Butterworth, cutoff f_c, zero
+state at the gate's opening) applied to both sides of (C1) gives::
+
+    H phi = -k H s - c H s' + k H s0,     H s0 ~ 0 (slow geometry: H annihilates polynomials of degree < 4)   (C2)
+
+and :class:`NormalRegressor` feeds (C2) without the last term to the RLS, centred
+on the previous tick so that s' is a central difference::
+
+    h_k = [-(H s)_{k-1}, -((H s)_k - (H s)_{k-2}) / (2 T)],   z_k = (H phi)_{k-1},   theta = [k, c]   (C3)
+
+An excitation in the force set-point (a sine well above the geometry's frequencies,
+see ``palpate.diagrams.exploration.continuous_scan``) gives (C3) its information.
+:class:`IndentationCorrection` then takes the indentation out of every point::
+
+    delta_k = (phi_{k-1} + c^ s'_{k-1}) / k^,        surface point = p_{k-1} + delta_k w            (C4)
+
+with ``k^, c^`` the RLS estimate. Its standard deviation, from the RLS covariance::
+
+    var(delta) = (delta^2 var(k^) + s'^2 var(c^) + sigma_phi^2) / k^2,    var(theta^) = P_diag / (1 + lam)   (C5)
+
+where P is the RLS covariance with measurement weight 1 / sigma_eq^2 (sigma_eq: the
+white noise at the estimator's rate with the force noise's power density at the
+excitation frequency), ``1 / (1 + lam)`` turns the exponentially weighted
+information into the variance of the exponentially weighted estimate
+(``var = P (sum lam^2a) / (sum lam^a) = P / (1 + lam)`` for a stationary regressor),
+the k-c covariance is neglected (s and s' are in quadrature at the excitation's
+frequency), and sigma_phi is the filtered force noise of the single sample phi_{k-1}.
+The k^ error is common to the points of one forgetting window, the sigma_phi part
+is correlated over the chain's ~30 ms.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+from ..base import Block, as_float_array
+from ..layout import Fields
+from .projections import _unit_normal
+
+__all__ = ["NormalRegressor", "IndentationCorrection", "highpass_sos", "HIGHPASS_ORDER"]
+
+HIGHPASS_ORDER = 4
+"""Order of the Butterworth high-pass H of (C2)."""
+_SECTIONS = HIGHPASS_ORDER // 2
+
+_REG_PARAMS = Fields("NormalRegressor kernel parameters", ("w", 3), ("sos", 5 * _SECTIONS), ("T", 1),
+                     ("gate_force", 1), ("settle", 1))
+_REG_INPUTS = Fields("NormalRegressor inputs", ("p", 3), ("f", 3), ("gate", 1))
+_REG_OUTPUTS = Fields("NormalRegressor outputs", ("h", 2), ("z", 1), ("s", 1), ("phi", 1), ("s_dot", 1),
+                      ("position", 3), ("valid", 1))
+_REG_STATE = Fields("NormalRegressor state", ("hs", 2 * _SECTIONS), ("hf", 2 * _SECTIONS), ("s_ref", 1),
+                    ("phi_ref", 1), ("open", 1), ("hs_1", 1), ("hs_2", 1), ("hf_1", 1), ("s_1", 1), ("s_2", 1),
+                    ("phi_1", 1), ("p_1", 3), ("count", 1))
+_RP_W, _RP_SOS, _RP_T, _RP_GATE, _RP_SETTLE = _REG_PARAMS.offset("w", "sos", "T", "gate_force", "settle")
+_RU_P, _RU_F, _RU_G = _REG_INPUTS.offset("p", "f", "gate")
+_RY_H, _RY_Z, _RY_S, _RY_PHI, _RY_SD, _RY_P, _RY_VALID = _REG_OUTPUTS.offset("h", "z", "s", "phi", "s_dot",
+                                                                           "position", "valid")
+(_RX_HS, _RX_HF, _RX_SREF, _RX_FREF, _RX_OPEN, _RX_HS1, _RX_HS2, _RX_HF1, _RX_S1, _RX_S2, _RX_F1, _RX_P1,
+ _RX_COUNT) = _REG_STATE.offset("hs", "hf", "s_ref", "phi_ref", "open", "hs_1", "hs_2", "hf_1", "s_1", "s_2",
+                                "phi_1", "p_1", "count")
+
+
+def highpass_sos(cutoff: float, sample_time: float) -> np.ndarray:
+    """The second-order sections (``_SECTIONS`` x 6, scipy's layout) of H: Butterworth, order
+    :data:`HIGHPASS_ORDER`, ``cutoff`` Hz, bilinear at ``sample_time`` s."""
+    from scipy.signal import butter
+
+    return butter(HIGHPASS_ORDER, cutoff, btype="highpass", fs=1.0 / sample_time, output="sos")
+
+
+@njit(cache=True)
+def _sos_step(p, off, x, xo, u, commit):
+    """One sample through the cascaded sections (direct form II transposed); states committed if ``commit``."""
+    y = u
+    for j in range(_SECTIONS):
+        b0 = p[off + 5 * j]
+        b1 = p[off + 5 * j + 1]
+        b2 = p[off + 5 * j + 2]
+        a1 = p[off + 5 * j + 3]
+        a2 = p[off + 5 * j + 4]
+        z1 = x[xo + 2 * j]
+        z2 = x[xo + 2 * j + 1]
+        out = b0 * y + z1
+        if commit:
+            x[xo + 2 * j] = b1 * y - a1 * out + z2
+            x[xo + 2 * j + 1] = b2 * y - a2 * out
+        y = out
+    return y
+
+
+@njit(cache=True)
+def _reg_now(x, u, p):
+    """(s, phi, open, H s, H phi) at this tick, without changing the state."""
+    s = 0.0
+    phi = 0.0
+    for i in range(3):
+        s += p[_RP_W + i] * u[_RU_P + i]
+        phi += p[_RP_W + i] * u[_RU_F + i]
+    is_open = u[_RU_G] >= 0.5
+    if not is_open:
+        return s, phi, False, 0.0, 0.0
+    if x[_RX_OPEN] == 0.0:
+        return s, phi, True, 0.0, 0.0
+    hs = _sos_step(p, _RP_SOS, x, _RX_HS, s - x[_RX_SREF], False)
+    hf = _sos_step(p, _RP_SOS, x, _RX_HF, phi - x[_RX_FREF], False)
+    return s, phi, True, hs, hf
+
+
+@njit(cache=True)
+def _regressor_output(k, x, u, p, y):
+    s, phi, is_open, hs, hf = _reg_now(x, u, p)
+    T = p[_RP_T]
+    count = x[_RX_COUNT] + 1.0 if is_open else 0.0
+    valid = is_open and count >= p[_RP_SETTLE] and count >= 3.0 and x[_RX_F1] >= p[_RP_GATE]
+    if valid:
+        y[_RY_H] = -x[_RX_HS1]
+        y[_RY_H + 1] = -(hs - x[_RX_HS2]) / (2.0 * T)
+        y[_RY_Z] = x[_RX_HF1]
+    else:
+        y[_RY_H] = np.nan
+        y[_RY_H + 1] = np.nan
+        y[_RY_Z] = np.nan
+    y[_RY_S] = x[_RX_S1]
+    y[_RY_PHI] = x[_RX_F1]
+    y[_RY_SD] = (s - x[_RX_S2]) / (2.0 * T)
+    for i in range(3):
+        y[_RY_P + i] = x[_RX_P1 + i]
+    y[_RY_VALID] = 1.0 if valid else 0.0
+
+
+@njit(cache=True)
+def _regressor_update(k, x, u, p):
+    s, phi, is_open, _, _ = _reg_now(x, u, p)
+    if is_open:
+        if x[_RX_OPEN] == 0.0:
+            for i in range(4 * _SECTIONS):
+                x[_RX_HS + i] = 0.0
+            x[_RX_SREF] = s
+            x[_RX_FREF] = phi
+            x[_RX_OPEN] = 1.0
+        hs = _sos_step(p, _RP_SOS, x, _RX_HS, s - x[_RX_SREF], True)
+        hf = _sos_step(p, _RP_SOS, x, _RX_HF, phi - x[_RX_FREF], True)
+        x[_RX_COUNT] += 1.0
+    else:
+        hs = 0.0
+        hf = 0.0
+        x[_RX_OPEN] = 0.0
+        x[_RX_COUNT] = 0.0
+    x[_RX_HS2] = x[_RX_HS1]
+    x[_RX_HS1] = hs
+    x[_RX_HF1] = hf
+    x[_RX_S2] = x[_RX_S1]
+    x[_RX_S1] = s
+    x[_RX_F1] = phi
+    for i in range(3):
+        x[_RX_P1 + i] = u[_RU_P + i]
+
+
+class NormalRegressor(Block):
+    """The regressor (C3) of the module docstring for a 2-parameter :class:`palpate.blocks.RLS` (theta = [k, c]).
+
+    Inputs: ``p`` (3, m: the filtered probe position), ``f`` (3, N: the filtered force on the
+    probe), ``gate`` (1: 1.0 while the controller is in force control, e.g. its ``scanning``).
+    The gate is open while ``gate >= 0.5``; at each opening H restarts from zero state on
+    ``s - s_open`` and ``phi - phi_open`` (the values at the opening: H is linear, so
+    (C2) is unchanged). A tick's regression is fed once the gate has been open for
+    ``settle`` s (H's transient) and where ``phi_{k-1} >= gate_force`` (in contact);
+    otherwise h and z are NaN (the RLS skips NaN rows without forgetting).
+
+    Outputs (all for the previous tick k-1, the centre of the central difference):
+    ``h`` (2: [-(H s), -(H s)'] in m and m/s), ``z`` (1, N: H phi), ``s`` (1, m), ``phi`` (1, N),
+    ``s_dot`` (1, m/s: the central difference of s), ``position`` (3, m: p), ``valid`` (1: 1.0 when h and
+    z are fed). Every input feeds every output directly.
+
+    Parameters: ``normal`` (3, the a-priori normal w, any nonzero length), ``cutoff`` (Hz,
+    the high-pass of (C2); below the excitation, above the geometry), ``gate_force`` (N,
+    >= 0), ``settle`` (s, >= 0).
+    """
+
+    output = staticmethod(_regressor_output)
+    update = staticmethod(_regressor_update)
+
+    def __init__(self, normal, cutoff: float, gate_force: float = 0.0, settle: float = 1.0, *, sample_time=None,
+                 rate=None, offset=0):
+        if rate is None and sample_time is None:
+            sample_time = 1e-3
+        super().__init__(rate=1 if rate is None else rate, offset=offset, sample_time=sample_time)
+        try:
+            _unit_normal(normal)
+        except ValueError as exc:
+            raise ValueError(f"NormalRegressor {exc}") from None
+        self.declare_param("normal", np.array(normal, dtype=np.float64).reshape(3))
+        self.declare_param("cutoff", _positive_scalar("NormalRegressor cutoff", cutoff))
+        self.declare_param("gate_force", _nonnegative_scalar("NormalRegressor gate_force", gate_force))
+        self.declare_param("settle", _nonnegative_scalar("NormalRegressor settle", settle))
+        _REG_INPUTS.declare_inputs(self)
+        _REG_OUTPUTS.declare_outputs(self, nonfinite=("h", "z"))
+        self.declare_direct_feedthrough(*[(i, o) for i in _REG_INPUTS.names for o in _REG_OUTPUTS.names])
+        _REG_STATE.declare_states(self, hs=np.zeros(2 * _SECTIONS), hf=np.zeros(2 * _SECTIONS), s_ref=0.0,
+                                  phi_ref=0.0, open=0.0, hs_1=0.0, hs_2=0.0, hf_1=0.0, s_1=0.0, s_2=0.0, phi_1=0.0,
+                                  p_1=np.zeros(3), count=0.0)
+
+    def pack_params(self, values, dt):
+        T = self.period(dt)
+        cutoff = float(values["cutoff"])
+        if not 0.0 < cutoff < 0.5 / T:
+            raise ValueError(f"NormalRegressor cutoff must be in (0, {0.5 / T:g}) Hz at period {T:g} s, got {cutoff!r}")
+        sos = highpass_sos(cutoff, T)
+        coefficients = np.concatenate([[r[0], r[1], r[2], r[4], r[5]] for r in sos])
+        return _REG_PARAMS.pack(w=_unit_normal(values["normal"]), sos=coefficients, T=T,
+                                gate_force=float(values["gate_force"]),
+                                settle=math.ceil(float(values["settle"]) / T - 1e-9))
+
+
+_COR_PARAMS = Fields("IndentationCorrection kernel parameters", ("w", 3), ("variance_factor", 1),
+                     ("force_noise_var", 1), ("min_stiffness", 1))
+_COR_INPUTS = Fields("IndentationCorrection inputs", ("theta", 2), ("P_diag", 2), ("s_dot", 1), ("phi", 1), ("p", 3),
+                     ("fed", 1))
+_COR_OUTPUTS = Fields("IndentationCorrection outputs", ("stiffness", 1), ("damping", 1), ("stiffness_std", 1),
+                      ("damping_std", 1), ("indentation", 1), ("indentation_std", 1), ("surface", 3), ("valid", 1))
+_CP_W, _CP_VF, _CP_NV, _CP_KMIN = _COR_PARAMS.offset("w", "variance_factor", "force_noise_var", "min_stiffness")
+_CU_TH, _CU_P, _CU_SD, _CU_PHI, _CU_POS, _CU_VALID = _COR_INPUTS.offset("theta", "P_diag", "s_dot", "phi", "p",
+                                                                        "fed")
+_CY_K, _CY_C, _CY_KS, _CY_CS, _CY_D, _CY_DS, _CY_SURF, _CY_VALID = _COR_OUTPUTS.offset(
+    "stiffness", "damping", "stiffness_std", "damping_std", "indentation", "indentation_std", "surface", "valid")
+
+
+@njit(cache=True)
+def _correction_output(k, x, u, p, y):
+    kk = u[_CU_TH]
+    c = u[_CU_TH + 1]
+    vf = p[_CP_VF]
+    var_k = vf * u[_CU_P]
+    var_c = vf * u[_CU_P + 1]
+    y[_CY_K] = kk
+    y[_CY_C] = c
+    y[_CY_KS] = math.sqrt(var_k) if var_k > 0.0 else 0.0
+    y[_CY_CS] = math.sqrt(var_c) if var_c > 0.0 else 0.0
+    sd = u[_CU_SD]
+    if kk > p[_CP_KMIN]:
+        d = (u[_CU_PHI] + c * sd) / kk
+        var_d = (d * d * var_k + sd * sd * var_c + p[_CP_NV]) / (kk * kk)
+        ok = u[_CU_VALID] >= 0.5
+    else:
+        d = np.nan
+        var_d = np.inf
+        ok = False
+    y[_CY_D] = d
+    y[_CY_DS] = math.sqrt(var_d)
+    for i in range(3):
+        y[_CY_SURF + i] = u[_CU_POS + i] + d * p[_CP_W + i]
+    y[_CY_VALID] = 1.0 if ok else 0.0
+
+
+class IndentationCorrection(Block):
+    """The indentation (C4) and its standard deviation (C5) from the RLS estimate, per tick.
+
+    Inputs: ``theta`` (2: the RLS estimate [k N/m, c N s/m]), ``P_diag`` (2: its covariance
+    diagonal), ``s_dot`` (1, m/s), ``phi`` (1, N), ``p`` (3, m), ``fed`` (1), the last four
+    from :class:`NormalRegressor` (``p`` its ``position``, ``fed`` its ``valid``). Outputs:
+    ``stiffness``, ``damping`` (the estimate),
+    ``stiffness_std``, ``damping_std`` (sqrt of ``P_diag / (1 + lam)``), ``indentation``
+    (m, along w, > 0 into the tissue), ``indentation_std`` (m), ``surface`` (3, m: the
+    corrected point ``p + indentation w``), ``valid`` (1: the regressor's, and ``k^ >
+    min_stiffness``; where k^ is not above it the indentation is NaN); ``valid`` is ``fed``
+    and ``k^ > min_stiffness``.
+
+    Parameters: ``normal`` (3, w), ``forgetting`` (the RLS's lam, for (C5)),
+    ``force_noise_std`` (N, sigma_phi), ``min_stiffness`` (N/m, > 0).
+    """
+
+    output = staticmethod(_correction_output)
+
+    def __init__(self, normal, forgetting: float, force_noise_std: float, min_stiffness: float = 1.0, *,
+                 sample_time=None, rate=None, offset=0):
+        if rate is None and sample_time is None:
+            sample_time = 1e-3
+        super().__init__(rate=1 if rate is None else rate, offset=offset, sample_time=sample_time)
+        try:
+            _unit_normal(normal)
+        except ValueError as exc:
+            raise ValueError(f"IndentationCorrection {exc}") from None
+        lam = _positive_scalar("IndentationCorrection forgetting", forgetting)
+        if lam > 1.0:
+            raise ValueError(f"IndentationCorrection forgetting must be in (0, 1], got {forgetting!r}")
+        self.declare_param("normal", np.array(normal, dtype=np.float64).reshape(3))
+        self.declare_param("forgetting", lam)
+        self.declare_param("force_noise_std", _nonnegative_scalar("IndentationCorrection force_noise_std",
+                                                                  force_noise_std))
+        self.declare_param("min_stiffness", _positive_scalar("IndentationCorrection min_stiffness", min_stiffness))
+        _COR_INPUTS.declare_inputs(self)
+        _COR_OUTPUTS.declare_outputs(self, nonfinite=("indentation", "indentation_std", "surface"))
+        self.declare_direct_feedthrough(*[(i, o) for i in _COR_INPUTS.names for o in _COR_OUTPUTS.names])
+
+    def pack_params(self, values, dt):
+        return _COR_PARAMS.pack(w=_unit_normal(values["normal"]),
+                                variance_factor=1.0 / (1.0 + float(values["forgetting"])),
+                                force_noise_var=float(values["force_noise_std"]) ** 2,
+                                min_stiffness=float(values["min_stiffness"]))
+
+
+def _positive_scalar(field: str, value) -> float:
+    arr = as_float_array(field, value)
+    if arr.size != 1 or not (math.isfinite(float(arr.reshape(-1)[0])) and float(arr.reshape(-1)[0]) > 0):
+        raise ValueError(f"{field} must be a positive finite number, got {value!r}")
+    return float(arr.reshape(-1)[0])
+
+
+def _nonnegative_scalar(field: str, value) -> float:
+    arr = as_float_array(field, value)
+    if arr.size != 1 or not (math.isfinite(float(arr.reshape(-1)[0])) and float(arr.reshape(-1)[0]) >= 0):
+        raise ValueError(f"{field} must be a non-negative finite number, got {value!r}")
+    return float(arr.reshape(-1)[0])
