@@ -41,7 +41,8 @@ def cost(lobe) -> list[str]:
     rows = ["| pattern | simulated (s) | base ticks | compile (s) | run (s) | real-time factor | ticks/s | "
             "whole call (s) | tracemalloc peak (MB) | contact points (kept) |",
             "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|"]
-    args = dict(normal=lobe.a_priori_normal, friction=0.2, seed=1, stiffness=lobe.stiffness, truth=lobe.true_height)
+    args = dict(normal=lobe.a_priori_normal, friction=0.2, seed=1, stiffness=lobe.stiffness, truth=lobe.true_height,
+                compensate=False)
     for pattern in ("cycloid", "raster"):
         t0 = time.perf_counter()
         r = shape_scan(lobe.surface, lobe.bounds, pattern, **args)
@@ -72,7 +73,7 @@ def _stats(values):
 def accuracy(lobe, frictions, seeds) -> list[str]:
     t0 = time.perf_counter()
     rows = pattern_study(lobe.surface, lobe.bounds, frictions=frictions, seeds=seeds, normal=lobe.a_priori_normal,
-                         stiffness=lobe.stiffness, truth=lobe.true_height)
+                         stiffness=lobe.stiffness, truth=lobe.true_height, compensate=False)
     wall = time.perf_counter() - t0
     out = [f"{len(frictions)} friction coefficients x {len(seeds)} seeds x 2 patterns, {wall:.0f} s. "
            "Errors in mm over the 41 x 41 grid nodes of the 20 x 20 mm area: mean over seeds (min-max). "
@@ -107,7 +108,7 @@ def accuracy(lobe, frictions, seeds) -> list[str]:
 
 def per_line(lobe) -> list[str]:
     r = shape_scan(lobe.surface, lobe.bounds, "raster", normal=lobe.a_priori_normal, friction=0.3, seed=1,
-                   stiffness=lobe.stiffness, truth=lobe.true_height)
+                   stiffness=lobe.stiffness, truth=lobe.true_height, compensate=False)
     out = ["Raster, friction 0.3: mean residual z - z_true (mm) of each line's points sliding uphill and downhill "
            "(|slope along the motion| > 0.1 in the scan frame; Fig. 2). Even lines run +x, odd lines -x.", "",
            "| line | uphill | downhill | downhill - uphill |", "|---:|---:|---:|---:|"]
@@ -125,7 +126,7 @@ def sensitivity(lobe) -> list[str]:
                      ("stiffness 100 N/m", dict(stiffness=100.0)), ("stiffness 200 N/m", dict(stiffness=200.0)),
                      ("filtered force noise 0.003 N", dict(noise=0.003))):
         args = dict(normal=lobe.a_priori_normal, friction=0.2, seed=1, stiffness=lobe.stiffness,
-                    truth=lobe.true_height)
+                    truth=lobe.true_height, compensate=False)
         args.update(kw)
         res = {p: shape_scan(lobe.surface, lobe.bounds, p, **args) for p in ("raster", "cycloid")}
         ra, cy = res["raster"].errors, res["cycloid"].errors

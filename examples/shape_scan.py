@@ -32,7 +32,7 @@ MM = 1e3
 def scan_both(friction: float, seed: int):
     lobe = kidney_lobe()
     common = dict(normal=lobe.a_priori_normal, friction=friction, seed=seed, stiffness=lobe.stiffness,
-                  truth=lobe.true_height)
+                  truth=lobe.true_height, compensate=False)
     return lobe, {p: shape_scan(lobe.surface, lobe.bounds, p, **common) for p in ("raster", "cycloid")}
 
 

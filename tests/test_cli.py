@@ -66,7 +66,8 @@ def test_negative_force_names_the_option_and_its_range(tmp_path, capsys):
     (["reproduce", "--seed", "x"], "--seed must be an integer in [0, 4294967295], got 'x'"),
     (["reproduce", "--workers", "0"], "--workers must be in [1, 256], got 0"),
     (["reproduce", "--only", "shape,bogus"],
-     "--only must name experiments among shape, fig6, kernel_search, cleft, stability, explore, active, got 'bogus'"),
+     "--only must name experiments among shape, scan_stiffness, fig6, kernel_search, cleft, stability, explore, "
+     "active, got 'bogus'"),
     (["explore", "--phantom", "liver"], "--phantom must be one of two-material, kidney-inclusion, got 'liver'"),
     (["explore", "--area-mm", "0,16,0"],
      "--area-mm must be 4 comma-separated numbers, each in [-100, 100] mm, got '0,16,0'"),

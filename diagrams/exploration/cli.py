@@ -307,7 +307,7 @@ def _parser() -> argparse.ArgumentParser:
     rep.add_argument("--workers", default=None,
                      help="local worker processes (default: one per core; 1: in this process)")
     rep.add_argument("--only", default=None, metavar="KEY,...", help="run only these experiments "
-                     "(keys: shape, fig6, kernel_search, cleft, stability, explore, active)")
+                     "(keys: shape, scan_stiffness, fig6, kernel_search, cleft, stability, explore, active)")
     rep.add_argument("--progress", action=argparse.BooleanOptionalAction, default=None,
                      help="a progress bar per experiment (default: when stderr is a terminal)")
 

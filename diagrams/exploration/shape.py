@@ -36,7 +36,8 @@ tilted the contact points are displaced by ``s w_xy`` from the planned path
 (about 0.7 mm on the kidney lobe): the raster's outer lines can fall short of
 the area's edge, while the cycloid sweeps b beyond them.
 
-Compensation (``compensate=True``; beyond the paper, issue 15): the diagram
+Compensation (``compensate=True``, the default; beyond the paper, issue 15; the paper's
+scan is ``compensate=False``, which every reproduction of its figures uses): the diagram
 also holds a sine added to the force set-point and the continuous estimator of
 :mod:`palpate.diagrams.exploration.scan_estimator` (``excitation`` and ``est``, see
 :func:`shape_diagram`), and step 1 becomes: the *corrected* point ``est.surface`` =
@@ -331,7 +332,7 @@ def shape_scan(surface: HeightMap, area, pattern: str = "cycloid", normal=(0.0, 
                grid_step: float = 0.5e-3, smoothness: float = 1.0, noise: float = FILTERED_FORCE_NOISE,
                clearance: float = 1e-3, cross_sections=(-5e-3, 0.0, 5e-3), specialize: bool | None = None,
                controller: dict | None = None, tissue: dict | None = None, progress: bool = False,
-               max_duration: float | None = None, compensate: bool = False,
+               max_duration: float | None = None, compensate: bool = True,
                continuous: ContinuousSettings | None = None, map_step: float = 1e-3) -> ShapeScanResult:
     """Scan ``area`` of ``surface`` under hybrid force-motion control and fit the surface (module docstring).
 
@@ -351,8 +352,8 @@ def shape_scan(surface: HeightMap, area, pattern: str = "cycloid", normal=(0.0, 
     controller, tissue: extra keyword arguments for HybridForceMotion / Tissue.
     max_duration: simulated-time cap, s (default: 1.2 x the path's duration + 60 s; the log is
         preallocated for it).
-    compensate: take the indentation out (module docstring, "Compensation"); False is the scan
-        exactly as before. continuous: the excitation and estimator settings
+    compensate: take the indentation out (default True; module docstring, "Compensation");
+        False is the paper's scan, without the excitation and the estimator. continuous: the excitation and estimator settings
         (:class:`~palpate.diagrams.exploration.scan_estimator.ContinuousSettings`, default its
         defaults, chosen for soft tissue ~10-100 N/m). map_step: the stiffness map's grid step, m.
     specialize: compile the loop for this layout (default: without compensation only; the
@@ -504,7 +505,7 @@ def pattern_study(surface: HeightMap, area, frictions=(0.02, 0.1, 0.2, 0.3), see
     for mu in frictions:
         for seed in seeds:
             for pattern in PATTERNS:
-                result = shape_scan(surface, area, pattern, friction=mu, seed=seed, **scan)
+                result = shape_scan(surface, area, pattern, friction=mu, seed=seed, **{"compensate": False, **scan})
                 asymmetry = direction_asymmetry(result)
                 for filtered in (False, True):
                     same = filtered == result.settings["filter_points"]

@@ -75,6 +75,17 @@ FIELDS: tuple[Field, ...] = (
     Field("shape.cycloid_reduction_pct", "shape", "%",
           "100 (raster max error - cycloid max error) / raster max error; positive when the cycloid helps",
           None, 100.0),
+    Field("shape.like_for_like_reduction_pct", "shape", "%",
+          "100 (raster max error - cycloid max error) / raster max error with both scans treated alike (neither "
+          "point cloud filtered); the paper's pairing is shape.cycloid_reduction_pct", None, 100.0),
+    Field("shape.compensated.max_error_mm", "shape", "mm",
+          "largest |fitted - true height|, cycloid scan of the kidney lobe with the indentation taken out by the "
+          "in-loop stiffness estimate (beyond the paper)", 0.0),
+    Field("shape.compensated.steep_max_error_mm", "shape", "mm",
+          "the same on a steeper surface (a tilted saddle with a bump, slopes up to ~50 deg)", 0.0),
+    Field("scan_stiffness.misclassified_rate", "scan_stiffness", "1",
+          "fraction of the two-material phantom's 1 mm grid nodes misclassified by the stiffness map of one "
+          "compensated scan, no discrete palpation (beyond the paper)", 0.0, 1.0),
     Field("kernel_search.ratio_searched", "kernel_search", "1",
           "R_s: nodes palpated over nodes of the full-resolution grid, two-material phantom (Fig. 11)", 0.0, 1.0),
     Field("kernel_search.misclassified_rate", "kernel_search", "1",
@@ -143,6 +154,13 @@ PAPER: dict[str, Reference] = {
     "shape.cycloid.rms_error_mm": Reference(None, "", "not reported"),
     "shape.cycloid_reduction_pct": Reference(
         7.5, "=", "7.5 % lower maximum error than the raster (Sec. 5.1, Fig. 9)"),
+    "shape.like_for_like_reduction_pct": Reference(
+        None, "", "not reported; the paper's 7.5 % pairs the filtered cycloid with the unfiltered raster"),
+    "shape.compensated.max_error_mm": Reference(
+        2.5, "<", "under 2.5 mm without compensation, ex-vivo bovine kidney (Sec. 5.1, Fig. 10)"),
+    "shape.compensated.steep_max_error_mm": Reference(None, "", "beyond the paper"),
+    "scan_stiffness.misclassified_rate": Reference(
+        None, "", "beyond the paper (future work, Sec. 6); its stiffness came from discrete palpations"),
     "kernel_search.ratio_searched": Reference(
         0.85, "=", "85 % of the full-resolution nodes, 16 x 16 mm two-material phantom, eps = 90 (Sec. 5.2, Fig. 11)"),
     "kernel_search.misclassified_rate": Reference(
@@ -330,7 +348,11 @@ def compare(path: str, value, status: str = "ok", reason: str | None = None) -> 
 TABLE_ROWS: tuple[tuple[str, str], ...] = (
     ("shape.raster.max_error_mm", "Surface max error, raster (Figs. 9, 10)"),
     ("shape.cycloid.max_error_mm", "Surface max error, cycloid (Figs. 9, 10)"),
-    ("shape.cycloid_reduction_pct", "Cycloid's reduction of the max error"),
+    ("shape.like_for_like_reduction_pct", "Cycloid's reduction of the max error, both treated alike"),
+    ("shape.cycloid_reduction_pct", "Cycloid's reduction, the paper's pairing (filtered vs unfiltered)"),
+    ("shape.compensated.max_error_mm", "Surface max error, cycloid, indentation taken out"),
+    ("shape.compensated.steep_max_error_mm", "The same on a steeper surface"),
+    ("scan_stiffness.misclassified_rate", "One-scan stiffness map: misclassified nodes"),
     ("kernel_search.ratio_searched", "Kernel search R_s (Fig. 11)"),
     ("kernel_search.misclassified_rate", "Segmentation: misclassified nodes (Fig. 11)"),
     ("cleft.max_error_mm", "Cleft path max error (Fig. 12)"),

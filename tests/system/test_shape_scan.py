@@ -24,7 +24,8 @@ def plane(slope_x=0.0):
 @pytest.mark.parametrize("pattern", ["raster", "cycloid"])
 def test_flat_frictionless_surface_is_recovered_within_the_deflection(pattern):
     k = 100.0
-    r = shape_scan(plane(), (-5e-3, 5e-3, -3e-3, 3e-3), pattern, friction=0.0, stiffness=k, seed=2)
+    r = shape_scan(plane(), (-5e-3, 5e-3, -3e-3, 3e-3), pattern, friction=0.0, stiffness=k, seed=2,
+                   compensate=False)
     assert r.stopped_by == "path" and r.retractions == 0
     x, y, Z = r.grid
     assert Z.shape == (y.size, x.size) == r.truth.shape
@@ -46,7 +47,7 @@ def test_raster_lines_are_biased_in_opposite_directions_uphill_and_downhill():
     probe sits f_n / (k cos) below the surface (vertically)."""
     theta, mu, k = math.radians(20.0), 0.3, 40.0
     r = shape_scan(plane(math.tan(theta)), (-5e-3, 5e-3, -3e-3, 3e-3), "raster", normal=(0, 0, 1), friction=mu,
-                   stiffness=k, seed=4)
+                   stiffness=k, seed=4, compensate=False)
     c, s = math.cos(theta), math.sin(theta)
     uphill, downhill, frictionless = (-F_D / (k * c * (c - mu * s)), -F_D / (k * c * (c + mu * s)),
                                       -F_D / (k * c * c))
@@ -72,7 +73,7 @@ def lobe():
 def kidney_scans(lobe):
     area = (-5e-3, 5e-3, -5e-3, 5e-3)
     return {pattern: shape_scan(lobe.surface, area, pattern, normal=lobe.a_priori_normal, friction=0.2, seed=1,
-                                stiffness=lobe.stiffness, truth=lobe.true_height)
+                                stiffness=lobe.stiffness, truth=lobe.true_height, compensate=False)
             for pattern in ("raster", "cycloid")}
 
 

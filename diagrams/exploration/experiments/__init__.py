@@ -6,11 +6,11 @@ An experiment that is missing or fails to import is an import error here, so
 
 from __future__ import annotations
 
-from . import active, cleft, explore, fig6, shape, stability, stiffness
+from . import active, cleft, explore, fig6, scan_stiffness, shape, stability, stiffness
 from .base import Context, Experiment, ExperimentResult, Progress, Single, save_png_atomically
 
 EXPERIMENTS: tuple[Experiment, ...] = (
-    shape.EXPERIMENT, fig6.EXPERIMENT, stiffness.EXPERIMENT, cleft.EXPERIMENT, stability.EXPERIMENT,
+    shape.EXPERIMENT, scan_stiffness.EXPERIMENT, fig6.EXPERIMENT, stiffness.EXPERIMENT, cleft.EXPERIMENT, stability.EXPERIMENT,
     explore.EXPERIMENT, active.EXPERIMENT,
 )
 """Every experiment of the reproduction, in the order it runs."""

@@ -252,5 +252,5 @@ def _single_follow_cleft(params: dict, ctx: Context) -> ExperimentResult:
     return ExperimentResult(values=numbers, text=text)
 
 
-EXPERIMENT = Experiment("cleft", "Cleft following by predictor-corrector (Figs. 12, 13)", _run_cleft, 35.0, 90.0)
+EXPERIMENT = Experiment("cleft", "Cleft following by predictor-corrector (Figs. 12, 13)", _run_cleft, 30.0, 90.0)
 SINGLE_RUNS = {"follow-cleft": Single("follow-cleft", _single_follow_cleft)}

@@ -4,9 +4,8 @@ from __future__ import annotations
 
 import math
 
-from ..shape import direction_asymmetry
-from ..shape import pattern_study
-from ..shape import shape_scan
+from ..continuous_scan import figure_cross_sections, kidney_comparison, like_for_like, saddle_comparison
+from ..shape import direction_asymmetry, pattern_study, shape_scan
 
 from .base import Context, Experiment, ExperimentResult, Single, _mean, _n
 
@@ -27,7 +26,7 @@ def shape_point(pattern: str, friction: float, seed: int, force: float = 0.075, 
     lobe = kidney_lobe()
     r = shape_scan(lobe.surface, lobe.bounds, pattern, normal=lobe.a_priori_normal, force=force,
                    spacing=spacing_mm * 1e-3, a=a_mm * 1e-3, b=b_mm * 1e-3, friction=friction, seed=seed,
-                   stiffness=lobe.stiffness, truth=lobe.true_height)
+                   stiffness=lobe.stiffness, truth=lobe.true_height, compensate=False)
     out = {
         "pattern": pattern, "friction": friction, "seed": seed,
         "max_error_mm": 1e3 * r.errors["max"], "rms_error_mm": 1e3 * r.errors["rms"],
@@ -209,10 +208,44 @@ def _filter_sentence(per_mu: list) -> str:
 
 
 def shape_task(kind: str, seed: int, friction: float = SHAPE_HEADLINE_FRICTION, pattern: str = "cycloid"):
-    """A sweep point of the shape experiment: the ``study`` rows at a friction, or one ``figure`` scan."""
+    """A sweep point of the shape experiment: the ``study`` rows at a friction, one ``figure`` scan, or the
+    compensated-against-uncompensated comparison of the ``kidney`` lobe or the steeper ``saddle``."""
     if kind == "study":
         return shape_study_point(friction, seed)
+    if kind == "kidney":
+        return kidney_comparison(seed, friction)
+    if kind == "saddle":
+        return saddle_comparison(seed, friction)
     return shape_point(pattern, friction, seed, keep=True)
+
+
+def _default_fit(rows, pattern: str, compensated: bool) -> dict:
+    return next(r for r in rows if r["pattern"] == pattern and r["compensated"] == compensated and r["default"])
+
+
+def _compensation_text(kidney: dict, saddle: dict) -> str:
+    lines = ["Indentation taken out (beyond the paper, issue 15): the same scans with a 1 Hz excitation on the "
+             "force set-point and a forgetting-factor RLS of the normal stiffness and damping running in the "
+             "loop; every point moved out by its estimated indentation (`shape_scan(compensate=True)`, "
+             "`palpate.diagrams.exploration.continuous_scan`). The steeper surface is a tilted saddle with a bump "
+             f"(slopes up to {saddle['max_slope_deg']:.0f} deg, a-priori normal off by "
+             f"{saddle['a_priori_error_mean_deg']:.0f} deg on average, {saddle['a_priori_error_max_deg']:.0f} "
+             "deg at most). Max error, mm:", "",
+             "| surface | pattern | uncompensated | compensated | compensated / uncompensated simulated time |",
+             "|---|---|---:|---:|---:|"]
+    for name, cmp_ in (("kidney lobe", kidney), ("saddle with bump", saddle)):
+        for p in ("raster", "cycloid"):
+            u, c = _default_fit(cmp_["rows"], p, False), _default_fit(cmp_["rows"], p, True)
+            lines.append(f"| {name} | {p} | {u['max_error_mm']:.2f} | {c['max_error_mm']:.2f} | "
+                         f"{cmp_['time_ratio'][p]:.3f} |")
+    lines += ["", "Raster against cycloid, treated alike first (kidney lobe, friction "
+              f"{kidney['friction']:g}, seed {kidney['seed']}):", "",
+              "| comparison | compensated | raster max [mm] | cycloid max [mm] | cycloid's reduction |",
+              "|---|---|---:|---:|---:|"]
+    for x in like_for_like(kidney["rows"]):
+        lines.append(f"| {x['comparison']} | {'yes' if x['compensated'] else 'no'} | {x['raster_max_error_mm']:.2f} | "
+                     f"{x['cycloid_max_error_mm']:.2f} | {x['reduction_pct']:.1f} % |")
+    return "\n".join(lines)
 
 
 def _shape_sweep_figure(ctx: Context, rows: list) -> None:
@@ -259,10 +292,12 @@ def _run_shape(ctx: Context) -> ExperimentResult:
     seeds = ctx.seeds(1 if ctx.quick else 3)
     # the module's pattern_study at every (friction, seed), then the two scans the figures draw
     g = [{"kind": "study", "friction": m} for m in frictions]
-    ctx.progress.total(len(g) * len(seeds) + 2)
+    ctx.progress.total(len(g) * len(seeds) + 4)
     studies = ctx.sweep(shape_task, g, seeds, total=False).values
     scans = ctx.sweep(shape_task, [{"kind": "figure", "pattern": p} for p in ("raster", "cycloid")], seeds[:1],
                       total=False).values
+    kidney, saddle = ctx.sweep(shape_task, [{"kind": "kidney"}, {"kind": "saddle"}], seeds[:1], total=False).values
+    ctx.figure(figure_cross_sections({"kidney": kidney, "saddle": saddle}), "shape_compensated_sections.png")
     rows = [row for v in studies for row in v]
     figs = {v["pattern"]: v for v in scans}
     paper = [r for r in rows if r["paper"]]
@@ -270,6 +305,10 @@ def _run_shape(ctx: Context) -> ExperimentResult:
             for p in ("raster", "cycloid")}
     raster_max, cycloid_max = _mean(head["raster"], "max_error_mm"), _mean(head["cycloid"], "max_error_mm")
     reduction = 100.0 * (raster_max - cycloid_max) / raster_max
+    alike = {f: {p: _mean([r for r in rows if r["pattern"] == p and r["friction"] == SHAPE_HEADLINE_FRICTION
+                           and r["filtered"] == f], "max_error_mm") for p in ("raster", "cycloid")}
+             for f in (False, True)}
+    like_reduction = {f: 100.0 * (a["raster"] - a["cycloid"]) / a["raster"] for f, a in alike.items()}
     _shape_figures(ctx, figs["raster"], figs["cycloid"], f"friction {SHAPE_HEADLINE_FRICTION:g}, seed {seeds[0]}")
     _shape_sweep_figure(ctx, rows)
 
@@ -319,16 +358,31 @@ def _run_shape(ctx: Context) -> ExperimentResult:
         "sliding downhill minus that of the points sliding uphill at matched slope (the effect of Fig. 2); the "
         "friction-sweep figure plots it against friction."
     )
+    text += ("\n\nTreated alike at friction " f"{SHAPE_HEADLINE_FRICTION:g} ({_n(len(seeds), 'seed')}), the cycloid "
+             f"lowers the max error by {like_reduction[False]:.1f} % with neither pattern filtered and by "
+             f"{like_reduction[True]:.1f} % with both filtered; the paper's pairing (filtered cycloid against "
+             f"unfiltered raster) gives {reduction:.1f} %.\n\n" + _compensation_text(kidney, saddle))
     notes = {"shape.cycloid.max_error_mm": f"Simulated lobe, friction {SHAPE_HEADLINE_FRICTION:g}, "
                                            f"{_n(len(seeds), 'seed')}.",
-             "shape.cycloid_reduction_pct": "Over friction: see the table in the report's shape section."}
+             "shape.cycloid_reduction_pct": "The paper's pairing: the filtered cycloid against the unfiltered "
+                                            "raster. Over friction: see the report's shape section.",
+             "shape.like_for_like_reduction_pct": f"Neither filtered; both filtered: {like_reduction[True]:.1f} %.",
+             "shape.compensated.max_error_mm": "Cycloid, indentation taken out by the in-loop stiffness estimate.",
+             "shape.compensated.steep_max_error_mm": "Cycloid on a tilted saddle with a bump (slopes to "
+                                                     f"{saddle['max_slope_deg']:.0f} deg)."}
     return ExperimentResult(
         values={"shape.raster.max_error_mm": raster_max,
                 "shape.raster.rms_error_mm": _mean(head["raster"], "rms_error_mm"),
                 "shape.cycloid.max_error_mm": cycloid_max,
                 "shape.cycloid.rms_error_mm": _mean(head["cycloid"], "rms_error_mm"),
-                "shape.cycloid_reduction_pct": reduction},
-        details={"headline_friction": SHAPE_HEADLINE_FRICTION, "seeds": seeds, "by_friction": per_mu, "runs": rows},
+                "shape.cycloid_reduction_pct": reduction,
+                "shape.like_for_like_reduction_pct": like_reduction[False],
+                "shape.compensated.max_error_mm": _default_fit(kidney["rows"], "cycloid", True)["max_error_mm"],
+                "shape.compensated.steep_max_error_mm": _default_fit(saddle["rows"], "cycloid", True)["max_error_mm"]},
+        details={"headline_friction": SHAPE_HEADLINE_FRICTION, "seeds": seeds, "by_friction": per_mu, "runs": rows,
+                 "like_for_like_filtered_reduction_pct": like_reduction[True],
+                 "compensation": {name: {k: v for k, v in c.items() if k != "sections"}
+                                  for name, c in (("kidney", kidney), ("saddle", saddle))}},
         notes=notes, text=text)
 
 
@@ -364,5 +418,5 @@ def _single_scan(params: dict, ctx: Context) -> ExperimentResult:
                                                              for r in rows]}, text="\n".join(lines))
 
 
-EXPERIMENT = Experiment("shape", "Shape scanning: raster against cycloid (Figs. 9, 10)", _run_shape, 25.0, 60.0)
+EXPERIMENT = Experiment("shape", "Shape scanning: raster against cycloid (Figs. 9, 10)", _run_shape, 30.0, 75.0)
 SINGLE_RUNS = {"scan": Single("scan", _single_scan)}

@@ -153,6 +153,6 @@ def _single_kernel_search(params: dict, ctx: Context) -> ExperimentResult:
 
 
 EXPERIMENT = Experiment("kernel_search", "Stiffness map by kernel search, two-material phantom (Fig. 11)",
-                        _run_kernel_search, 40.0, 45.0)
+                        _run_kernel_search, 35.0, 45.0)
 SINGLE_RUNS = {"palpate": Single("palpate", _single_palpate),
                "kernel-search": Single("kernel-search", _single_kernel_search)}
