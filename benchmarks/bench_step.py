@@ -13,6 +13,7 @@ Targets (issue 17): ``step`` median at most 5 us, p99 at most 20 us;
 
 from __future__ import annotations
 
+import json
 import os
 import sys
 import time
@@ -49,8 +50,12 @@ def main(argv=None) -> int:
         "compiled tick (the loop called directly)": latency_us(lambda: sim._loop(*args)),
         "sim.step(ref=0.01)": latency_us(lambda: sim.step(ref=0.01)),
         "sim.step(ref=np.array([0.01]))": latency_us(lambda: sim.step(ref=np.array([0.01]))),
-        "sim.set_param('pid.kp', 150.0) (PID repacks its coefficients)": latency_us(
+        "sim.set_param('pid.kp', 150.0) (fast path; PID repacks its coefficients)": latency_us(
             lambda: sim.set_param("pid.kp", 150.0)),
+        "sim.set_param('pid.kp', np.array(150.0)) (fast path, an array)": latency_us(
+            lambda: sim.set_param("pid.kp", np.array(150.0))),
+        "sim.set_param('pid.kp', [150.0]) (full validation: a list)": latency_us(
+            lambda: sim.set_param("pid.kp", [150.0])),
         "sim.set_input('ref', 0.01)": latency_us(lambda: sim.set_input("ref", 0.01)),
     }
     load = os.getloadavg()[0]
@@ -66,20 +71,23 @@ def main(argv=None) -> int:
     ]
     lines += [f"| {name} | {med:.2f} | {p99:.2f} |" for name, (med, p99) in rows.items()]
     step_med, step_p99 = rows["sim.step(ref=0.01)"]
-    sp_med = rows["sim.set_param('pid.kp', 150.0) (PID repacks its coefficients)"][0]
+    sp_med = rows["sim.set_param('pid.kp', 150.0) (fast path; PID repacks its coefficients)"][0]
     lines += [
         "",
         f"Targets (issue 17): step median <= 5 us ({'met' if step_med <= 5 else 'missed'}: {step_med:.2f} us), "
         f"p99 <= 20 us ({'met' if step_p99 <= 20 else 'missed'}: {step_p99:.2f} us). `step` binds each exported "
         "input once and writes a plain float or a float64 vector of the right width straight into the parameters; "
         "anything else takes `set_param`'s validated path. "
-        f"set_param <= 10 us: {'met' if sp_med <= 10 else f'missed ({sp_med:.1f} us)'}; there is no separate fast "
-        "path yet: `set_param` re-validates the value and calls the block's `pack_params`, which for the PID "
-        "rebuilds all its coefficients with small numpy operations (most of the time).",
+        f"set_param fast path <= 10 us: {'met' if sp_med <= 10 else 'missed'} ({sp_med:.1f} us). The fast path "
+        "takes a plain float or int for a one-value parameter, or a float64 array of the declared shape, checks "
+        "NaN (and infinities where the parameter is declared finite) and the packed size, and calls the block's "
+        "`pack_params`, which for the PID is plain Python arithmetic per channel; anything else (a list, a "
+        "value that needs broadcasting, a value the fast path refuses) goes through the full validation.",
         "",
     ]
     text = "\n".join(lines)
     _atomic(HERE / "results" / "step.md", text)
+    _atomic(HERE / "results" / "step.json", json.dumps({"load": load, "rows": rows}, indent=2))
     _assemble(HERE / "RESULTS.md")
     print(text)
     return 0

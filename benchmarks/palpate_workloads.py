@@ -44,3 +44,16 @@ def w2_diagram(n_blocks: int) -> tuple[Diagram, str]:
         d.connect(prev, f"lp{i}.u")
         prev = f"lp{i}.y"
     return d, prev
+
+
+def dss_chain_diagram(n_blocks: int) -> tuple[Diagram, str]:
+    """W2's chain with each low-pass written as a 1x1 ``DiscreteStateSpace`` (``workloads.lowpass_ss``)."""
+    A, B, C, D = W.lowpass_ss()
+    d = Diagram(dt=W.DT, name=f"DSS-{n_blocks}")
+    d.add("src", Sine(amplitude=1.0, frequency=W.F_REF))
+    prev = "src.y"
+    for i in range(n_blocks):
+        d.add(f"ss{i}", DiscreteStateSpace(A, B, C, D))
+        d.connect(prev, f"ss{i}.u")
+        prev = f"ss{i}.y"
+    return d, prev

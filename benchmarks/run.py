@@ -26,7 +26,7 @@ import numpy as np
 from . import hand_fused as H
 from .agreement import exit_code
 from . import workloads as W
-from .palpate_workloads import w1_diagram, w2_diagram
+from .palpate_workloads import dss_chain_diagram, w1_diagram, w2_diagram
 
 HERE = Path(__file__).resolve().parent
 ROOT = HERE.parent
@@ -68,27 +68,35 @@ def best_of(fn, repeats: int, budget_s: float = 5.0) -> float:
     return best
 
 
-def palpate_w1(n_ticks: int, specialize: bool = False) -> tuple[float, np.ndarray]:
-    sim = w1_diagram().compile(log=["plant.y"], specialize=specialize)
+ROUNDS = 3
+"""Every timing is the best of this many rounds, the implementations of one table interleaved in each."""
 
+
+def _runner(sim, n_ticks: int, signal: str):
     def once():
         sim.reset()
         return sim.run(steps=n_ticks)
 
-    t = best_of(once, 30)
-    return t, once()["plant.y"][:, 0]
+    return once, lambda: once()[signal][:, 0]
 
 
-def palpate_w2(n_blocks: int, n_ticks: int) -> tuple[float, np.ndarray]:
-    d, last = w2_diagram(n_blocks)
-    sim = d.compile(log=[last])
+def palpate_w1(n_ticks: int, specialize: bool = False):
+    """(timed call, trajectory) of W1 compiled as the table loop or specialized."""
+    return _runner(w1_diagram().compile(log=["plant.y"], specialize=specialize), n_ticks, "plant.y")
 
-    def once():
-        sim.reset()
-        return sim.run(steps=n_ticks)
 
-    t = best_of(once, 10)
-    return t, once()[last][:, 0]
+def palpate_chain(diagram_and_last, n_ticks: int):
+    d, last = diagram_and_last
+    return _runner(d.compile(log=[last]), n_ticks, last)
+
+
+def rounds(calls: dict, repeats: int) -> dict:
+    """Best time per named call over :data:`ROUNDS` interleaved rounds of ``best_of(call, repeats)``."""
+    best = {name: np.inf for name in calls}
+    for _ in range(ROUNDS):
+        for name, call in calls.items():
+            best[name] = min(best[name], best_of(call, repeats))
+    return best
 
 
 def main(argv=None) -> int:
@@ -104,10 +112,13 @@ def main(argv=None) -> int:
 
     # ---- W1
     n = W.N_TICKS
-    t_hand = best_of(lambda: H.w1_hand_fused(n), 50)
+    load_start = os.getloadavg()[0]
+    table_once, table_y = palpate_w1(n)
+    spec_once, spec_y = palpate_w1(n, specialize=True)
+    best = rounds({"hand": lambda: H.w1_hand_fused(n), "table": table_once, "spec": spec_once}, 15)
+    t_hand, t_pal, t_spec = best["hand"], best["table"], best["spec"]
     ref = H.w1_hand_fused(n)
-    t_pal, y_pal = palpate_w1(n)
-    t_spec, y_spec = palpate_w1(n, specialize=True)
+    y_pal, y_spec = table_y(), spec_y()
     w1_compile = compile_times("w1")
     w1_spec_compile = compile_times("w1-specialized")
     report["w1"] = dict(hand_s=t_hand, palpate_s=t_pal, ratio=t_pal / t_hand, specialized_s=t_spec,
@@ -125,18 +136,25 @@ def main(argv=None) -> int:
         peers_w1 = [r for r in measure_w1(n, repeats=2, budget_s=20.0)
                     if r["impl"] not in ("hand_fused", "reference", "reference-closed-loop")]
 
-    # ---- W2
+    # ---- W2, and the same chain of 1x1 DiscreteStateSpace blocks
     w2 = []
+    dss = []
     for nb in W.W2_BLOCKS:
-        t_h = best_of(lambda: H.w2_hand_fused(nb, n), 20)
         ref2 = H.w2_hand_fused(nb, n)
-        t_p, y_p = palpate_w2(nb, n)
+        lp_once, lp_y = palpate_chain(w2_diagram(nb), n)
+        ss_once, ss_y = palpate_chain(dss_chain_diagram(nb), n)
+        best = rounds({"hand": lambda: H.w2_hand_fused(nb, n), "lp": lp_once, "ss": ss_once}, 7)
+        t_h, t_p, t_s = best["hand"], best["lp"], best["ss"]
         row = dict(n_blocks=nb, hand_ns=1e9 * t_h / (nb * n), palpate_ns=1e9 * t_p / (nb * n),
-                   max_abs_diff=float(np.max(np.abs(y_p - ref2))))
+                   max_abs_diff=float(np.max(np.abs(lp_y() - ref2))))
         row["ratio"] = row["palpate_ns"] / row["hand_ns"]
         w2.append(row)
+        dss.append(dict(n_blocks=nb, lowpass_ns=row["palpate_ns"], dss_ns=1e9 * t_s / (nb * n),
+                        ratio=t_s / t_p, max_abs_diff=float(np.max(np.abs(ss_y() - ref2)))))
         print(f"W2 N={nb}: hand {row['hand_ns']:.2f} ns/block-tick, palpate {row['palpate_ns']:.2f} (x{row['ratio']:.2f}), "
-              f"max|diff| {row['max_abs_diff']:.1e}")
+              f"max|diff| {row['max_abs_diff']:.1e}; DiscreteStateSpace chain {dss[-1]['dss_ns']:.2f} ns/block-tick "
+              f"(x{dss[-1]['ratio']:.2f} the low-pass chain), max|diff| {dss[-1]['max_abs_diff']:.1e}")
+    load_end = os.getloadavg()[0]
     w2_compile = compile_times("w2", 1000)
     print(f"W2 N=1000 compile cold {w2_compile['cold']['compile_s']:.2f} s, cached {w2_compile['cached']['compile_s']:.2f} s")
     peers_w2 = []
@@ -156,7 +174,10 @@ def main(argv=None) -> int:
         "",
         f"Measured {time.strftime('%Y-%m-%d')} on {platform.machine()}, {os.cpu_count()} cores, Python "
         f"{platform.python_version()}, numpy {np.__version__}; `python -m benchmarks.run"
-        f"{' --quick' if args.quick else ''}`. All numbers of one table come from one run.",
+        f"{' --quick' if args.quick else ''}`. All numbers of one table come from one run; each time is the "
+        f"best of {ROUNDS} rounds that interleave the implementations compared. 1-minute load "
+        f"{load_start:.2f} at the start of the timings and {load_end:.2f} at their end"
+        f"{' (other jobs were running: the absolute times and ratios are noisier than on an idle machine)' if max(load_start, load_end) > 1.2 else ' (quiet)'}.",
         "",
         "## W1: PID loop on a mass-spring-damper with a 40-tap moving average, 10,000 ticks at 1 kHz",
         "",
@@ -178,12 +199,16 @@ def main(argv=None) -> int:
         f"palpate compile in a new process (targets: cold <= 3 s, from the disk cache <= 1 s): table loop "
         f"cold {c['cold']['compile_s']:.2f} s, cached {c['cached']['compile_s']:.2f} s; specialized cold "
         f"{cs['cold']['compile_s']:.2f} s, cached {cs['cached']['compile_s']:.2f} s; import {c['cached']['import_s']:.2f} s.",
-        f"Target run time <= 2x hand-fused: the specialized loop {_verdict(t_spec / t_hand)}; the shared "
-        f"table loop {_verdict(t_pal / t_hand)}. Why the table loop is slower: every block's offsets and sizes are "
-        "data, so each kernel's loops run with unknown trip counts over views LLVM cannot prove disjoint, and "
-        "the five blocks' few flops each are dwarfed by loads, stores and dispatch; baking the layout into the "
-        "code lets LLVM unroll and keep values in registers. The table loop is the default because one compile "
-        "serves every diagram of the same block kinds (the test suite compiles a handful of loops, not hundreds).",
+        f"Targets (issue 17): the table loop at most 2.5x hand-fused, {_verdict(t_pal / t_hand, 2.5)}; the specialized "
+        f"loop at most 1.3x, {_verdict(t_spec / t_hand, 1.3)}. The table loop writes each block's small slice sizes "
+        "(those of x, u, p, y that a kernel reads, up to 16 values) into its source per kind, so the kernels' "
+        "loops unroll; offsets stay data, so "
+        "one compile still serves every diagram of the same kinds and sizes. The specialized loop also bakes the "
+        "offsets in and works on copies of every block's state and parameters and of the signals on its own "
+        "stack, copied in at entry and back at exit, so LLVM sees that nothing aliases. What remains against the "
+        "hand-fused loop: the moving average's ring (the hand-fused loop keeps a running sum in a register), "
+        "the PID's and the state-space block's general forms (limits, derivative filter flag, matrix loops), "
+        "the log, and the table loop's dispatch and loads of offsets.",
         "",
         "## W2: a chain of N first-order low-pass blocks, 10,000 ticks",
         "",
@@ -197,12 +222,21 @@ def main(argv=None) -> int:
         f"palpate compile for N = 1000 in a new process: cold {w2_compile['cold']['compile_s']:.2f} s (target <= 10 s), "
         f"cached {w2_compile['cached']['compile_s']:.2f} s.",
         "",
-        "Target: per block-tick cost flat in N and within 2x the hand-fused loop. "
+        "Target: per block-tick cost flat in N and within 2x the hand-fused loop (table loop). "
         + "; ".join(f"N = {r['n_blocks']}: {_verdict(r['ratio'])}" for r in w2) + ". "
-        "Why small N misses: each tick has a fixed cost (the Sine source's kernel, the log, the status the "
-        "loop writes for partial results and early stops) that a chain of 10 blocks shares among few blocks, "
-        "while the hand-fused loop keeps the whole chain in registers; from N = 100 up the cost per block-tick "
-        "is flat.",
+        "At N = 10 the fixed cost of a tick (the Sine source's kernel, the log) is shared among few blocks, "
+        "while the hand-fused loop keeps the whole chain in registers.",
+        "",
+        "## The same chain of 1x1 `DiscreteStateSpace` blocks (A = 1 - alpha, B = alpha, C = 1 - alpha, D = alpha)",
+        "",
+        "| N | FirstOrderLowPass chain [ns/block-tick] | DiscreteStateSpace chain [ns/block-tick] | x low-pass | "
+        "max abs diff to hand-fused W2 |",
+        "|---:|---:|---:|---:|---:|",
+        *[f"| {r['n_blocks']} | {r['lowpass_ns']:.2f} | {r['dss_ns']:.2f} | {r['ratio']:.2f} | {r['max_abs_diff']:.1e} |"
+          for r in dss],
+        "",
+        "Target: within 1.5x the low-pass chain; "
+        + "; ".join(f"N = {r['n_blocks']}: {_verdict(r['ratio'], 1.5)}" for r in dss) + ".",
         "",
     ]
     if peers_w2:
@@ -221,11 +255,13 @@ def main(argv=None) -> int:
     section.parent.mkdir(exist_ok=True)
     _atomic(section, text)
     _assemble(args.out)
-    (HERE / "results" / "engine.json").write_text(json.dumps(dict(report, w2=w2, w2_compile=w2_compile), indent=2))
+    _atomic(HERE / "results" / "engine.json", json.dumps(dict(report, w2=w2, dss_chain=dss, w2_compile=w2_compile,
+                                                               load=[load_start, load_end]), indent=2))
     print(f"wrote {section} and {args.out}")
     checked = [("W1 table loop", report["w1"]["max_abs_diff"]),
                ("W1 specialized loop", report["w1"]["specialized_max_abs_diff"])]
     checked += [(f"W2 N={r['n_blocks']}", r["max_abs_diff"]) for r in w2]
+    checked += [(f"DiscreteStateSpace chain N={r['n_blocks']}", r["max_abs_diff"]) for r in dss]
     checked += [(f"peer {r['impl']} (W1)", r["max_abs"]) for r in peers_w1]
     checked += [(f"peer {r['impl']} (W2 N={r['n_blocks']})", r["max_abs"]) for r in peers_w2]
     return exit_code(checked)
@@ -238,9 +274,9 @@ def _verdict(ratio: float, target: float = 2.0) -> str:
 
 
 def _atomic(path: Path, text: str) -> None:
-    tmp = path.with_suffix(path.suffix + ".tmp")
-    tmp.write_text(text)
-    tmp.replace(path)
+    from palpate.diagrams.io import write_text_atomically
+
+    write_text_atomically(path, text)
 
 
 def _assemble(out: Path) -> None:

@@ -68,8 +68,8 @@ def _check_limits(owner: str, lower: np.ndarray, upper: np.ndarray, w: int) -> N
 
 
 # -- PID ----------------------------------------------------------------------------------
-# p = [kp, ki T, kd Nf, a, 1 + Nf T, lower, upper], each w entries (a = 1; for Nf = inf:
-# kd Nf -> kd / T, a = 0, 1 + Nf T -> 1, the unfiltered backward difference).
+# p = [kp, ki T, kd Nf, a, 1 / (1 + Nf T), lower, upper], each w entries (a = 1; for Nf = inf:
+# kd Nf -> kd / T, a = 0, 1 / (1 + Nf T) -> 1, the unfiltered backward difference).
 # x = [i (w), e[k-1] (w), d[k-1] (w)].
 
 
@@ -78,7 +78,7 @@ def _pid_output(k, x, u, p, y):
     w = y.size
     for c in range(w):
         e = u[c]
-        d = (p[3 * w + c] * x[2 * w + c] + p[2 * w + c] * (e - x[w + c])) / p[4 * w + c]
+        d = (p[3 * w + c] * x[2 * w + c] + p[2 * w + c] * (e - x[w + c])) * p[4 * w + c]
         v = p[c] * e + x[c] + d
         lo = p[5 * w + c]
         hi = p[6 * w + c]
@@ -94,13 +94,34 @@ def _pid_update(k, x, u, p):
     w = u.size
     for c in range(w):
         e = u[c]
-        d = (p[3 * w + c] * x[2 * w + c] + p[2 * w + c] * (e - x[w + c])) / p[4 * w + c]
+        d = (p[3 * w + c] * x[2 * w + c] + p[2 * w + c] * (e - x[w + c])) * p[4 * w + c]
         v = p[c] * e + x[c] + d
         blocked = (v > p[6 * w + c] and e > 0.0) or (v < p[5 * w + c] and e < 0.0)
         if not blocked:
             x[c] = x[c] + p[w + c] * e
         x[w + c] = e
         x[2 * w + c] = d
+
+
+def _pid_coefficients(kp, ki, kd, nf, lower, upper, T: float) -> list[float] | None:
+    """The PID's packed parameters from per-channel lists of floats; None if a value is out of range."""
+    finite = math.isfinite
+    out_kdnf, out_a, out_inv = [], [], []
+    for c in range(len(kp)):
+        if not (finite(kp[c]) and finite(ki[c]) and finite(kd[c]) and nf[c] > 0.0):
+            return None
+        lo, hi = lower[c], upper[c]
+        if not lo <= hi or lo == math.inf or hi == -math.inf:
+            return None
+        if finite(nf[c]):
+            out_kdnf.append(kd[c] * nf[c])
+            out_a.append(1.0)
+            out_inv.append(1.0 / (1.0 + nf[c] * T))
+        else:
+            out_kdnf.append(kd[c] / T)
+            out_a.append(0.0)
+            out_inv.append(1.0)
+    return [*kp, *(v * T for v in ki), *out_kdnf, *out_a, *out_inv, *lower, *upper]
 
 
 class PID(Block):
@@ -174,8 +195,32 @@ class PID(Block):
         den = np.where(filtered, 1.0 + np.where(filtered, nf, 0.0) * T, 1.0)
         return kp, ki * T, kdnf, a, den, _broadcast(values["lower"], w), _broadcast(values["upper"], w)
 
+    _FIELDS = ("kp", "ki", "kd", "derivative_filter", "lower", "upper")
+
     def pack_params(self, values, dt):
-        return np.concatenate(self._coefficients(values, self.period(dt)))
+        """The kernel's coefficients, computed with Python floats per channel (a few microseconds).
+
+        Any value that is not a finite-where-required scalar or w-vector, or limits out of
+        order, goes through :meth:`_coefficients`, which raises the ValueError naming it.
+        """
+        T = self.period(dt)
+        w = self.outputs["y"].width or 1
+        channels = []
+        for name in self._FIELDS:
+            v = values[name]
+            flat = v.tolist() if type(v) is np.ndarray and v.ndim < 2 else None
+            if type(flat) is float:
+                flat = [flat] * w
+            elif type(flat) is not list or len(flat) != w or (flat and type(flat[0]) is not float):
+                channels = None
+                break
+            channels.append(flat)
+        if channels is not None:
+            packed = _pid_coefficients(*channels, T)
+            if packed is not None:
+                return np.array(packed)
+        kp, kit, kdnf, a, den, lo, hi = self._coefficients(values, T)
+        return np.concatenate([kp, kit, kdnf, a, 1.0 / den, lo, hi])
 
     def lti(self, dt: float | None = None):
         """The unsaturated PID over states ``[i, e_prev, d_prev]``; None if a limit is finite."""

@@ -180,6 +180,7 @@ class FirstOrderLowPass(Block):
 
 
 # -- moving average ----------------------------------------------------------------------
+# p = [n, 1 / n]; x = [ring (n w), running sum (w), ring position].
 
 
 @njit(cache=True)
@@ -188,7 +189,7 @@ def _moving_average_output(k, x, u, p, y):
     w = y.size
     pos = int(x[n * w + w])
     for i in range(w):
-        y[i] = (x[n * w + i] - x[pos * w + i] + u[i]) / n
+        y[i] = (x[n * w + i] - x[pos * w + i] + u[i]) * p[1]
 
 
 @njit(cache=True)
@@ -242,7 +243,7 @@ class MovingAverage(Block):
         if int(values["n"]) != self.n:
             raise ValueError(f"MovingAverage n cannot change from {self.n} to {values['n']}: it sizes the "
                              "state; make a new block instead")
-        return np.array([float(self.n)])
+        return np.array([float(self.n), 1.0 / self.n])
 
     def lti(self, dt: float | None = None):
         w, n = _known_width(self), self.n

@@ -1,17 +1,21 @@
 """The one compiled loop: generated per set of block kinds, cached on disk.
 
 The loop walks a schedule table (one row per block, in output order) and
-dispatches on the block's kind to that kind's kernels, so what numba compiles
-grows with the number of kinds, never with the number of blocks: every
-diagram made of the same kinds shares one compiled loop, in this process and,
-through numba's disk cache, in the next.
+dispatches on the block's variant (its kind, with the sizes of its small
+slices written into the source as literals so numba unrolls the kernels'
+loops; ``compiler.Variant``) to that kind's kernels, so what numba compiles
+grows with the number of kinds (at most ``compiler.MAX_VARIANTS`` branches
+each), never with the number of blocks: every diagram made of the same kinds
+and slice sizes shares one compiled loop, in this process and, through numba's
+disk cache, in the next.
 
 One tick: for each block due at tick k, in order, its output and, when every
 input it reads is already computed this tick, its update; then the log; then
 the remaining ("late") updates. Updates write only their own block's state, so
 this is the two-phase tick exactly: every update reads the state from before
-the tick. Kernels are inlined into the loop and get borrowed views
-(``palpate.diagrams.views``), never reference-counted slices.
+the tick. Kernels get borrowed views (``palpate.diagrams.views``), never
+reference-counted slices; small kernels are inlined into the loop, large ones
+(:data:`INLINE_MAX`) are called as their own cached compiled functions.
 
 The generated source is written to ``<cache>/loops/palpate_loop_<hash>.py``,
 where the hash covers the source, which names every kernel by its identity
@@ -24,6 +28,7 @@ next. ``<cache>`` is ``$PALPATE_CACHE_DIR``, else ``~/.cache/palpate``.
 
 from __future__ import annotations
 
+import dis
 import hashlib
 import importlib.util
 import os
@@ -34,13 +39,15 @@ import warnings
 from pathlib import Path
 
 import numba
+import numpy as np
 
 from .compiler import (
-    GHI, GLO, KIND, MODE, OFFSET, PHI, PLO, RATE, UHI, ULO, UPDATE_INLINE, XHI, XLO, YHI, YLO, Kind, _safe_name,
-    kernel_fingerprint,
+    DISPATCH, GHI, GLO, KIND, MODE, OFFSET, PHI, PLO, RATE, UHI, ULO, UPDATE_INLINE, XHI, XLO, YHI, YLO, Kind,
+    Variant, _safe_name, kernel_fingerprint,
 )
+from .compiler import INLINE_MAX as _COMPILER_INLINE_MAX
 
-CODEGEN_VERSION = "6"
+CODEGEN_VERSION = "7"
 
 _loaded: dict[str, object] = {}
 
@@ -119,13 +126,17 @@ def _kernel_fingerprint(fn) -> str:
     return kernel_fingerprint(fn)
 
 
-def _header(kinds: list[Kind]) -> list[str]:
+def _header(kinds: list[Kind], check: bool = False) -> list[str]:
     """Comment lines naming the kinds and their identities: generated names and hex digests only."""
     lines = [
         *[f"# kernel {k.index} ({_safe_name(k.name)}): {_identity(k, 'output')} | {_identity(k, 'update')}"
           for k in kinds],
-        f"# numba {numba.__version__}, codegen {CODEGEN_VERSION}",
+        f"# numba {numba.__version__}, codegen {CODEGEN_VERSION}, inline max {INLINE_MAX}",
     ]
+    called = [f"{role}_{k.index}" for k in kinds for role in ("output", "update")
+              if _called(getattr(k, role), check)]
+    if called:
+        lines.append(f"# called, not inlined: {', '.join(called)}")
     if not _cachable(kinds):
         lines.append("# no disk cache: a kernel comes from a module that is not registered in sys.modules")
     return lines
@@ -147,20 +158,30 @@ def _identity(kind: Kind, role: str) -> str:
     return key
 
 
-def _views(indent: str) -> list[str]:
-    return [
-        f"{indent}glo = sched[i, {GLO}]",
+def _size(literal: int | None, lo: str, hi_column: int) -> str:
+    return f"{lo} + {literal}" if literal is not None else f"sched[i, {hi_column}]"
+
+
+def _views(variant: Variant, indent: str, with_y: bool) -> list[str]:
+    """The borrowed views of row ``i``, their sizes literal where the variant has them."""
+    v = variant
+    lines = [
         f"{indent}ulo = sched[i, {ULO}]",
+        f"{indent}glo = sched[i, {GLO}]",
         f"{indent}if sched[i, {GHI}] > glo:",
-        f"{indent}    for j in range(glo, sched[i, {GHI}]):",
-        f"{indent}        U[ulo + j - glo] = S[G[j]]",
-        f"{indent}    u = view(U, ulo, sched[i, {UHI}])",
+        f"{indent}    for j in range({v.nu if v.nu is not None else f'sched[i, {UHI}] - ulo'}):",
+        f"{indent}        U[ulo + j] = S[G[glo + j]]",
+        f"{indent}    u = view(U, ulo, {_size(v.nu, 'ulo', UHI)})",
         f"{indent}else:",
-        f"{indent}    u = view(S, ulo, sched[i, {UHI}])",
-        f"{indent}x = view(X, sched[i, {XLO}], sched[i, {XHI}])",
-        f"{indent}p = view(P, sched[i, {PLO}], sched[i, {PHI}])",
-        f"{indent}kind = sched[i, {KIND}]",
+        f"{indent}    u = view(S, ulo, {_size(v.nu, 'ulo', UHI)})",
+        f"{indent}xlo = sched[i, {XLO}]",
+        f"{indent}x = view(X, xlo, {_size(v.nx, 'xlo', XHI)})",
+        f"{indent}plo = sched[i, {PLO}]",
+        f"{indent}p = view(P, plo, {_size(v.npar, 'plo', PHI)})",
     ]
+    if with_y:
+        lines += [f"{indent}ylo = sched[i, {YLO}]", f"{indent}y = view(S, ylo, {_size(v.ny, 'ylo', YHI)})"]
+    return lines
 
 
 def _gate(indent: str) -> list[str]:
@@ -179,12 +200,25 @@ def _update_call(kind: Kind, indent: str) -> list[str]:
     return [f"{indent}update_{kind.index}(k, x, u, p)"]
 
 
-def generate_source(kinds: list[Kind], check: bool = False) -> str:
-    """The table loop for these kinds; ``check``: bounds-checked, with the running block's row in ``status[3]``."""
-    current = [" " * 12 + "status[3] = i"] if check else []
+def generic_variants(kinds: list[Kind]) -> list[Variant]:
+    """One variant per kind with every size as data (the loop of :func:`generate_source` without a layout)."""
+    return [Variant(k.index, None, None, None, None) for k in kinds]
+
+
+def generate_source(kinds: list[Kind], check: bool = False, variants: list[Variant] | None = None) -> str:
+    """The table loop for these kinds and variants (the schedule's ``DISPATCH`` values index ``variants``).
+
+    ``check``: bounds-checked, with the running block's row in ``status[3]``.
+    Without ``variants``, one per kind with every size read from the table.
+    """
+    if variants is None:
+        variants = generic_variants(kinds)
+    current = [" " * 16 + "status[3] = i"] if check else []
+    sizes = "; ".join(f"{j}: kind {v.kind} x{v.nx} u{v.nu} p{v.npar} y{v.ny}" for j, v in enumerate(variants))
     lines = [
         f"# Generated by palpate (palpate.diagrams.codegen); {len(kinds)} kinds{'; checked' if check else ''}",
-        *_header(kinds),
+        *_header(kinds, check),
+        f"# variants (literal sizes, None: from the table): {sizes}",
         "from numba import njit",
         "",
         "",
@@ -200,14 +234,16 @@ def generate_source(kinds: list[Kind], check: bool = False) -> str:
         "        stop = -1",
         "        for i in range(n_blocks):",
         *_gate(" " * 12),
-        *_views(" " * 12),
-        *current,
+        f"            dispatch = sched[i, {DISPATCH}]",
         f"            inline = sched[i, {MODE}] == {UPDATE_INLINE}",
-        f"            y = view(S, sched[i, {YLO}], sched[i, {YHI}])",
     ]
-    branches = [k for k in kinds if k.output is not None or k.update is not None]
-    for j, kind in enumerate(branches):
-        lines.append(f"            {'if' if j == 0 else 'elif'} kind == {kind.index}:")
+    branches = [(j, v) for j, v in enumerate(variants)
+                if kinds[v.kind].output is not None or kinds[v.kind].update is not None]
+    for n, (j, v) in enumerate(branches):
+        kind = kinds[v.kind]
+        lines.append(f"            {'if' if n == 0 else 'elif'} dispatch == {j}:")
+        lines += _views(v, " " * 16, kind.output is not None)
+        lines += current
         if kind.output is not None:
             lines.append(f"                output_{kind.index}(k, x, u, p, y)")
         if kind.update is not None:
@@ -224,12 +260,14 @@ def generate_source(kinds: list[Kind], check: bool = False) -> str:
         "        for m in range(n_late):",
         "            i = late[m]",
         *_gate(" " * 12),
-        *_views(" " * 12),
-        *current,
+        f"            dispatch = sched[i, {DISPATCH}]",
     ]
-    branches = [k for k in kinds if k.update is not None]
-    for j, kind in enumerate(branches):
-        lines.append(f"            {'if' if j == 0 else 'elif'} kind == {kind.index}:")
+    branches = [(j, v) for j, v in enumerate(variants) if kinds[v.kind].update is not None]
+    for n, (j, v) in enumerate(branches):
+        kind = kinds[v.kind]
+        lines.append(f"            {'if' if n == 0 else 'elif'} dispatch == {j}:")
+        lines += _views(v, " " * 16, False)
+        lines += current
         lines += _update_call(kind, " " * 16)
     if not branches:
         lines.append("            pass")
@@ -244,6 +282,17 @@ def generate_source(kinds: list[Kind], check: bool = False) -> str:
     return "\n".join(lines)
 
 
+STACK_MAX = 32768
+"""The specialized loop keeps working copies on its stack when state, signals and scratch total at most this many values."""
+STACK_PARAM_MAX = 256
+"""A block's parameters of at most this many values are copied to the stack; larger ones (recorded data) stay on the heap."""
+
+
+def stack_fits(layout) -> bool:
+    """Whether the specialized loop of ``layout`` works on stack copies (:data:`STACK_MAX`)."""
+    return layout.x0.size + layout.n_signals + layout.n_gather_scratch <= STACK_MAX
+
+
 def generate_specialized_source(layout, check: bool = False) -> str:
     """A loop for one layout: every block's kernel call in order, offsets and sizes as constants.
 
@@ -251,12 +300,25 @@ def generate_specialized_source(layout, check: bool = False) -> str:
     the blocks' slices do not overlap, which roughly halves the cost of a small
     diagram; but what is compiled now grows with the number of blocks, and
     every layout compiles on its own (once: it is cached on disk like the table loop).
+
+    Unless ``check``, and when they fit (:data:`STACK_MAX`), each block's state,
+    its parameters (up to :data:`STACK_PARAM_MAX` values), the signals and the
+    gather scratch are worked on in copies on the loop's stack
+    (:func:`palpate.diagrams.views.stack_array`), copied in at entry and back at
+    the end or an early stop. If a kernel raises, nothing is copied back and
+    the status is not written: the heap arrays still hold the state of the
+    call's first tick, and the simulator replays the call in the table loop,
+    which raises the kernel's exception at the same tick and leaves the state
+    as the table loop leaves it.
     """
     sched, kinds = layout.sched, layout.kinds
+    stack = not check and stack_fits(layout)
+    n_signals, n_scratch = int(layout.n_signals), int(layout.n_gather_scratch)
     head = [
         "# Generated by palpate (palpate.diagrams.codegen), specialized to one layout of "
-        f"{sched.shape[0]} blocks; {len(kinds)} kinds{'; checked' if check else ''}",
-        *_header(kinds),
+        f"{sched.shape[0]} blocks; {len(kinds)} kinds{'; checked' if check else ''}"
+        f"{'; working copies on the stack' if stack else ''}",
+        *_header(kinds, check),
         "from numba import njit",
         "",
         "",
@@ -266,31 +328,53 @@ def generate_specialized_source(layout, check: bool = False) -> str:
         "    max_rows = LOG.shape[0]",
         "    row = status[1]",
         "    next_log = (k0 + log_every - 1) // log_every * log_every",
-        "    for k in range(k0, k0 + n_ticks):",
-        "        stop = -1",
     ]
+    rows = [[int(v) for v in r] for r in sched]
+    names = {"S": "S", "U": "U"}
+    local_x: dict[int, str] = {}
+    local_p: dict[int, str] = {}
+    copy_back: list[str] = []
+    if stack:
+        names = {"S": "s_", "U": "g_"}
+        head += [f"    s_ = stack_array({n_signals})", f"    for j in range({n_signals}):", "        s_[j] = S[j]",
+                 f"    g_ = stack_array({n_scratch})"]
+        copy_back += [f"for j in range({n_signals}):", "    S[j] = s_[j]"]
+        for i, r in enumerate(rows):
+            nx, npar = r[XHI] - r[XLO], r[PHI] - r[PLO]
+            if nx > 0:
+                local_x[i] = f"x{i}_"
+                head += [f"    x{i}_ = stack_array({nx})", f"    for j in range({nx}):",
+                         f"        x{i}_[j] = X[{r[XLO]} + j]"]
+                copy_back += [f"for j in range({nx}):", f"    X[{r[XLO]} + j] = x{i}_[j]"]
+            if 0 < npar <= STACK_PARAM_MAX:
+                local_p[i] = f"p{i}_"
+                head += [f"    p{i}_ = stack_array({npar})", f"    for j in range({npar}):",
+                         f"        p{i}_[j] = P[{r[PLO]} + j]"]
+    base = " " * 4
+    head += [f"{base}for k in range(k0, k0 + n_ticks):", f"{base}    stop = -1"]
+    S_, U_ = names["S"], names["U"]
 
     def block(i: int, with_output: bool, with_update: bool) -> list[str]:
-        r = [int(v) for v in sched[i]]
+        r = rows[i]
         kind = kinds[r[KIND]]
         lines = []
-        indent = " " * 8
+        indent = base + " " * 4
         if r[RATE] != 1:
             lines.append(f"{indent}if k >= {r[OFFSET]} and (k - {r[OFFSET]}) % {r[RATE]} == 0:")
             indent += " " * 4
         if r[GHI] > r[GLO]:
             for j in range(r[GLO], r[GHI]):
-                lines.append(f"{indent}U[{r[ULO] + j - r[GLO]}] = S[{int(layout.gather_index[j])}]")
-            u = f"view(U, {r[ULO]}, {r[UHI]})"
+                lines.append(f"{indent}{U_}[{r[ULO] + j - r[GLO]}] = {S_}[{int(layout.gather_index[j])}]")
+            u = f"view({U_}, {r[ULO]}, {r[UHI]})"
         else:
-            u = f"view(S, {r[ULO]}, {r[UHI]})"
+            u = f"view({S_}, {r[ULO]}, {r[UHI]})"
         if check:
             lines.append(f"{indent}status[3] = {i}")
-        lines.append(f"{indent}x = view(X, {r[XLO]}, {r[XHI]})")
+        lines.append(f"{indent}x = {local_x[i] if i in local_x else f'view(X, {r[XLO]}, {r[XHI]})'}")
         lines.append(f"{indent}u = {u}")
-        lines.append(f"{indent}p = view(P, {r[PLO]}, {r[PHI]})")
+        lines.append(f"{indent}p = {local_p[i] if i in local_p else f'view(P, {r[PLO]}, {r[PHI]})'}")
         if with_output and kind.output is not None:
-            lines.append(f"{indent}output_{kind.index}(k, x, u, p, view(S, {r[YLO]}, {r[YHI]}))")
+            lines.append(f"{indent}output_{kind.index}(k, x, u, p, view({S_}, {r[YLO]}, {r[YHI]}))")
         if with_update and kind.update is not None:
             if kind.can_stop:
                 lines += [f"{indent}if update_{kind.index}(k, x, u, p) != 0:", f"{indent}    stop = {i}"]
@@ -301,24 +385,41 @@ def generate_specialized_source(layout, check: bool = False) -> str:
     body = []
     for i in range(sched.shape[0]):
         body += block(i, True, int(sched[i, MODE]) == UPDATE_INLINE)
+    t = base + " " * 4
     body += [
-        "        if k == next_log:",
-        "            next_log += log_every",
-        "            if n_log > 0 and row < max_rows:",
-        "                for j in range(n_log):",
-        "                    LOG[row, j] = S[log_idx[j]]",
-        "                row += 1",
-        "                status[1] = row",
+        f"{t}if k == next_log:",
+        f"{t}    next_log += log_every",
+        f"{t}    if n_log > 0 and row < max_rows:",
+        f"{t}        for j in range(n_log):",
+        f"{t}            LOG[row, j] = {S_}[log_idx[j]]",
+        f"{t}        row += 1",
     ]
+    if not stack:
+        body.append(f"{t}        status[1] = row")
     for i in layout.late:
         body += block(int(i), False, True)
-    tail = [
-        "        status[0] = k + 1",
-        "        if stop >= 0:",
-        "            status[2] = stop",
-        "            return",
-        "",
-    ]
+    if stack:
+        back = [t + "    " + line for line in copy_back]
+        tail = [
+            f"{t}if stop >= 0:",
+            *back,
+            f"{t}    status[0] = k + 1",
+            f"{t}    status[1] = row",
+            f"{t}    status[2] = stop",
+            f"{t}    return",
+            *["    " + line for line in copy_back],
+            "    status[0] = k0 + n_ticks",
+            "    status[1] = row",
+            "",
+        ]
+    else:
+        tail = [
+            f"{t}status[0] = k + 1",
+            f"{t}if stop >= 0:",
+            f"{t}    status[2] = stop",
+            f"{t}    return",
+            "",
+        ]
     return "\n".join(head + body + tail)
 
 
@@ -330,6 +431,29 @@ def _write_atomically(path: Path, text: str) -> None:
     os.replace(tmp, path)
 
 
+INLINE_MAX = int(os.environ.get("PALPATE_INLINE_MAX", str(_COMPILER_INLINE_MAX)))
+"""Kernels of at most this many bytecode instructions are inlined into the loop; larger ones are called.
+
+A called kernel is its own compiled function (its ``@njit(cache=True)`` dispatcher),
+compiled once and cached on disk for every loop that uses it, instead of being
+copied into each branch of every loop: numba's inlining, SSA reconstruction and
+typing of the loop grow faster than linearly with its size. A call costs a few
+nanoseconds, which a kernel of this size does not notice; small kernels, where it
+would dominate, stay inlined.
+"""
+
+
+def _called(fn, check: bool = False) -> bool:
+    """Whether the loop calls ``fn`` (a large compiled kernel) instead of inlining it (:data:`INLINE_MAX`).
+
+    The bounds-checked loop (``check``) inlines every kernel, so its bounds checks cover them.
+    """
+    if check or fn is None or numba.config.DISABLE_JIT or not isinstance(fn, numba.core.dispatcher.Dispatcher):
+        return False
+    code = getattr(fn.py_func, "__code__", None)
+    return code is not None and sum(1 for _ in dis.get_instructions(code)) > INLINE_MAX
+
+
 def _inlined(fn):
     """The kernel re-jitted to be inlined at numba-IR level into the loop (plain function without JIT)."""
     if fn is None or numba.config.DISABLE_JIT:
@@ -337,17 +461,30 @@ def _inlined(fn):
     return numba.njit(inline="always")(getattr(fn, "py_func", fn))
 
 
+def _bound(fn, check: bool = False):
+    """What the loop's ``output_i``/``update_i`` name is bound to: the kernel itself if called, else inlined."""
+    return fn if _called(fn, check) else _inlined(fn)
+
+
 def _python_view(array, start, stop):
     return array[start:stop]
 
 
-def load_loop(kinds: list[Kind], layout=None, check: bool = False):
+def _python_stack_array(size):
+    return np.empty(size)
+
+
+def load_loop(kinds: list[Kind], layout=None, check: bool = False, variants: list[Variant] | None = None):
     """The compiled ``run_ticks`` for this set of kinds (generated, or reused from memory or disk).
 
+    ``variants``: the table loop's branches (``Layout.variants``; default one per kind, sizes as data).
     With ``layout``, the loop specialized to that layout (:func:`generate_specialized_source`);
     ``check``: the bounds-checked loop that records the running block (``compile(check=True)``).
     """
-    source = generate_source(kinds, check) if layout is None else generate_specialized_source(layout, check)
+    if layout is None:
+        source = generate_source(kinds, check, variants)
+    else:
+        source = generate_specialized_source(layout, check)
     digest = hashlib.sha256(source.encode()).hexdigest()[:20]
     if digest in _loaded:
         return _loaded[digest]
@@ -359,13 +496,15 @@ def load_loop(kinds: list[Kind], layout=None, check: bool = False):
     module = importlib.util.module_from_spec(spec)
     if numba.config.DISABLE_JIT:
         module.__dict__["view"] = _python_view
+        module.__dict__["stack_array"] = _python_stack_array
     else:
-        from .views import view
+        from .views import stack_array, view
 
         module.__dict__["view"] = view
+        module.__dict__["stack_array"] = stack_array
     for kind in kinds:
-        module.__dict__[f"output_{kind.index}"] = _inlined(kind.output)
-        module.__dict__[f"update_{kind.index}"] = _inlined(kind.update)
+        module.__dict__[f"output_{kind.index}"] = _bound(kind.output, check)
+        module.__dict__[f"update_{kind.index}"] = _bound(kind.update, check)
     sys.modules[module_name] = module
     spec.loader.exec_module(module)
     _loaded[digest] = module.run_ticks

@@ -9,7 +9,7 @@ gathers, and the block kinds for the generated loop (see ``codegen``).
 from __future__ import annotations
 
 import copy
-
+import dis
 import hashlib
 import heapq
 import inspect
@@ -34,9 +34,15 @@ if TYPE_CHECKING:
 
 # Columns of a schedule row. MODE: 0 no update, 1 update right after the output
 # (every input already computed this tick), 2 update after all outputs.
-KIND, RATE, OFFSET, XLO, XHI, PLO, PHI, YLO, YHI, ULO, UHI, GLO, GHI, MODE = range(14)
-N_COLUMNS = 14
+# DISPATCH: the row's variant (a kind with its slice sizes, see ``Variant``).
+KIND, RATE, OFFSET, XLO, XHI, PLO, PHI, YLO, YHI, ULO, UHI, GLO, GHI, MODE, DISPATCH = range(15)
+N_COLUMNS = 15
 NO_UPDATE, UPDATE_INLINE, UPDATE_LATE = 0, 1, 2
+
+LITERAL_MAX = 16
+"""Slices of at most this many values whose size a kernel reads get it written into the table loop's source."""
+MAX_VARIANTS = 3
+"""At most this many size variants per kind in the table loop; further blocks of the kind share one with sizes as data."""
 
 
 @dataclass
@@ -77,12 +83,98 @@ class Kind:
     cachable: bool = True
 
 
+@dataclass(frozen=True)
+class Variant:
+    """One branch of the table loop: a kind, and the sizes of x, u, p, y as literals (None: read from the table).
+
+    With the sizes in the source, numba unrolls a kernel's loops over its small
+    slices; a size above :data:`LITERAL_MAX` (a table, recorded data) stays data,
+    so diagrams that differ only in such sizes share one loop.
+    """
+
+    kind: int
+    nx: int | None
+    nu: int | None
+    npar: int | None
+    ny: int | None
+
+
+def _literal(n: int, read: bool) -> int | None:
+    return n if read and n <= LITERAL_MAX else None
+
+
+INLINE_MAX = 160
+"""Kernels of more than this many bytecode instructions are called, not inlined (``codegen.INLINE_MAX``)."""
+
+_SIZE_ATTRIBUTES = ("size", "shape")
+
+
+def sizes_read(fn) -> set[str]:
+    """The array arguments (``x``, ``u``, ``p``, ``y``) whose size kernel ``fn`` reads in its own body.
+
+    ``a.size``, ``a.shape`` or ``len(a)``; only those sizes are worth a literal. A kernel
+    too large to be inlined (:data:`INLINE_MAX`) reads none: it is compiled on its own.
+    """
+    code = getattr(getattr(fn, "py_func", fn), "__code__", None)
+    if code is None:
+        return set()
+    ins = list(dis.get_instructions(code))
+    if len(ins) > INLINE_MAX:
+        return set()
+    args = dict(zip(code.co_varnames[1:code.co_argcount], "xupy"))
+    found = set()
+    for prev, cur, nxt in zip([None, *ins], ins, [*ins[1:], None]):
+        if cur.opname != "LOAD_FAST" or cur.argval not in args:
+            continue
+        if nxt is not None and nxt.opname == "LOAD_ATTR" and nxt.argval in _SIZE_ATTRIBUTES:
+            found.add(args[cur.argval])
+        elif prev is not None and prev.opname == "LOAD_GLOBAL" and prev.argval == "len":
+            found.add(args[cur.argval])
+    return found
+
+
+def assign_variants(rows: list[list[int]], kinds: list[Kind] | None = None) -> list[Variant]:
+    """The table loop's variants for these schedule rows, and each row's ``DISPATCH`` (set in place).
+
+    A size becomes a literal when it is at most :data:`LITERAL_MAX` and the kind's
+    kernels read it (:func:`sizes_read`; every size without ``kinds``). Per kind, the
+    :data:`MAX_VARIANTS` most common size signatures get their own branch; the kind's
+    other rows share one with every size as data.
+    """
+    read = {}
+    for kind in kinds or ():
+        read[kind.index] = sizes_read(kind.output) | sizes_read(kind.update)
+    every = set("xupy")
+
+    def sig(r):
+        used = read.get(r[KIND], every)
+        return Variant(r[KIND], _literal(r[XHI] - r[XLO], "x" in used), _literal(r[UHI] - r[ULO], "u" in used),
+                       _literal(r[PHI] - r[PLO], "p" in used), _literal(r[YHI] - r[YLO], "y" in used))
+
+    signature = [sig(r) for r in rows]
+    counts: dict[Variant, int] = {}
+    for v in signature:
+        counts[v] = counts.get(v, 0) + 1
+    key = lambda v: (v.kind, *(-1 if n is None else n for n in (v.nx, v.nu, v.npar, v.ny)))  # noqa: E731
+    kept: set[Variant] = set()
+    for kind in sorted({v.kind for v in counts}):
+        ranked = sorted((v for v in counts if v.kind == kind), key=lambda v: (-counts[v], key(v)))
+        kept.update(ranked[:MAX_VARIANTS])
+    chosen = [v if v in kept else Variant(v.kind, None, None, None, None) for v in signature]
+    variants = sorted(set(chosen), key=key)
+    index = {v: i for i, v in enumerate(variants)}
+    for r, v in zip(rows, chosen):
+        r[DISPATCH] = index[v]
+    return variants
+
+
 @dataclass
 class Layout:
     dt: float
     blocks: list[FlatBlock]
     by_name: dict[str, FlatBlock]
     kinds: list[Kind]
+    variants: list[Variant]
     sched: np.ndarray
     late: np.ndarray
     x0: np.ndarray
@@ -701,9 +793,10 @@ def build_layout(diagram: Diagram) -> Layout:
 
     rows = [
         [fb.kind, fb.rate, fb.offset, fb.x.start, fb.x.stop, fb.p.start, fb.p.stop, fb.y.start, fb.y.stop,
-         fb.u.start, fb.u.stop, fb.gather.start, fb.gather.stop, update_mode(i, fb)]
+         fb.u.start, fb.u.stop, fb.gather.start, fb.gather.stop, update_mode(i, fb), 0]
         for i, fb in enumerate(blocks)
     ]
+    variants = assign_variants(rows, kinds)
     if max((max(r) for r in rows), default=0) >= 2**31:
         raise DiagramError("the diagram is too large for the schedule table (an offset passes 2**31)")
     sched = np.ascontiguousarray(np.array(rows, dtype=np.int32).reshape(len(rows), N_COLUMNS))
@@ -719,6 +812,7 @@ def build_layout(diagram: Diagram) -> Layout:
         blocks=blocks,
         by_name={fb.name: fb for fb in blocks},
         kinds=kinds,
+        variants=variants,
         sched=sched,
         late=late,
         x0=np.concatenate(x_parts) if x_parts else np.zeros(0),
@@ -741,4 +835,4 @@ def _declared_input_width(blocks: list[FlatBlock], target: tuple[str, str]) -> i
     return None
 
 
-__all__ = ["build_layout", "kernel_fingerprint", "kernels_of", "Layout", "FlatBlock", "Kind"]
+__all__ = ["build_layout", "kernel_fingerprint", "kernels_of", "Layout", "FlatBlock", "Kind", "Variant"]

@@ -18,7 +18,7 @@ import numpy as np
 
 from palpate.blocks.base import as_float_array, check_finite_values
 
-from .codegen import drop_cache_entry, is_cache_error, load_loop
+from .codegen import drop_cache_entry, is_cache_error, load_loop, stack_fits
 from .compiler import Layout
 from .errors import DiagramError, SimulationError, SimulationInterrupted
 from .results import Results
@@ -69,6 +69,33 @@ def check_log_every(value) -> int:
     return int(value)
 
 
+def _fast_value(value, shape: tuple, finite: bool) -> np.ndarray | None:
+    """``value`` as the new float64 parameter array when it needs no conversion, else None (the full path).
+
+    A float or int (not bool) for a shape of one value; a float64 ndarray of exactly
+    ``shape``. None also for NaN, and for an infinity when ``finite``, so the full
+    path raises its message.
+    """
+    kind = type(value)
+    if kind is np.ndarray and value.ndim == 0 and value.dtype.char == "d" and shape == ():
+        value, kind = value.item(), float
+    if kind is float or kind is int:
+        if len(shape) > 1 or (shape and shape[0] != 1):
+            return None
+        v = float(value)
+        if v != v or (finite and (v == math.inf or v == -math.inf)):
+            return None
+        return np.array(v) if not shape else np.full(shape, v)
+    if kind is np.ndarray and value.dtype.char == "d" and value.shape == shape:
+        if finite:
+            if not np.isfinite(value).all():
+                return None
+        elif np.isnan(value).any():
+            return None
+        return value.copy()
+    return None
+
+
 class Simulator:
     """A compiled diagram, made by ``Diagram.compile()``.
 
@@ -84,7 +111,9 @@ class Simulator:
         self.dt = layout.dt
         self.specialized = bool(specialize)
         self.checked = bool(check)
-        self._loop = load_loop(layout.kinds, layout if specialize else None, self.checked)
+        self._loop = load_loop(layout.kinds, layout if specialize else None, self.checked, layout.variants)
+        self._replay = None
+        self._stacked = self.specialized and not self.checked and stack_fits(layout)
         self._values = {fb.name: {n: v.copy() for n, v in fb.block.params.items()} for fb in layout.blocks}
         self.P = layout.p0.copy()
         self._aliases = dict(layout.nested_outputs)
@@ -94,6 +123,7 @@ class Simulator:
                        for name, port in fb.block.outputs.items() if port.unit}
         self._checked_signals, self._checked_states = self._finite_indices()
         self._input_slots = self._bind_inputs()
+        self._param_slots = self._bind_params()
         self._output_slices = [(name, self._signal(name)) for name in layout.exported_outputs]
         self._no_log = np.zeros(0, dtype=np.int64)
         self._no_rows = np.zeros((0, 0))
@@ -108,7 +138,7 @@ class Simulator:
             if not is_cache_error(exc):
                 raise
             drop_cache_entry(self._loop, exc)
-            self._loop = load_loop(layout.kinds, layout if specialize else None, self.checked)
+            self._loop = load_loop(layout.kinds, layout if specialize else None, self.checked, layout.variants)
             self._call(0, 0, self._no_log, self._no_rows, 1)
 
     # -- state ------------------------------------------------------------------
@@ -125,8 +155,20 @@ class Simulator:
 
     def _call(self, k0, n, log_idx, log_rows, log_every) -> None:
         lay = self.layout
-        self._loop(k0, n, lay.sched, lay.late, self.X, self.P, self.S, self.U,
-                   lay.gather_index, log_idx, log_rows, log_every, self._status)
+        status = self._status
+        row0 = status[1]
+        try:
+            self._loop(k0, n, lay.sched, lay.late, self.X, self.P, self.S, self.U,
+                       lay.gather_index, log_idx, log_rows, log_every, status)
+        except Exception as exc:
+            if not self._stacked or is_cache_error(exc):
+                raise
+            # a kernel raised inside the specialized loop's working copies: X, S and the status are as at k0
+            status[0], status[1] = k0, row0
+            if self._replay is None:
+                self._replay = load_loop(lay.kinds, None, self.checked, lay.variants)
+            self._replay(k0, n, lay.sched, lay.late, self.X, self.P, self.S, self.U,
+                         lay.gather_index, log_idx, log_rows, log_every, status)
 
     # -- names ------------------------------------------------------------------
 
@@ -189,7 +231,26 @@ class Simulator:
         return values[param].copy()
 
     def set_param(self, name: str, value) -> None:
-        """Change parameter ``"block.param"`` for the ticks to come, without recompiling."""
+        """Change parameter ``"block.param"`` for the ticks to come, without recompiling.
+
+        A plain float (or int) for a parameter of one value, or a float64 array of the
+        declared shape, takes a fast path (a few microseconds plus the block's
+        ``pack_params``) that checks what the full path checks: no NaN, no infinity where
+        the parameter is declared finite, the packed size; anything else, and every
+        value the fast path would refuse, goes through the full validation and its message.
+        """
+        slot = self._param_slots.get(name)
+        if slot is not None:
+            new = _fast_value(value, slot[3], slot[4])
+            if new is not None:
+                fb, values, param = slot[0], slot[1], slot[2]
+                trial = dict(values)
+                trial[param] = new
+                packed = fb.block.pack_params(trial, self.dt)
+                if type(packed) is np.ndarray and packed.dtype.char == "d" and packed.shape == slot[5]:
+                    values[param] = new
+                    self.P[fb.p] = packed
+                    return
         fb, values, param = self._block_param(name)
         new = as_float_array(f"parameter {name!r}", value, shape=values[param].shape)
         if param in fb.block.finite_params:
@@ -204,6 +265,16 @@ class Simulator:
             )
         values[param] = new
         self.P[fb.p] = packed
+
+    def _bind_params(self) -> dict[str, tuple]:
+        """Per ``"block.param"``: (flat block, its declared values, name, declared shape, finite, packed shape)."""
+        slots = {}
+        for fb in self.layout.blocks:
+            values = self._values[fb.name]
+            for param, value in values.items():
+                slots[f"{fb.name}.{param}"] = (fb, values, param, value.shape, param in fb.block.finite_params,
+                                               (fb.p.stop - fb.p.start,))
+        return slots
 
     def set_input(self, name: str, value) -> None:
         """Set the external input ``name`` (held until set again)."""
