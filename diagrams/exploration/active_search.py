@@ -167,7 +167,7 @@ from typing import Callable
 import numpy as np
 from threadpoolctl import threadpool_limits
 
-from .kernel_search import KernelSearchResult, _area, _Evaluator, _positive
+from .kernel_search import KernelSearchResult, _area, _Evaluator, _positive, result_from_rows
 from .criteria import two_means_threshold
 
 __all__ = [
@@ -509,8 +509,6 @@ def active_search(field, area, step_min: float, palpate=None, *, criterion="V", 
         k = int(np.argmax(score))
         explore((int(grid[k, 0]), int(grid[k, 1])), 1)
 
-    n = len(rows)
-    lattice = np.array([r[0] for r in rows], dtype=np.int64).reshape(n, 2)
     extras = {"planner": "active", "model": model, "acquisition": acquisition, "stop_reason": stop_reason,
               "max_p": max_p, "expected_misclassified": expected, "expected_error": expected_error,
               "log_criterion": log_criterion, "design_step": design_step, "tolerance": tolerance,
@@ -531,24 +529,5 @@ def active_search(field, area, step_min: float, palpate=None, *, criterion="V", 
             with threadpool_limits(1):
                 return (gp.predict(q) > level).reshape(np.shape(x))
 
-    return KernelSearchResult(
-        area=area, step_min=step_min, step_max=design_step, eps=math.nan, levels_total=1,
-        positions=np.column_stack([x0 + lattice[:, 0] * step_min, y0 + lattice[:, 1] * step_min]),
-        lattice=lattice,
-        levels=np.array([r[1] for r in rows], dtype=np.int64),
-        K=np.array([r[2] for r in rows]).reshape(n, 3, 3),
-        B=np.array([r[3] for r in rows]).reshape(n, 3, 3),
-        M=np.array([r[4] for r in rows]).reshape(n, 3, 3),
-        V=np.array([r[5] for r in rows], dtype=np.float64),
-        criterion=np.array([r[6] for r in rows], dtype=np.float64),
-        failed=np.array([r[7] for r in rows], dtype=bool),
-        durations=np.array([r[8] for r in rows], dtype=np.float64),
-        points=np.array([r[9] for r in rows]).reshape(n, 3),
-        pairs=[],
-        grid_shape=(ny + 1, nx + 1),
-        wall_time=time.perf_counter() - started,
-        details=[r[10] for r in rows],
-        status=[r[11] for r in rows],
-        classifier=classifier,
-        extras=extras,
-    )
+    return result_from_rows(rows, area, step_min, design_step, math.nan, 1, [], (ny + 1, nx + 1), started,
+                            classifier=classifier, extras=extras)

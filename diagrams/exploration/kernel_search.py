@@ -451,10 +451,19 @@ def kernel_search(field, area, step_min: float, step_max: float, eps: float, pal
         initial += [(i, j) for i in (cols if r % 2 == 0 else cols[::-1])]
     recursive(initial, 0)
 
+    return result_from_rows(rows, area, step_min, step_max, eps, L, pairs, (ny + 1, nx + 1), started)
+
+
+def result_from_rows(rows, area, step_min: float, step_max: float, eps: float, levels_total: int, pairs,
+                     grid_shape, started: float, **extra) -> KernelSearchResult:
+    """A :class:`KernelSearchResult` from per-node rows ``(lattice (i, j), level) + the evaluator's
+    tuple`` in exploration order; ``started`` is the ``time.perf_counter()`` of the search's start and
+    ``extra`` further fields (``classifier``, ``extras``)."""
     n = len(rows)
+    x0, _, y0, _ = area
     lattice = np.array([r[0] for r in rows], dtype=np.int64).reshape(n, 2)
     return KernelSearchResult(
-        area=area, step_min=step_min, step_max=step_max, eps=eps, levels_total=L,
+        area=area, step_min=step_min, step_max=step_max, eps=eps, levels_total=levels_total,
         positions=np.column_stack([x0 + lattice[:, 0] * step_min, y0 + lattice[:, 1] * step_min]),
         lattice=lattice,
         levels=np.array([r[1] for r in rows], dtype=np.int64),
@@ -466,11 +475,12 @@ def kernel_search(field, area, step_min: float, step_max: float, eps: float, pal
         failed=np.array([r[7] for r in rows], dtype=bool),
         durations=np.array([r[8] for r in rows], dtype=np.float64),
         points=np.array([r[9] for r in rows]).reshape(n, 3),
-        pairs=pairs,
-        grid_shape=(ny + 1, nx + 1),
+        pairs=list(pairs),
+        grid_shape=tuple(grid_shape),
         wall_time=time.perf_counter() - started,
         details=[r[10] for r in rows],
         status=[r[11] for r in rows],
+        **extra,
     )
 
 
