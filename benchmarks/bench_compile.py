@@ -166,14 +166,42 @@ def measure(which: str) -> dict:
         return out
 
 
+SEQUENCE = ("palpation-specialized", "cleft", "shape-specialized")
+
+
+def measure_sequence(loops=SEQUENCE) -> dict:
+    """Cold compiles of ``loops`` one after the other in one fresh cache: later loops reuse the called kernels."""
+    out = {}
+    with tempfile.TemporaryDirectory() as cache:
+        env = dict(os.environ, PALPATE_CACHE_DIR=cache, NUMBA_CACHE_DIR=os.path.join(cache, "numba"))
+        for which in loops:
+            load = os.getloadavg()[0]
+            script = _SHAPE_SCRIPT if which.startswith("shape") else _SCRIPT
+            proc = subprocess.run([sys.executable, "-c", script, which], cwd=ROOT, env=env, capture_output=True,
+                                  text=True)
+            if proc.returncode != 0:
+                out[which] = {"error": (proc.stderr.strip().splitlines() or ["failed"])[-1]}
+                continue
+            out[which] = dict(json.loads(proc.stdout.strip().splitlines()[-1]), load=load)
+    return out
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--only", nargs="*", choices=list(LOOPS), help="measure only these loops")
+    ap.add_argument("--sequence-only", action="store_true",
+                    help="keep the rows of the last compile.json and measure only the sequence")
     args = ap.parse_args(argv)
     rows = {}
-    for which in args.only or LOOPS:
-        rows[which] = measure(which)
-        print(which, json.dumps(rows[which]), flush=True)
+    previous = HERE / "results" / "compile.json"
+    if args.sequence_only and previous.exists():
+        rows = {k: v for k, v in json.loads(previous.read_text()).items() if k != "sequence"}
+    else:
+        for which in args.only or LOOPS:
+            rows[which] = measure(which)
+            print(which, json.dumps(rows[which]), flush=True)
+    sequence = measure_sequence()
+    print("sequence", json.dumps(sequence), flush=True)
     lines = [
         "## First-run cost: compile time, cold and from the disk cache",
         "",
@@ -196,11 +224,25 @@ def main(argv=None) -> int:
         lines.append(f"| {LOOPS[which]} | {cold['blocks']} | {cold['kinds']} | {cold['variants']} | "
                      f"{cold['compile_s']:.1f} | {cold['llvm_s']:.1f} | {cached['compile_s']:.2f} | "
                      f"{cold['load']:.1f} / {cached['load']:.1f} |")
+    lines += [
+        "",
+        "The paper's loops compiled cold one after the other in one fresh cache (what a first `palpate reproduce` "
+        "meets): kernels of more than `codegen.INLINE_MAX` bytecode instructions are their own cached functions, "
+        "so the tissue, sensor, robot and estimator kernels compile once for all loops.",
+        "",
+        "| order | loop | cold compile() [s] | of it LLVM [s] | load |",
+        "|---:|---|---:|---:|---:|",
+    ]
+    for i, (which, r) in enumerate(sequence.items(), 1):
+        if "error" in r:
+            lines.append(f"| {i} | {LOOPS[which]} | failed: {r['error']} | | |")
+        else:
+            lines.append(f"| {i} | {LOOPS[which]} | {r['compile_s']:.1f} | {r['llvm_s']:.1f} | {r['load']:.1f} |")
     lines.append("")
     from .run import _assemble, _atomic
 
     _atomic(HERE / "results" / "compile.md", "\n".join(lines))
-    _atomic(HERE / "results" / "compile.json", json.dumps(rows, indent=2))
+    _atomic(HERE / "results" / "compile.json", json.dumps(dict(rows, sequence=sequence), indent=2))
     _assemble(HERE / "RESULTS.md")
     print("\n".join(lines))
     return 0

@@ -94,6 +94,10 @@ def main(argv=None) -> int:
     if comp:
         lines += ["From `benchmarks.bench_compile` (load per row in its table):", ""]
         for which, r in comp.items():
+            if which == "sequence":
+                seq = ", then ".join(f"{w} {v['compile_s']:.1f} s" for w, v in r.items() if "compile_s" in v)
+                lines.append(f"- the paper's loops one after the other in one fresh cache: {seq}.")
+                continue
             cold, cached = r.get("cold", {}), r.get("cached", {})
             if "compile_s" not in cold or "compile_s" not in cached:
                 lines.append(f"- {which}: failed to measure.")

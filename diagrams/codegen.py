@@ -51,6 +51,17 @@ CODEGEN_VERSION = "7"
 
 _loaded: dict[str, object] = {}
 
+SIZED_LOOPS_PER_KINDS = 2
+"""New (not yet on disk) table loops with literal sizes one process generates per set of kinds.
+
+Diagrams of the same kinds whose small sizes differ each need their own such loop;
+beyond this many new ones, a process gives further diagrams of those kinds the loop
+with every size as data (dispatched on the kind, so it runs any of their layouts),
+which computes the same values. A sweep over port widths thus compiles at most this
+many loops plus one, not one per width; loops already on disk always load.
+"""
+_new_sized_loops: dict[str, int] = {}
+
 
 class CacheWarning(UserWarning):
     """The compiled-code cache was unusable (not writable, or an entry was broken) and was worked around."""
@@ -209,10 +220,12 @@ def generate_source(kinds: list[Kind], check: bool = False, variants: list[Varia
     """The table loop for these kinds and variants (the schedule's ``DISPATCH`` values index ``variants``).
 
     ``check``: bounds-checked, with the running block's row in ``status[3]``.
-    Without ``variants``, one per kind with every size read from the table.
+    Without ``variants``, one branch per kind with every size read from the table,
+    dispatched on the ``KIND`` column: it runs any layout of these kinds.
     """
+    column = DISPATCH
     if variants is None:
-        variants = generic_variants(kinds)
+        variants, column = generic_variants(kinds), KIND
     current = [" " * 16 + "status[3] = i"] if check else []
     sizes = "; ".join(f"{j}: kind {v.kind} x{v.nx} u{v.nu} p{v.npar} y{v.ny}" for j, v in enumerate(variants))
     lines = [
@@ -234,7 +247,7 @@ def generate_source(kinds: list[Kind], check: bool = False, variants: list[Varia
         "        stop = -1",
         "        for i in range(n_blocks):",
         *_gate(" " * 12),
-        f"            dispatch = sched[i, {DISPATCH}]",
+        f"            dispatch = sched[i, {column}]",
         f"            inline = sched[i, {MODE}] == {UPDATE_INLINE}",
     ]
     branches = [(j, v) for j, v in enumerate(variants)
@@ -260,7 +273,7 @@ def generate_source(kinds: list[Kind], check: bool = False, variants: list[Varia
         "        for m in range(n_late):",
         "            i = late[m]",
         *_gate(" " * 12),
-        f"            dispatch = sched[i, {DISPATCH}]",
+        f"            dispatch = sched[i, {column}]",
     ]
     branches = [(j, v) for j, v in enumerate(variants) if kinds[v.kind].update is not None]
     for n, (j, v) in enumerate(branches):
@@ -490,6 +503,11 @@ def load_loop(kinds: list[Kind], layout=None, check: bool = False, variants: lis
         return _loaded[digest]
     module_name = f"palpate_loop_{digest}"
     path = cache_dir() / "loops" / f"{module_name}.py"
+    if layout is None and variants is not None and not path.exists():
+        family = hashlib.sha256(generate_source(kinds, check).encode()).hexdigest()[:20]
+        if _new_sized_loops.get(family, 0) >= SIZED_LOOPS_PER_KINDS:
+            return load_loop(kinds, None, check, None)
+        _new_sized_loops[family] = _new_sized_loops.get(family, 0) + 1
     if not path.exists() or path.read_text() != source:
         _write_atomically(path, source)
     spec = importlib.util.spec_from_file_location(module_name, path)

@@ -68,10 +68,10 @@ def test_a_kernel_too_large_to_inline_reads_no_literal_size():
 
 
 def test_table_loop_with_literal_sizes_equals_the_loop_with_sizes_as_data():
-    from palpate.diagrams.codegen import generic_variants, load_loop
+    from palpate.diagrams.codegen import load_loop
 
     sim = _pid_loop().compile(log=None)
-    generic = load_loop(sim.layout.kinds, None, False, generic_variants(sim.layout.kinds))
+    generic = load_loop(sim.layout.kinds, None, False, None)
     assert generic is not sim._loop
     lay = sim.layout
     X, S, U = lay.x0.copy(), np.zeros(lay.n_signals), np.zeros(lay.n_gather_scratch)
@@ -216,3 +216,27 @@ def test_a_called_kernel_that_raises_fails_the_run_with_its_message(monkeypatch)
     with pytest.raises(SimulationError, match="deliberate failure") as err:
         d.compile().run(steps=100)
     assert len(err.value.result) == 7
+
+
+def test_a_process_generates_few_new_sized_loops_per_set_of_kinds_then_shares_the_generic_one(monkeypatch, tmp_path):
+    from palpate.diagrams import codegen
+
+    monkeypatch.setenv("PALPATE_CACHE_DIR", str(tmp_path))
+    monkeypatch.setattr(codegen, "_loaded", {})
+    monkeypatch.setattr(codegen, "_new_sized_loops", {})
+    monkeypatch.setattr(codegen, "SIZED_LOOPS_PER_KINDS", 1)
+
+    def diagram(width):
+        d = Diagram(dt=0.01)
+        d.add("src", Sine(amplitude=np.arange(1.0, width + 1.0), frequency=1.0))
+        d.add("lp", FirstOrderLowPass(cutoff=3.0))
+        d.connect("src.y", "lp.u")
+        return d
+
+    widths = (7, 8, 9)
+    sims = [diagram(w).compile(log=["lp.y"]) for w in widths]
+    loops = {id(s._loop) for s in sims}
+    assert len(loops) <= 2                        # at most one new sized loop, then the generic one
+    for w, sim in zip(widths, sims):
+        reference = diagram(w).compile(log=["lp.y"], specialize=True).run(steps=50)["lp.y"]
+        np.testing.assert_array_equal(sim.run(steps=50)["lp.y"], reference)
