@@ -174,7 +174,7 @@ def main(argv=None) -> int:
         "",
         f"Measured {time.strftime('%Y-%m-%d')} on {platform.machine()}, {os.cpu_count()} cores, Python "
         f"{platform.python_version()}, numpy {np.__version__}; `python -m benchmarks.run"
-        f"{' --quick' if args.quick else ''}`. All numbers of one table come from one run; each time is the "
+        f"{' --quick' if args.quick else ''}{' --no-peers' if args.no_peers else ''}`. All numbers of one table come from one run; each time is the "
         f"best of {ROUNDS} rounds that interleave the implementations compared. 1-minute load "
         f"{load_start:.2f} at the start of the timings and {load_end:.2f} at their end"
         f"{' (other jobs were running: the absolute times and ratios are noisier than on an idle machine)' if max(load_start, load_end) > 1.2 else ' (quiet)'}.",
@@ -194,7 +194,8 @@ def main(argv=None) -> int:
     c, cs = report["w1"]["compile"], report["w1"]["specialized_compile"]
     lines += [
         "",
-        "Peers run the same equations; their rows are scaled to 10,000 ticks when timed on fewer.",
+        "Peers run the same equations; their rows are scaled to 10,000 ticks when timed on fewer."
+        if peers_w1 else "Peers not run (`--no-peers`); their last figures are in this file's git history.",
         "",
         f"palpate compile in a new process (targets: cold <= 3 s, from the disk cache <= 1 s): table loop "
         f"cold {c['cold']['compile_s']:.2f} s, cached {c['cached']['compile_s']:.2f} s; specialized cold "

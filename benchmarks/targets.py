@@ -45,8 +45,20 @@ TRIED = [
     "the size of the loop function. So kernels of more than `codegen.INLINE_MAX` = 160 bytecode "
     "instructions are now called as their own `@njit(cache=True)` functions (compiled once, cached on disk and "
     "shared by every loop that uses them) instead of being inlined into every branch; small kernels, where a "
-    "call would dominate, stay inlined (W1 and W2 are unchanged by this). Not tried for lack of time: compiling "
-    "kinds in parallel processes, a warm-up command.",
+    "call would dominate, stay inlined (W1 and W2 are unchanged by this). Measured back to back on 2026-12-17: the "
+    "cleft loop cold with every kernel inlined (`PALPATE_INLINE_MAX=100000`, the old behaviour) 35.0 s (load "
+    "0.1) against 24.6 s with the large ones called (load 1.0); 32.1 s against 23.5 s at load 1.8, and 180 s "
+    "against 81 s at load 4.9. A call costs little at run time: W1 with every kernel called "
+    "(`PALPATE_INLINE_MAX=0`) ran 37 ns per tick against 32 ns with all of them inlined (load 0.6), under 1 ns "
+    "per call; what a called kernel loses is the literal sizes. The run time of the paper's loops with their "
+    "large kernels called was not measured against the inlined version. What is left of a cold paper loop is "
+    "mostly compiling the large kernels themselves (type inference of `_tissue_output` ~4.5 s, "
+    "`_impedance_estimator_update` ~4.3 s with `rls_update` and `rls_floor_check`), once per cache now that "
+    "they are cached functions: the second and third paper loops in one cache compile in 10-11 s. Not tried for lack of time: compiling kinds in parallel processes, a warm-up "
+    "command, making those kernels cheaper to type (their files are not the engine's).",
+    "Literal-size loops are capped: a process generates at most `codegen.SIZED_LOOPS_PER_KINDS` = 2 new ones "
+    "per set of kinds, then gives further layouts of those kinds the loop with sizes as data (same values), so "
+    "tests that sweep port widths do not compile a loop per width.",
 ]
 
 
@@ -65,6 +77,17 @@ def _verdict(value: float, target: float, unit: str = "x") -> str:
 def main(argv=None) -> int:
     engine, step, comp = _load("engine.json"), _load("step.json"), _load("compile.json")
     lines = ["## Issue 17 targets: where they stand", ""]
+    loads = []
+    if engine and engine.get("load"):
+        loads += engine["load"]
+    if step:
+        loads.append(step["load"])
+    for r in (comp or {}).values():
+        loads += [v.get("load", 0.0) for v in r.values() if isinstance(v, dict)]
+    if loads and max(loads) > 1.2:
+        lines += [f"Not a quiet machine: the 1-minute load was {min(loads):.1f}-{max(loads):.1f} on 2 cores while these "
+                  "were measured (other engineers' jobs, and the engine tests), so times are longer and ratios "
+                  "noisier than on an idle machine; none of them is presented as a quiet-machine figure.", ""]
     if engine:
         load = engine.get("load")
         when = f" (1-minute load {load[0]:.2f} / {load[1]:.2f} during the timings)" if load else ""
