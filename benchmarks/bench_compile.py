@@ -143,7 +143,7 @@ LOOPS = {
     "palpation-specialized": "palpation (`Palpator`'s default: specialized)",
     "palpation": "palpation, table loop",
     "cleft": "cleft following (`CleftFollower`'s default: table loop)",
-    "shape-specialized": "shape scan (`shape_scan`'s default without compensation: specialized)",
+    "shape-specialized": "shape scan (`shape_scan`'s defaults, indentation compensation on, with `specialize=True`)",
 }
 
 
