@@ -56,6 +56,13 @@ TRIED = [
     "`_impedance_estimator_update` ~4.3 s with `rls_update` and `rls_floor_check`), once per cache now that "
     "they are cached functions: the second and third paper loops in one cache compile in 10-11 s. Not tried for lack of time: compiling kinds in parallel processes, a warm-up "
     "command, making those kernels cheaper to type (their files are not the engine's).",
+    "Of W1's remaining gap, part is `run()`'s own Python per call (two loop calls for the first-chunk "
+    "timing, the log and Results objects; the available-memory read, ~20 us, is now skipped for logs under "
+    "16 MiB) on a 0.12 ms workload: the compiled loop called directly for the 10,000 ticks, with the same log, "
+    "was 2.59x (table) and 1.53x (specialized) the hand-fused loop on 2026-12-17 (load 1.0), against "
+    "2.80x / 1.70x through `sim.reset(); sim.run(steps=10_000)`. The rest is in the kernels' general forms "
+    "(the moving average's float-coded ring position and periodic exact re-summation, the PID's limits and "
+    "anti-windup test, the log's indexed gather) and, in the table loop, the dispatch and the offset loads.",
     "Literal-size loops are capped: a process generates at most `codegen.SIZED_LOOPS_PER_KINDS` = 2 new ones "
     "per set of kinds, then gives further layouts of those kinds the loop with sizes as data (same values), so "
     "tests that sweep port widths do not compile a loop per width.",

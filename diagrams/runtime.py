@@ -32,6 +32,8 @@ MAX_STEPS = 10**12
 """The most ticks one ``run`` call takes (about 14 hours of compute at 50 ns a tick); split longer runs."""
 LOG_MEMORY_FRACTION = 0.5
 """A run's log may take at most this fraction of the memory available when it starts."""
+_SMALL_LOG_BYTES = 16 * 2**20
+"""A log of at most this many bytes is not checked against the available memory (reading it costs ~20 us a run)."""
 
 
 def check_finite_default() -> bool:
@@ -413,6 +415,8 @@ class Simulator:
 
     def _check_log_size(self, n_rows: int, n_columns: int, every: int) -> None:
         need = 8.0 * n_rows * n_columns
+        if need <= _SMALL_LOG_BYTES:
+            return
         free = available_memory()
         if free is None or need <= LOG_MEMORY_FRACTION * free:
             return
