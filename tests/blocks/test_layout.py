@@ -173,6 +173,7 @@ NOT_OFFSETS = {
     ("blocks/ode.py", "_GUARD"): "the number of guard values after an ODE's state, checked under compile(check=True)",
     ("blocks/ode.py", "_MAX_SUBSTEPS"): "a limit on sub-steps",
     ("blocks/paper/paths.py", "TABLE_CELLS"): "cells per loop of the arc-length table (its size is in the header)",
+    ("blocks/paper/scan_estimation.py", "HIGHPASS_ORDER"): "the order of the Butterworth high-pass, not an offset",
     ("plants/cleft.py", "CHUNK"): "vertices per bounding chunk of a cleft (stored in its header)",
     ("plants/contact.py", "KELVIN_VOIGT"): "a contact-law code",
     ("plants/contact.py", "HUNT_CROSSLEY"): "a contact-law code",
