@@ -23,6 +23,8 @@ from pathlib import Path
 
 import numpy as np
 
+from palpate.diagrams.runtime import SPECIALIZE_MAX_BLOCKS
+
 from . import hand_fused as H
 from .agreement import exit_code
 from . import workloads as W
@@ -85,9 +87,9 @@ def palpate_w1(n_ticks: int, specialize: bool = False):
     return _runner(w1_diagram().compile(log=["plant.y"], specialize=specialize), n_ticks, "plant.y")
 
 
-def palpate_chain(diagram_and_last, n_ticks: int):
+def palpate_chain(diagram_and_last, n_ticks: int, specialize: bool = False):
     d, last = diagram_and_last
-    return _runner(d.compile(log=[last]), n_ticks, last)
+    return _runner(d.compile(log=[last], specialize=specialize), n_ticks, last)
 
 
 def rounds(calls: dict, repeats: int) -> dict:
@@ -143,11 +145,19 @@ def main(argv=None) -> int:
         ref2 = H.w2_hand_fused(nb, n)
         lp_once, lp_y = palpate_chain(w2_diagram(nb), n)
         ss_once, ss_y = palpate_chain(dss_chain_diagram(nb), n)
-        best = rounds({"hand": lambda: H.w2_hand_fused(nb, n), "lp": lp_once, "ss": ss_once}, 7)
+        calls = {"hand": lambda: H.w2_hand_fused(nb, n), "lp": lp_once, "ss": ss_once}
+        specialized = nb + 1 <= SPECIALIZE_MAX_BLOCKS  # the Sine source is a block too
+        if specialized:
+            sp_once, sp_y = palpate_chain(w2_diagram(nb), n, specialize=True)
+            calls["sp"] = sp_once
+        best = rounds(calls, 7)
         t_h, t_p, t_s = best["hand"], best["lp"], best["ss"]
         row = dict(n_blocks=nb, hand_ns=1e9 * t_h / (nb * n), palpate_ns=1e9 * t_p / (nb * n),
                    max_abs_diff=float(np.max(np.abs(lp_y() - ref2))))
         row["ratio"] = row["palpate_ns"] / row["hand_ns"]
+        if specialized:
+            row.update(specialized_ns=1e9 * best["sp"] / (nb * n), specialized_ratio=best["sp"] / t_h,
+                       specialized_max_abs_diff=float(np.max(np.abs(sp_y() - ref2))))
         w2.append(row)
         dss.append(dict(n_blocks=nb, lowpass_ns=row["palpate_ns"], dss_ns=1e9 * t_s / (nb * n),
                         ratio=t_s / t_p, max_abs_diff=float(np.max(np.abs(ss_y() - ref2)))))
@@ -213,11 +223,15 @@ def main(argv=None) -> int:
         "",
         "## W2: a chain of N first-order low-pass blocks, 10,000 ticks",
         "",
-        "| N | hand-fused [ns/block-tick] | palpate [ns/block-tick] | x hand-fused | max abs diff |",
-        "|---:|---:|---:|---:|---:|",
+        "| N | hand-fused [ns/block-tick] | palpate [ns/block-tick] | x hand-fused | max abs diff | "
+        "specialized [ns/block-tick] | x hand-fused |",
+        "|---:|---:|---:|---:|---:|---:|---:|",
     ]
     for r in w2:
-        lines.append(f"| {r['n_blocks']} | {r['hand_ns']:.2f} | {r['palpate_ns']:.2f} | {r['ratio']:.2f} | {r['max_abs_diff']:.1e} |")
+        spec = (f"{r['specialized_ns']:.2f} | {r['specialized_ratio']:.2f}" if "specialized_ns" in r
+                else "— (table loop) | —")
+        lines.append(f"| {r['n_blocks']} | {r['hand_ns']:.2f} | {r['palpate_ns']:.2f} | {r['ratio']:.2f} | "
+                     f"{r['max_abs_diff']:.1e} | {spec} |")
     lines += [
         "",
         f"palpate compile for N = 1000 in a new process: cold {w2_compile['cold']['compile_s']:.2f} s (target <= 10 s), "
@@ -226,7 +240,13 @@ def main(argv=None) -> int:
         "Target: per block-tick cost flat in N and within 2x the hand-fused loop (table loop). "
         + "; ".join(f"N = {r['n_blocks']}: {_verdict(r['ratio'])}" for r in w2) + ". "
         "At N = 10 the fixed cost of a tick (the Sine source's kernel, the log) is shared among few blocks, "
-        "while the hand-fused loop keeps the whole chain in registers.",
+        "while the hand-fused loop keeps the whole chain in registers. The specialized loop is used up to "
+        f"{SPECIALIZE_MAX_BLOCKS} blocks (`palpate.diagrams.runtime.SPECIALIZE_MAX_BLOCKS`): beyond it numba "
+        "either fails to compile a specialized loop or compiles one that runs 0.2-0.45 s per tick (64-100 "
+        "blocks, not understood yet), so `specialize=True` warns and runs the table loop; the N = 100 and "
+        "1000 chains are therefore not specialized. Target (specialized, where used): "
+        + "; ".join(f"N = {r['n_blocks']}: {_verdict(r['specialized_ratio'])}" for r in w2 if "specialized_ns" in r)
+        + ".",
         "",
         "## The same chain of 1x1 `DiscreteStateSpace` blocks (A = 1 - alpha, B = alpha, C = 1 - alpha, D = alpha)",
         "",
@@ -262,9 +282,11 @@ def main(argv=None) -> int:
     checked = [("W1 table loop", report["w1"]["max_abs_diff"]),
                ("W1 specialized loop", report["w1"]["specialized_max_abs_diff"])]
     checked += [(f"W2 N={r['n_blocks']}", r["max_abs_diff"]) for r in w2]
+    checked += [(f"W2 N={r['n_blocks']} specialized", r["specialized_max_abs_diff"]) for r in w2
+                if "specialized_max_abs_diff" in r]
     checked += [(f"DiscreteStateSpace chain N={r['n_blocks']}", r["max_abs_diff"]) for r in dss]
     checked += [(f"peer {r['impl']} (W1)", r["max_abs"]) for r in peers_w1]
-    checked += [(f"peer {r['impl']} (W2 N={r['n_blocks']})", r["max_abs"]) for r in peers_w2]
+    checked += [(f"peer {r['impl']} (W2 N={r['n_blocks']})", r["max_abs"]) for r in peers_w2 if "max_abs" in r]
     return exit_code(checked)
 
 

@@ -13,6 +13,7 @@ import difflib
 import math
 import os
 import time
+import warnings
 
 import numpy as np
 
@@ -98,6 +99,19 @@ def _fast_value(value, shape: tuple, finite: bool) -> np.ndarray | None:
     return None
 
 
+SPECIALIZE_MAX_BLOCKS = 48
+"""The most blocks ``compile(specialize=True)`` specializes; a larger diagram runs the shared table loop.
+
+Measured (2 cores, numba 0.68): a chain of 50 low-pass blocks specializes and runs 1.5x faster than the
+table loop; from about 60 blocks numba's SSA pass overflows Python's recursion limit without the
+stack copies, and with them the loop of 64-100 blocks compiles but runs at 0.2-0.45 s per tick,
+some 10^5 times slower than the table loop (not understood yet)."""
+
+
+class PerformanceWarning(UserWarning):
+    """A request that palpate serves another way because the requested way would be much slower."""
+
+
 class Simulator:
     """A compiled diagram, made by ``Diagram.compile()``.
 
@@ -111,6 +125,12 @@ class Simulator:
                  specialize: bool = False, check: bool = False):
         self.layout = layout
         self.dt = layout.dt
+        if specialize and len(layout.blocks) > SPECIALIZE_MAX_BLOCKS:
+            warnings.warn(f"compile(specialize=True): this diagram has {len(layout.blocks)} blocks, more than the "
+                          f"{SPECIALIZE_MAX_BLOCKS} a specialized loop is used for (beyond that numba either fails "
+                          "to compile it or compiles a loop far slower than the shared one); using the shared table "
+                          "loop", PerformanceWarning, stacklevel=3)
+            specialize = False
         self.specialized = bool(specialize)
         self.checked = bool(check)
         self._loop = load_loop(layout.kinds, layout if specialize else None, self.checked, layout.variants)
