@@ -105,7 +105,13 @@ def main(argv=None) -> int:
         for r in engine["w2"]:
             lines.append(f"- W2 N = {r['n_blocks']}, table loop <= 2x: {_verdict(r['ratio'], 2.0)} "
                          f"({r['palpate_ns']:.2f} ns per block-tick).")
-        lines.append("- W2 in the specialized loop: not measured (its compile grows with the number of blocks).")
+        for r in engine["w2"]:
+            if "specialized_ratio" in r:
+                lines.append(f"- W2 N = {r['n_blocks']}, specialized loop <= 2x: {_verdict(r['specialized_ratio'], 2.0)} "
+                             f"({r['specialized_ns']:.2f} ns per block-tick).")
+            else:
+                lines.append(f"- W2 N = {r['n_blocks']}, specialized loop: not specialized (more than "
+                             "SPECIALIZE_MAX_BLOCKS = 48 blocks; `specialize=True` runs the table loop, see W2).")
         for r in engine.get("dss_chain", []):
             lines.append(f"- 1x1 DiscreteStateSpace chain N = {r['n_blocks']} within 1.5x of FirstOrderLowPass: "
                          f"{_verdict(r['ratio'], 1.5)} ({r['dss_ns']:.2f} against {r['lowpass_ns']:.2f} ns).")
