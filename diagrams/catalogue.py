@@ -33,7 +33,7 @@ _KIND = {  # module -> the catalogue's group, in display order
     "filters": "filters", "lti": "linear systems", "ode": "continuous systems",
     "control": "control", "computed_torque": "control", "supervisory": "supervisory",
     "impedance": "impedance", "estimation": "estimation",
-    "hybrid": "control", "cleft_following": "cleft following",
+    "hybrid": "control", "cleft_following": "cleft following", "scan_estimation": "estimation",
     "robot": "plant", "tissue": "plant", "sensor": "plant", "contact": "plant",
 }
 _ORDER = list(dict.fromkeys(_KIND.values()))
