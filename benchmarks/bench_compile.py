@@ -27,13 +27,7 @@ from pathlib import Path
 HERE = Path(__file__).resolve().parent
 ROOT = HERE.parent
 
-_SCRIPT = r"""
-import json, sys, time
-t0 = time.perf_counter()
-import numba
-from numba.core import event
-import palpate.diagrams
-t_import = time.perf_counter() - t0
+_PROFILER = r"""
 class Totals(event.Listener):
     def __init__(self, by_name):
         self.by_name, self.open, self.total = by_name, [], {}
@@ -54,7 +48,17 @@ llvm = llvm_lock.total
 
 def top_passes(n=6):
     return [(k, round(v, 2)) for k, v in sorted(passes.total.items(), key=lambda kv: -kv[1])[:n]]
-which = sys.argv[1]
+"""
+"""Per-process totals of numba's LLVM lock (``llvm``) and compiler passes (``top_passes``), for the scripts below."""
+
+_SCRIPT = r"""
+import json, sys, time
+t0 = time.perf_counter()
+import numba
+from numba.core import event
+import palpate.diagrams
+t_import = time.perf_counter() - t0
+""" + _PROFILER + r"""which = sys.argv[1]
 specialize = which.endswith("-specialized")
 t0 = time.perf_counter()
 if which.startswith("w1"):
@@ -88,27 +92,7 @@ import numba
 from numba.core import event
 import palpate.diagrams
 from palpate.diagrams.diagram import Diagram
-class Totals(event.Listener):
-    def __init__(self, by_name):
-        self.by_name, self.open, self.total = by_name, [], {}
-
-    def on_start(self, ev):
-        self.open.append(time.perf_counter())
-
-    def on_end(self, ev):
-        name = ev.data["name"] if self.by_name else "all"
-        self.total[name] = self.total.get(name, 0.0) + time.perf_counter() - self.open.pop()
-
-
-llvm_lock, passes = Totals(False), Totals(True)
-event.register("numba:llvm_lock", llvm_lock)
-event.register("numba:run_pass", passes)
-llvm = llvm_lock.total
-
-
-def top_passes(n=6):
-    return [(k, round(v, 2)) for k, v in sorted(passes.total.items(), key=lambda kv: -kv[1])[:n]]
-found = {}
+""" + _PROFILER + r"""found = {}
 real = Diagram.compile
 
 
