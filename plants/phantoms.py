@@ -183,6 +183,24 @@ def _below_sine(x, y, offset: float, amplitude: float, wavelength: float) -> np.
     return np.asarray(y, dtype=np.float64) < _sine_boundary(x, offset, amplitude, wavelength)
 
 
+def _two_materials(gx, gy, is_hard, indentation: float, tensor: bool, relation: str):
+    """A flat (z = 0) HeightMap and a two-material StiffnessMap on the grid (gx, gy), m: Shore A 41 where
+    ``is_hard(x, y)`` at a node, Shore A 27 elsewhere, each the Hertz tangent stiffness of the probe at
+    ``indentation`` (m) with the modulus from Shore A by ``relation``; scalar, or diag(2/3 k, 2/3 k, k)
+    (Mindlin) with ``tensor``. Also returns (hard E, soft E, hard k, soft k) in Pa and N/m."""
+    hard_e, soft_e = shore_a_to_youngs_modulus(41, relation), shore_a_to_youngs_modulus(27, relation)
+    hard_k = hertz_contact_stiffness(hard_e, indentation)
+    soft_k = hertz_contact_stiffness(soft_e, indentation)
+
+    def material(k):
+        return np.diag([MINDLIN_SHEAR_RATIO * k, MINDLIN_SHEAR_RATIO * k, k]) if tensor else k
+
+    node_x, node_y = np.meshgrid(gx, gy)
+    stiffness = StiffnessMap.from_label_image(gx, gy, is_hard(node_x, node_y), [material(soft_k), material(hard_k)])
+    surface = HeightMap(gx, gy, np.zeros((gy.size, gx.size)))
+    return surface, stiffness, (hard_e, soft_e, hard_k, soft_k)
+
+
 @dataclass(frozen=True, eq=False)
 class StiffnessPhantom:
     """Flat silicone phantom: Shore A 41 where ``is_hard``, Shore A 27 elsewhere.
@@ -254,17 +272,8 @@ def stiffness_phantom(spacing: float = 0.25 * MM, indentation: float = 0.2 * MM,
     margin = 4.0 * MM
     offset, amplitude, wavelength = 8.0 * MM, 3.0 * MM, 16.0 * MM
     axis = _grid(-margin, side + margin, spacing)
-    hard_e, soft_e = shore_a_to_youngs_modulus(41, relation), shore_a_to_youngs_modulus(27, relation)
-    hard_k = hertz_contact_stiffness(hard_e, indentation)
-    soft_k = hertz_contact_stiffness(soft_e, indentation)
-
-    def material(k):
-        return np.diag([MINDLIN_SHEAR_RATIO * k, MINDLIN_SHEAR_RATIO * k, k]) if tensor else k
-
-    node_x, node_y = np.meshgrid(axis, axis)
-    hard_nodes = _below_sine(node_x, node_y, offset, amplitude, wavelength)
-    stiffness = StiffnessMap.from_label_image(axis, axis, hard_nodes, [material(soft_k), material(hard_k)])
-    surface = HeightMap(axis, axis, np.zeros((axis.size, axis.size)))
+    surface, stiffness, (hard_e, soft_e, hard_k, soft_k) = _two_materials(
+        axis, axis, lambda x, y: _below_sine(x, y, offset, amplitude, wavelength), indentation, tensor, relation)
     return StiffnessPhantom(surface, stiffness, (0.0, side, 0.0, side), 41.0, 27.0, hard_e, soft_e,
                             float(hard_k), float(soft_k), offset, amplitude, wavelength)
 
@@ -523,23 +532,14 @@ def inclusion_phantom(centres, radii, bounds=(0.0, 16.0 * MM, 0.0, 16.0 * MM), s
         for m in range(n):
             if np.hypot(*(c[n] - c[m])) <= rn + r[m]:
                 raise ValueError(f"centres, radii: inclusions {m} and {n} touch or overlap; expected disjoint discs")
-    hard_e, soft_e = shore_a_to_youngs_modulus(41, relation), shore_a_to_youngs_modulus(27, relation)
-    hard_k = float(hertz_contact_stiffness(hard_e, indentation))
-    soft_k = float(hertz_contact_stiffness(soft_e, indentation))
-
-    def material(k):
-        return np.diag([MINDLIN_SHEAR_RATIO * k, MINDLIN_SHEAR_RATIO * k, k]) if tensor else k
-
     gx = _grid(box[0] - margin, box[1] + margin, spacing)
     gy = _grid(box[2] - margin, box[3] + margin, spacing)
-    draft = InclusionPhantom(None, None, box, 41.0, 27.0, hard_e, soft_e, hard_k, soft_k,
-                             tuple((float(a), float(b)) for a, b in c), tuple(float(v) for v in r))
-    node_x, node_y = np.meshgrid(gx, gy)
-    stiffness = StiffnessMap.from_label_image(gx, gy, draft.is_hard(node_x, node_y),
-                                              [material(soft_k), material(hard_k)])
-    surface = HeightMap(gx, gy, np.zeros((gy.size, gx.size)))
-    return InclusionPhantom(surface, stiffness, box, 41.0, 27.0, hard_e, soft_e, hard_k, soft_k,
-                            draft.centres, draft.radii)
+    centres_m, radii_m = tuple((float(a), float(b)) for a, b in c), tuple(float(v) for v in r)
+    shape = InclusionPhantom(None, None, box, 41.0, 27.0, 0.0, 0.0, 0.0, 0.0, centres_m, radii_m)
+    surface, stiffness, (hard_e, soft_e, hard_k, soft_k) = _two_materials(gx, gy, shape.is_hard, indentation, tensor,
+                                                                          relation)
+    return InclusionPhantom(surface, stiffness, box, 41.0, 27.0, hard_e, soft_e, float(hard_k), float(soft_k),
+                            centres_m, radii_m)
 
 
 ROUND_INCLUSION_MM = (((7.4, 8.6),), (4.3,))
