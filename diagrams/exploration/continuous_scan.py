@@ -36,7 +36,7 @@ from palpate.plants.phantoms import KIDNEY_STIFFNESS, kidney_lobe, stiffness_pha
 from .scan_estimator import ContinuousSettings
 from .shape import PATTERNS, shape_scan
 
-__all__ = ["SaddleBump", "saddle_bump", "continuous_scan_study", "kidney_comparison", "saddle_comparison",
+__all__ = ["SaddleBump", "saddle_bump", "continuous_scan_study", "kidney_comparison", "saddle_comparison", "default_fit",
            "like_for_like", "stiffness_scan", "figure_cross_sections", "figure_stiffness_map",
            "PHANTOM_CONTINUOUS", "STUDY_FRICTION"]
 
@@ -192,6 +192,12 @@ def saddle_comparison(seed: int = 0, friction: float = STUDY_FRICTION, patterns=
     return out
 
 
+def default_fit(rows, pattern: str, compensated: bool) -> dict:
+    """The comparison row of ``pattern``'s default fit (the filter ``shape_scan`` applies by default),
+    compensated or not."""
+    return next(r for r in rows if r["pattern"] == pattern and r["compensated"] == compensated and r["default"])
+
+
 def _pick(rows, pattern, compensated, filtered) -> dict:
     return next(r for r in rows if r["pattern"] == pattern and r["compensated"] == compensated
                 and r["filtered"] == filtered)
@@ -253,18 +259,15 @@ def continuous_scan_study(seed: int = 0, friction: float = STUDY_FRICTION) -> di
     stiff = stiffness_scan(seed)
     lfl = {"kidney": like_for_like(kidney["rows"]), "saddle": like_for_like(saddle["rows"])}
 
-    def default(rows, pattern, compensated):
-        return next(r for r in rows if r["pattern"] == pattern and r["compensated"] == compensated and r["default"])
-
     def reduction(name, label, compensated):
         return next(x["reduction_pct"] for x in lfl[name]
                     if x["comparison"] == label and x["compensated"] == compensated)
 
     headline = {
-        "kidney_compensated_max_error_mm": {p: default(kidney["rows"], p, True)["max_error_mm"] for p in PATTERNS},
-        "kidney_uncompensated_max_error_mm": {p: default(kidney["rows"], p, False)["max_error_mm"] for p in PATTERNS},
-        "saddle_compensated_max_error_mm": {p: default(saddle["rows"], p, True)["max_error_mm"] for p in PATTERNS},
-        "saddle_uncompensated_max_error_mm": {p: default(saddle["rows"], p, False)["max_error_mm"] for p in PATTERNS},
+        "kidney_compensated_max_error_mm": {p: default_fit(kidney["rows"], p, True)["max_error_mm"] for p in PATTERNS},
+        "kidney_uncompensated_max_error_mm": {p: default_fit(kidney["rows"], p, False)["max_error_mm"] for p in PATTERNS},
+        "saddle_compensated_max_error_mm": {p: default_fit(saddle["rows"], p, True)["max_error_mm"] for p in PATTERNS},
+        "saddle_uncompensated_max_error_mm": {p: default_fit(saddle["rows"], p, False)["max_error_mm"] for p in PATTERNS},
         "like_for_like_reduction_pct": {"both unfiltered": reduction("kidney", "both unfiltered", False),
                                         "both filtered": reduction("kidney", "both filtered", False)},
         "paper_pairing_reduction_pct": reduction("kidney", "paper pairing: cycloid filtered, raster unfiltered", False),
@@ -292,8 +295,8 @@ def figure_cross_sections(study: dict, pattern: str = "cycloid"):
     for ax, (name, data) in zip(axes[:, 0], surfaces):
         unc, comp = data["sections"][f"{pattern}, uncompensated"], data["sections"][f"{pattern}, compensated"]
         rows = data["rows"]
-        e_u = _pick_default(rows, pattern, False)["max_error_mm"]
-        e_c = _pick_default(rows, pattern, True)["max_error_mm"]
+        e_u = default_fit(rows, pattern, False)["max_error_mm"]
+        e_c = default_fit(rows, pattern, True)["max_error_mm"]
         centre = 0.5 * (data["area_mm"][2] + data["area_mm"][3])
         for j, key in enumerate(unc):
             x, zu, zt = (np.asarray(v) for v in unc[key])
@@ -314,10 +317,6 @@ def figure_cross_sections(study: dict, pattern: str = "cycloid"):
                      f"path (dashed)", fontsize=10)
     fig.suptitle("Shape from one continuous scan: cross-sections, compensated vs uncompensated", fontsize=11)
     return fig
-
-
-def _pick_default(rows, pattern, compensated):
-    return next(r for r in rows if r["pattern"] == pattern and r["compensated"] == compensated and r["default"])
 
 
 def figure_stiffness_map(stiffness: dict, kernel_search=None):

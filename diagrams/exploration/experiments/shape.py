@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import math
 
-from ..continuous_scan import figure_cross_sections, kidney_comparison, like_for_like, saddle_comparison
+from ..continuous_scan import default_fit, figure_cross_sections, kidney_comparison, like_for_like, saddle_comparison
 from ..shape import direction_asymmetry, pattern_study, shape_scan
 
 from .base import Context, Experiment, ExperimentResult, Single, _mean, _n
@@ -219,10 +219,6 @@ def shape_task(kind: str, seed: int, friction: float = SHAPE_HEADLINE_FRICTION, 
     return shape_point(pattern, friction, seed, keep=True)
 
 
-def _default_fit(rows, pattern: str, compensated: bool) -> dict:
-    return next(r for r in rows if r["pattern"] == pattern and r["compensated"] == compensated and r["default"])
-
-
 def _compensation_text(kidney: dict, saddle: dict) -> str:
     lines = ["Indentation taken out (beyond the paper, issue 15): the same scans with a 1 Hz excitation on the "
              "force set-point and a forgetting-factor RLS of the normal stiffness and damping running in the "
@@ -235,7 +231,7 @@ def _compensation_text(kidney: dict, saddle: dict) -> str:
              "|---|---|---:|---:|---:|"]
     for name, cmp_ in (("kidney lobe", kidney), ("saddle with bump", saddle)):
         for p in ("raster", "cycloid"):
-            u, c = _default_fit(cmp_["rows"], p, False), _default_fit(cmp_["rows"], p, True)
+            u, c = default_fit(cmp_["rows"], p, False), default_fit(cmp_["rows"], p, True)
             lines.append(f"| {name} | {p} | {u['max_error_mm']:.2f} | {c['max_error_mm']:.2f} | "
                          f"{cmp_['time_ratio'][p]:.3f} |")
     lines += ["", "Raster against cycloid, treated alike first (kidney lobe, friction "
@@ -377,8 +373,8 @@ def _run_shape(ctx: Context) -> ExperimentResult:
                 "shape.cycloid.rms_error_mm": _mean(head["cycloid"], "rms_error_mm"),
                 "shape.cycloid_reduction_pct": reduction,
                 "shape.like_for_like_reduction_pct": like_reduction[False],
-                "shape.compensated.max_error_mm": _default_fit(kidney["rows"], "cycloid", True)["max_error_mm"],
-                "shape.compensated.steep_max_error_mm": _default_fit(saddle["rows"], "cycloid", True)["max_error_mm"]},
+                "shape.compensated.max_error_mm": default_fit(kidney["rows"], "cycloid", True)["max_error_mm"],
+                "shape.compensated.steep_max_error_mm": default_fit(saddle["rows"], "cycloid", True)["max_error_mm"]},
         details={"headline_friction": SHAPE_HEADLINE_FRICTION, "seeds": seeds, "by_friction": per_mu, "runs": rows,
                  "like_for_like_filtered_reduction_pct": like_reduction[True],
                  "compensation": {name: {k: v for k, v in c.items() if k != "sections"}
