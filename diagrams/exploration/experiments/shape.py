@@ -301,10 +301,6 @@ def _run_shape(ctx: Context) -> ExperimentResult:
             for p in ("raster", "cycloid")}
     raster_max, cycloid_max = _mean(head["raster"], "max_error_mm"), _mean(head["cycloid"], "max_error_mm")
     reduction = 100.0 * (raster_max - cycloid_max) / raster_max
-    alike = {f: {p: _mean([r for r in rows if r["pattern"] == p and r["friction"] == SHAPE_HEADLINE_FRICTION
-                           and r["filtered"] == f], "max_error_mm") for p in ("raster", "cycloid")}
-             for f in (False, True)}
-    like_reduction = {f: 100.0 * (a["raster"] - a["cycloid"]) / a["raster"] for f, a in alike.items()}
     _shape_figures(ctx, figs["raster"], figs["cycloid"], f"friction {SHAPE_HEADLINE_FRICTION:g}, seed {seeds[0]}")
     _shape_sweep_figure(ctx, rows)
 
@@ -313,6 +309,10 @@ def _run_shape(ctx: Context) -> ExperimentResult:
                and (x["paper"] if filtered is None else x["filtered"] == filtered)]
         return _mean(sel, key)
 
+    like_reduction = {}
+    for f in (False, True):
+        r, c = at(SHAPE_HEADLINE_FRICTION, "raster", f), at(SHAPE_HEADLINE_FRICTION, "cycloid", f)
+        like_reduction[f] = 100.0 * (r - c) / r
     per_mu = []
     for m in frictions:
         r, c = at(m, "raster"), at(m, "cycloid")
