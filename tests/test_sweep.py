@@ -50,6 +50,11 @@ SLOW_S = 30.0
 
 
 def slow_study(seed=0):
+    """Say that this worker runs a point (a file named by its pid in $SWEEP_TEST_MARKS), then take SLOW_S."""
+    marks = os.environ.get("SWEEP_TEST_MARKS")
+    if marks:
+        with open(os.path.join(marks, str(os.getpid())), "w"):
+            pass
     time.sleep(SLOW_S)
     return seed
 
@@ -135,33 +140,35 @@ def _running(pid: int) -> bool:
         return True
 
 
-def test_ctrl_c_terminates_the_local_workers():
+def test_ctrl_c_terminates_the_local_workers(tmp_path, monkeypatch):
+    monkeypatch.setenv("SWEEP_TEST_MARKS", str(tmp_path))
     backend = LocalProcesses(2)
     workers = []
+    both_running = threading.Event()
 
-    def press_ctrl_c():  # once both workers run a (30 s) point
-        deadline = time.perf_counter() + 30
-        while time.perf_counter() < deadline:
-            pool = backend._pool
-            procs = list(((pool._processes if pool else None) or {}).values())
-            if len(procs) == 2 and all(p.is_alive() for p in procs):
+    def press_ctrl_c():  # once both workers have started a (30 s) point, however long they took to start
+        deadline = time.monotonic() + 120
+        while time.monotonic() < deadline:
+            pids = [int(p.name) for p in tmp_path.iterdir()]
+            if len(pids) == 2:
+                workers.extend(pids)
+                both_running.set()
                 break
-            time.sleep(0.1)
-        time.sleep(1.0)
-        workers.extend(procs)
+            time.sleep(0.05)
         os.kill(os.getpid(), signal.SIGINT)
 
-    timer = threading.Timer(0.1, press_ctrl_c)
-    timer.start()
-    try:
-        with pytest.raises(KeyboardInterrupt):
-            run_sweep(slow_study, None, seeds=[0, 1, 2], backend=backend)
-    finally:
-        timer.cancel()
-    for proc in workers:  # killed workers exit at once; a worker left running would still be in its slow point
-        proc.join(timeout=10)
-    assert len(workers) == 2 and not any(_running(p.pid) for p in workers)
+    watcher = threading.Thread(target=press_ctrl_c, daemon=True)
+    watcher.start()
+    with pytest.raises(KeyboardInterrupt):
+        run_sweep(slow_study, None, seeds=[0, 1, 2], backend=backend)
+    watcher.join(timeout=5)
+    assert both_running.is_set(), "the two workers never both started a point"
+    deadline = time.monotonic() + 10  # killed workers exit at once; one left running would sleep on
+    while any(_running(pid) for pid in workers) and time.monotonic() < deadline:
+        time.sleep(0.05)
+    assert len(workers) == 2 and not any(_running(pid) for pid in workers)
     assert backend._pool is None  # a new pool is made on next use
+    monkeypatch.delenv("SWEEP_TEST_MARKS")
     assert run_sweep(failing_study, grid(x=[3]), seeds=[0, 1], backend=backend).values == [30, 31]
     backend.close()
 

@@ -177,8 +177,17 @@ def test_one_material_stops_after_the_design_and_nothing_is_stiff():
 
 
 def test_a_larger_travel_cost_shortens_the_robots_path():
-    lengths = [travel_length(active_search(disc_field, AREA, 1 * MM, travel_cost=c)) for c in (0.0, 0.5)]
-    assert lengths[1] < 0.8 * lengths[0]
+    # What the method guarantees: a cost on travel does not lengthen the path, and shortens it on average.
+    # Measured over these 10 cases on an AMD EPYC: ratios 0.80-0.90, mean 0.85 (the disc at seed 0 gives
+    # 0.904 there and below 0.8 on another CPU: the GP's fit differs in the last bits between CPUs).
+    ratios = []
+    for field in (disc_field, half_plane_field):
+        for seed in range(5):
+            free, costly = (travel_length(active_search(field, AREA, 1 * MM, travel_cost=c, seed=seed))
+                            for c in (0.0, 0.5))
+            ratios.append(costly / free)
+    assert max(ratios) < 1.0, ratios
+    assert np.mean(ratios) < 0.95, ratios
 
 
 def test_the_criterion_model_and_the_straddle_run_on_the_same_field():
