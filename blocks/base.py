@@ -39,6 +39,8 @@ import warnings
 
 import numpy as np
 
+from . import checks
+
 __all__ = ["Block", "Port", "StateSpaceLTI"]
 
 
@@ -63,27 +65,19 @@ class Port:
 
 
 def _check_name(field: str, name: str) -> str:
-    if not isinstance(name, str) or not name.isidentifier():
-        raise ValueError(f"{field} must be an identifier-like string (letters, digits, _), got {name!r}")
-    return name
+    return checks.identifier(field, name)
 
 
-MAX_WIDTH = 2**24
-"""The widest port a block may declare (16,777,216 values, 128 MiB of float64 per signal)."""
+MAX_WIDTH = checks.MAX_WIDTH
 
 
 def _check_width(field: str, width) -> int | None:
-    if width is None:
-        return None
-    if isinstance(width, bool) or not isinstance(width, numbers.Integral) or not 0 <= width <= MAX_WIDTH:
-        raise ValueError(f"{field} must be an integer from 0 to {MAX_WIDTH} or None (inherit), got {width!r}")
-    return int(width)
+    return checks.width(field, width)
 
 
 def check_finite_values(field: str, arr: np.ndarray) -> np.ndarray:
-    """``arr`` unchanged if every entry is finite, else a ValueError naming ``field``."""
-    if not np.isfinite(arr).all():
-        raise ValueError(f"{field} must be finite, got {arr.tolist() if arr.size <= 8 else arr}")
+    """``arr`` unchanged if every entry is finite, else a ValueError naming ``field`` (see :mod:`.checks`)."""
+    checks.finite_array(field, arr)
     return arr
 
 
@@ -94,19 +88,11 @@ def _check_unit(port: str, unit) -> str | None:
 
 
 def as_float_array(field: str, value, shape=None) -> np.ndarray:
-    """``value`` as a finite-or-inf float64 array, with a clear error naming ``field``."""
-    try:
-        arr = np.array(value, dtype=np.float64)
-    except (TypeError, ValueError) as exc:
-        raise ValueError(f"{field} must be numeric, got {value!r}") from exc
-    if np.isnan(arr).any():
-        raise ValueError(f"{field} contains NaN")
-    if shape is not None and arr.shape != tuple(shape):
-        if arr.size == 1 and int(np.prod(shape)) >= 1:
-            arr = np.full(shape, float(arr.reshape(-1)[0]))
-        else:
-            raise ValueError(f"{field} must have shape {tuple(shape)}, got {arr.shape}")
-    return arr
+    """``value`` as a float64 array without NaN (infinities allowed), one value filling ``shape``.
+
+    :func:`palpate.blocks.checks.finite_or_inf` with ``broadcast=True``.
+    """
+    return checks.finite_or_inf(field, value, shape, broadcast=True)
 
 
 class StateSpaceLTI(tuple):

@@ -421,7 +421,7 @@ def test_a_non_finite_derivative_stops_the_run_naming_the_block_and_the_entry():
     ({"substeps": True}, r"ODE 'pendulum' substeps must be a positive integer, got True"),
     ({"x0": [[1.0, 0.0]]}, r"ODE 'pendulum' x0 must be a non-empty 1-D vector, got shape \(1, 2\)"),
     ({"x0": [1.0, np.inf]}, r"ODE 'pendulum' x0 must be finite"),
-    ({"x0": [1.0, np.nan]}, r"ODE 'pendulum' x0 contains NaN"),
+    ({"x0": [1.0, np.nan]}, r"ODE 'pendulum' x0 must be numbers without NaN, got \[1.0, nan\] \(contains NaN"),
     ({"method": "semi-implicit-euler"}, r"ODE 'pendulum' method 'semi-implicit-euler' needs positions=n_q"),
     ({"method": "semi-implicit-euler", "positions": 2}, r"ODE 'pendulum' positions must be between 1 and 1"),
     ({"positions": 1}, r"ODE 'pendulum' positions applies to method='semi-implicit-euler' only"),
