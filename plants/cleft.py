@@ -62,6 +62,7 @@ import numpy as np
 from numba import njit
 from scipy.interpolate import CubicSpline
 
+from palpate.blocks.arguments import RecordsArguments
 from palpate.blocks.layout import Fields
 
 from .contact import MINDLIN_SHEAR_RATIO, probe_reach_array
@@ -136,7 +137,7 @@ class CleftFrame(NamedTuple):
     """(...) arclength of the closest point, m."""
 
 
-class Cleft:
+class Cleft(RecordsArguments):
     """A slot along a planar curve through the medium; its two walls are tissue (module docstring).
 
     Parameters

@@ -68,6 +68,7 @@ from typing import Callable, Mapping, Protocol, Sequence
 import numpy as np
 from numba import njit
 
+from palpate.blocks.arguments import RecordsArguments
 from palpate.blocks.layout import Fields
 
 HEIGHT_FIELDS = Fields("HeightMap header", ("nx", 1), ("ny", 1))
@@ -361,7 +362,7 @@ def stiffness_along(packed, offset, x, y, ux, uy, uz):
 # ----------------------------------------------------------------------------
 # height map
 
-class HeightMap:
+class HeightMap(RecordsArguments):
     """Surface z(x, y) (m) on a rectilinear grid, C1 bicubic Hermite interpolation.
 
     Height and gradient are continuous across grid lines; the exact rule is in
@@ -528,7 +529,7 @@ class Polygon:
 # ----------------------------------------------------------------------------
 # stiffness map
 
-class StiffnessMap:
+class StiffnessMap(RecordsArguments):
     """Stiffness field (N/m) on a rectilinear grid with bilinear interpolation.
 
     Parameters
