@@ -40,6 +40,7 @@ import warnings
 import numpy as np
 
 from . import checks
+from .arguments import RecordsArguments
 
 __all__ = ["Block", "Port", "StateSpaceLTI"]
 
@@ -102,7 +103,7 @@ class StateSpaceLTI(tuple):
         return super().__new__(cls, (np.atleast_2d(A), np.atleast_2d(B), np.atleast_2d(C), np.atleast_2d(D), dt))
 
 
-class Block:
+class Block(RecordsArguments):
     """Base class of every block. Subclass it, declare in ``__init__``, give kernels.
 
     Class attributes of a block kind:
