@@ -11,31 +11,37 @@ surface, then the features found), scored separately by :func:`score_exploration
 Functions named like their module are not re-exported here, so that
 ``palpate.diagrams.exploration.kernel_search`` stays the module: import them from it,
 ``from palpate.diagrams.exploration.kernel_search import kernel_search``.
+
+Every name here loads its submodule on first use, so importing the package (as the
+``palpate`` command does) imports no numba, scipy or matplotlib.
 """
 
-from .cleft import Adhesion, CleftFollower, CleftResult, CleftSettings, follow_cleft, follow_cleft_model
+from importlib import import_module as _import_module
 
-from .pipeline import (
-    ExplorationResult, ExplorationScore, Feature, PalpationRecord, SurfaceEstimate, explore, explore_phantom,
-    plot_exploration, score_exploration, sensed_eps, sensed_force, sensed_steps,
-)
-from .force_loop import (
-    FAST_FORCE_KI, FAST_FORCE_KP, FORCE_KI, FORCE_KP, NORMAL_DAMPING, critical_stiffness, force_controller,
-    margin_sweep,
-)
-
-from .kernel_search import (
-    KernelSearchResult, fig6_study, plot_fig6, plot_kernel_search, random_criterion_field,
-    ratio_gradients, stiffness_volume,
-)
-from .palpation import (
-    PalpationResult, PalpationSettings, Palpator, local_frame, palpate, palpation_diagram, palpation_machine,
-)
-from .shape import ShapeScanResult, direction_asymmetry, pattern_study, shape_diagram, shape_scan
-from .stiffness_map import (
-    fig11_study, phantom_field, phantom_tissue, plot_fig11, run_stiffness_map, segment, two_means_threshold,
-)
-from .surface_fit import gridfit
+_WHERE = {  # public name -> the submodule that defines it (names load on first use; edit this table
+            # when a name moves)
+    "Adhesion": ".cleft", "CleftFollower": ".cleft", "CleftResult": ".cleft", "CleftSettings": ".cleft",
+    "follow_cleft": ".cleft", "follow_cleft_model": ".cleft",
+    "ExplorationResult": ".pipeline", "ExplorationScore": ".pipeline", "Feature": ".pipeline",
+    "PalpationRecord": ".pipeline", "SurfaceEstimate": ".pipeline", "explore": ".pipeline",
+    "explore_phantom": ".pipeline", "plot_exploration": ".pipeline", "score_exploration": ".pipeline",
+    "sensed_eps": ".pipeline", "sensed_force": ".pipeline", "sensed_steps": ".pipeline",
+    "FAST_FORCE_KI": ".force_loop", "FAST_FORCE_KP": ".force_loop", "FORCE_KI": ".force_loop",
+    "FORCE_KP": ".force_loop", "NORMAL_DAMPING": ".force_loop", "critical_stiffness": ".force_loop",
+    "force_controller": ".force_loop", "margin_sweep": ".force_loop",
+    "KernelSearchResult": ".kernel_search", "fig6_study": ".kernel_search", "plot_fig6": ".kernel_search",
+    "plot_kernel_search": ".kernel_search", "random_criterion_field": ".kernel_search",
+    "ratio_gradients": ".kernel_search", "stiffness_volume": ".kernel_search",
+    "PalpationResult": ".palpation", "PalpationSettings": ".palpation", "Palpator": ".palpation",
+    "local_frame": ".palpation", "palpate": ".palpation", "palpation_diagram": ".palpation",
+    "palpation_machine": ".palpation",
+    "ShapeScanResult": ".shape", "direction_asymmetry": ".shape", "pattern_study": ".shape",
+    "shape_diagram": ".shape", "shape_scan": ".shape",
+    "fig11_study": ".stiffness_map", "phantom_field": ".stiffness_map", "phantom_tissue": ".stiffness_map",
+    "plot_fig11": ".stiffness_map", "run_stiffness_map": ".stiffness_map", "segment": ".stiffness_map",
+    "two_means_threshold": ".stiffness_map",
+    "gridfit": ".surface_fit",
+}
 
 __all__ = [
     "shape_scan", "shape_diagram", "ShapeScanResult", "pattern_study", "direction_asymmetry", "gridfit",
@@ -51,3 +57,15 @@ __all__ = [
     "explore", "ExplorationResult", "ExplorationScore", "SurfaceEstimate", "Feature", "PalpationRecord",
     "score_exploration", "explore_phantom", "plot_exploration", "sensed_eps", "sensed_force", "sensed_steps",
 ]
+
+
+def __getattr__(name: str):
+    if name in _WHERE:
+        value = getattr(_import_module(_WHERE[name], __name__), name)
+        globals()[name] = value
+        return value
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
+
+def __dir__():
+    return sorted(set(globals()) | set(__all__))
