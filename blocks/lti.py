@@ -10,6 +10,18 @@
   hold: the systems of ``scipy.signal.cont2discrete(..., method="bilinear"|"zoh")``
   and ``control.sample_system(..., method="tustin"|"zoh", prewarp_frequency=...)``.
 
+Each takes, instead of its matrices or polynomials, a model as its first
+argument: a python-control ``StateSpace`` or ``TransferFunction``, or a
+scipy.signal ``lti`` or ``dlti`` (continuous models for the continuous blocks,
+discrete ones for the discrete blocks). A discrete transfer function in powers
+of z is converted to the blocks' powers of ``z^-1`` by padding the numerator at
+the front to the denominator's length (:func:`z_to_inverse_powers`); a MIMO
+transfer function is realized as a state space for ``DiscreteStateSpace`` or
+``StateSpace``, and the transfer-function blocks (SISO, applied per channel)
+refuse it with a message saying so. A discrete model's ``dt`` must equal the
+block's period: a mismatch is an error when the diagram compiles (``dt=True``,
+unspecified, matches any period).
+
 State spaces share one pair of kernels (one block kind), transfer functions
 another (direct form II transposed, the recursion of ``lfilter``). A block has
 direct feedthrough only where its discrete ``D`` is structurally nonzero, so a
@@ -35,7 +47,8 @@ from scipy.linalg import expm
 from .base import Block, StateSpaceLTI, as_float_array
 from .filters import lti_period, require_period
 
-__all__ = ["DiscreteStateSpace", "DiscreteTransferFunction", "StateSpace", "TransferFunction"]
+__all__ = ["DiscreteStateSpace", "DiscreteTransferFunction", "StateSpace", "TransferFunction", "model_state_space",
+           "model_transfer_function", "z_to_inverse_powers"]
 
 METHODS = ("bilinear", "zoh")
 
@@ -81,6 +94,147 @@ def check_state_space(owner: str, A, B, C, D=None):
     if not np.isfinite(D).all():
         raise ValueError(f"{owner} D must be finite")
     return A, B, C, D
+
+
+# -- models: python-control and scipy.signal objects -------------------------------------
+
+
+def _model_kind(sys) -> str | None:
+    """``"control"``, ``"scipy"`` or None: whose LTI model ``sys`` is (by its class, without importing either)."""
+    for cls in type(sys).__mro__:
+        module = getattr(cls, "__module__", "") or ""
+        if module.startswith("control.") and cls.__name__ == "LTI":
+            return "control"
+        if module.startswith("scipy.signal") and cls.__name__ == "LinearTimeInvariant":
+            return "scipy"
+    return None
+
+
+def is_model(value) -> bool:
+    """Whether ``value`` is a python-control ``StateSpace``/``TransferFunction`` or a scipy ``lti``/``dlti``."""
+    return _model_kind(value) is not None
+
+
+def _model_dt(sys, kind: str):
+    """None (continuous), True (discrete, period unspecified) or the period in s."""
+    dt = getattr(sys, "dt", None)
+    if dt is None or dt is False:
+        return None
+    if dt is True:
+        return True
+    dt = float(dt)
+    return None if dt == 0.0 else dt
+
+
+def model_state_space(field: str, sys):
+    """``(A, B, C, D, dt)`` of a python-control or scipy model (a MIMO transfer function is realized).
+
+    ``dt``: None for a continuous model, True for a discrete one of unspecified
+    period, else the period in seconds. ValueError naming ``field`` for anything else.
+    """
+    kind = _model_kind(sys)
+    if kind is None:
+        raise ValueError(f"{field} must be a python-control StateSpace or TransferFunction or a scipy.signal "
+                         f"lti/dlti, got {type(sys).__name__}")
+    if kind == "control":
+        import control
+
+        ss = sys if isinstance(sys, control.StateSpace) else control.ss(sys)
+        mats = (ss.A, ss.B, ss.C, ss.D)
+    else:
+        ss = sys.to_ss()
+        mats = (ss.A, ss.B, ss.C, ss.D)
+    A, B, C, D = (np.atleast_2d(np.asarray(M, dtype=np.float64)) for M in mats)
+    if A.size == 0:
+        raise ValueError(f"{field}: the model has no states (a pure gain); use Gain")
+    return A, B, C, D, _model_dt(sys, kind)
+
+
+def model_transfer_function(field: str, sys):
+    """``(num, den, dt)`` of a SISO model, both in descending powers of s or z; ValueError if MIMO."""
+    kind = _model_kind(sys)
+    if kind is None:
+        raise ValueError(f"{field} must be a python-control StateSpace or TransferFunction or a scipy.signal "
+                         f"lti/dlti, got {type(sys).__name__}")
+    if kind == "control":
+        import control
+
+        if sys.ninputs != 1 or sys.noutputs != 1:
+            raise ValueError(f"{field}: a transfer-function block is SISO (applied to each channel), but the model "
+                             f"has {sys.ninputs} inputs and {sys.noutputs} outputs; give a MIMO model to "
+                             "DiscreteStateSpace or StateSpace")
+        tf = sys if isinstance(sys, control.TransferFunction) else control.tf(sys)
+        num, den = tf.num[0][0], tf.den[0][0]
+    else:
+        tf = sys.to_tf()
+        num = np.asarray(tf.num, dtype=np.float64)
+        if num.ndim > 1 and num.shape[0] != 1:
+            raise ValueError(f"{field}: a transfer-function block is SISO (applied to each channel), but the model "
+                             f"has {num.shape[0]} outputs; give a MIMO model to DiscreteStateSpace or StateSpace")
+        num, den = num.reshape(-1), tf.den
+    num = np.trim_zeros(np.atleast_1d(np.asarray(num, dtype=np.float64)), "f")
+    den = np.trim_zeros(np.atleast_1d(np.asarray(den, dtype=np.float64)), "f")
+    if den.size == 0:
+        raise ValueError(f"{field}: the model's denominator is zero")
+    return (num if num.size else np.zeros(1)), den, _model_dt(sys, kind)
+
+
+def z_to_inverse_powers(field: str, num: np.ndarray, den: np.ndarray):
+    """Descending powers of z to powers of z^-1: both padded at the front to one length.
+
+    ``num(z)/den(z)`` with ``deg den = N`` equals ``(z^-N num(z)) / (z^-N den(z))``, so
+    the coefficients of ``z^-i`` are those of ``z^(N-i)``: the numerator gets
+    ``N - deg num`` leading zeros. An improper model (``deg num > deg den``) is refused.
+    """
+    if num.size > den.size:
+        raise ValueError(f"{field}: the model is improper (numerator degree {num.size - 1} above the denominator's "
+                         f"{den.size - 1}), so it is not causal")
+    return np.concatenate([np.zeros(den.size - num.size), num]), den.copy()
+
+
+def check_model_period(block, dt) -> None:
+    """ValueError unless the block's period equals the period of the model it was built from."""
+    model_dt = getattr(block, "_model_dt", None)
+    if model_dt is None or model_dt is True:
+        return
+    T = block.period(dt)
+    if abs(T - model_dt) > 1e-9 * max(T, model_dt):
+        raise ValueError(f"{type(block).__name__} model dt must equal the block's period {T:g} s, got "
+                         f"dt={model_dt:g} s; give the block sample_time={model_dt:g} (or rate=) or resample the model")
+
+
+def _discrete_model(owner: str, sys, tf: bool):
+    """The matrices or polynomials of a discrete model for a discrete block; its dt."""
+    if tf:
+        num, den, dt = model_transfer_function(f"{owner} sys", sys)
+    else:
+        A, B, C, D, dt = model_state_space(f"{owner} sys", sys)
+    if dt is None:
+        other = "TransferFunction" if tf else "StateSpace"
+        raise ValueError(f"{owner} sys is a continuous-time model; give it to {other}, or discretize it first")
+    if tf:
+        return (*z_to_inverse_powers(f"{owner} sys", num, den), dt)
+    return A, B, C, D, dt
+
+
+def _continuous_model(owner: str, sys, tf: bool):
+    if tf:
+        num, den, dt = model_transfer_function(f"{owner} sys", sys)
+        out = (num, den)
+    else:
+        A, B, C, D, dt = model_state_space(f"{owner} sys", sys)
+        out = (A, B, C, D)
+    if dt is not None:
+        other = "DiscreteTransferFunction" if tf else "DiscreteStateSpace"
+        raise ValueError(f"{owner} sys is a discrete-time model (dt={dt}); give it to {other}")
+    return out
+
+
+def _no_extra(owner: str, **given) -> None:
+    for name, value in given.items():
+        if value is not None:
+            raise ValueError(f"{owner}: with a model as the first argument {name} comes from the model; "
+                             f"leave it out, got {name}={value!r}")
 
 
 def _initial_state(owner: str, x0, n: int) -> np.ndarray:
@@ -236,13 +390,23 @@ class DiscreteStateSpace(_StateSpaceBlock):
     ``lti()`` is exactly ``(A, B, C, D, T)``.
     """
 
-    def __init__(self, A, B, C, D=0.0, x0=None, **kw):
+    def __init__(self, A, B=None, C=None, D=None, x0=None, **kw):
         super().__init__(**kw)
+        self._model_dt = None
+        if is_model(A):
+            _no_extra("DiscreteStateSpace", B=B, C=C, D=D)
+            A, B, C, D, self._model_dt = _discrete_model("DiscreteStateSpace", A, tf=False)
+        elif B is None or C is None:
+            raise ValueError("DiscreteStateSpace needs A, B and C (or a python-control or scipy model as the first "
+                             f"argument), got B={B!r}, C={C!r}")
         A, B, C, D = check_state_space("DiscreteStateSpace", A, B, C, D)
         n, m, q = A.shape[0], B.shape[1], C.shape[0]
         for name, value in (("A", A), ("B", B), ("C", C), ("D", D)):
             self.declare_param(name, value)
         self._declare(n, m, q, _initial_state("DiscreteStateSpace", x0, n), bool(np.any(D != 0.0)))
+
+    def configure(self, dt):
+        check_model_period(self, dt)
 
     def pack_params(self, values, dt):
         A, B, C, D = check_state_space("DiscreteStateSpace", values["A"], values["B"], values["C"], values["D"])
@@ -274,8 +438,15 @@ class StateSpace(_StateSpaceBlock):
     it is the continuous state at the sample instants) and ``scratch``.
     """
 
-    def __init__(self, A, B, C, D=0.0, method: str = "bilinear", prewarp: float | None = None, x0=None, **kw):
+    def __init__(self, A, B=None, C=None, D=None, method: str = "bilinear", prewarp: float | None = None, x0=None,
+                 **kw):
         super().__init__(**kw)
+        if is_model(A):
+            _no_extra("StateSpace", B=B, C=C, D=D)
+            A, B, C, D = _continuous_model("StateSpace", A, tf=False)
+        elif B is None or C is None:
+            raise ValueError("StateSpace needs A, B and C (or a python-control or scipy model as the first "
+                             f"argument), got B={B!r}, C={C!r}")
         A, B, C, D = check_state_space("StateSpace", A, B, C, D)
         self.method, prewarp_hz = _method("StateSpace", method, prewarp)
         n, m, q = A.shape[0], B.shape[1], C.shape[0]
@@ -376,6 +547,7 @@ class _TransferFunctionBlock(Block):
             self.declare_no_feedthrough()
 
     def configure(self, dt):
+        check_model_period(self, dt)
         self.declare_state("z", np.zeros(self.order * self.output_width("y")))
 
     def _pack(self, b: np.ndarray, a: np.ndarray) -> np.ndarray:
@@ -440,8 +612,15 @@ class DiscreteTransferFunction(_TransferFunctionBlock):
     DF2T delays of each channel (``max(len(num), len(den)) - 1`` per channel).
     """
 
-    def __init__(self, num, den, width: int | None = None, **kw):
+    def __init__(self, num, den=None, width: int | None = None, **kw):
         super().__init__(**kw)
+        self._model_dt = None
+        if is_model(num):
+            _no_extra("DiscreteTransferFunction", den=den)
+            num, den, self._model_dt = _discrete_model("DiscreteTransferFunction", num, tf=True)
+        elif den is None:
+            raise ValueError("DiscreteTransferFunction needs num and den (or a python-control or scipy model as the "
+                             "first argument), got den=None")
         b, a = _check_lfilter(num, den)
         self.declare_param("num", _polynomial("DiscreteTransferFunction", "num", num))
         self.declare_param("den", _polynomial("DiscreteTransferFunction", "den", den))
@@ -540,9 +719,15 @@ class TransferFunction(_TransferFunctionBlock):
     Parameters ``num``, ``den``, ``prewarp`` [Hz, 0 = none]. State ``z``.
     """
 
-    def __init__(self, num, den, method: str = "bilinear", prewarp: float | None = None,
+    def __init__(self, num, den=None, method: str = "bilinear", prewarp: float | None = None,
                  width: int | None = None, **kw):
         super().__init__(**kw)
+        if is_model(num):
+            _no_extra("TransferFunction", den=den)
+            num, den = _continuous_model("TransferFunction", num, tf=True)
+        elif den is None:
+            raise ValueError("TransferFunction needs num and den (or a python-control or scipy model as the first "
+                             "argument), got den=None")
         b, a = _check_continuous_tf(num, den)
         self.method, prewarp_hz = _method("TransferFunction", method, prewarp)
         self.declare_param("num", _polynomial("TransferFunction", "num", num))
