@@ -24,7 +24,6 @@ import numba
 import numpy as np
 
 from palpate.diagrams.exploration.cleft import (
-    Adhesion,
     CleftFollower,
     CleftSettings,
     follow_cleft_model,
@@ -33,7 +32,8 @@ from palpate.diagrams.exploration.cleft import (
 )
 from palpate.diagrams.exploration.sensing import predicted_noise_std, raw_noise_for
 from palpate.plants.cleft import Cleft
-from palpate.plants.phantoms import foam_cleft, kidney_fissure
+from palpate.plants.phantoms import FISSURE_CONTROL_POINTS_MM, KIDNEY_STIFFNESS, foam_cleft, kidney_fissure
+from palpate.plants.tissue import Tissue
 
 HERE = Path(__file__).resolve().parent
 MM = 1e-3
@@ -58,6 +58,16 @@ def dense_corner(angle_deg, leg=8 * MM, spacing=0.05 * MM):
     u = np.linspace(0.0, leg, int(round(leg / spacing)) + 1)
     pts = np.r_[np.c_[u, np.zeros_like(u)], np.c_[leg + u[1:] * np.cos(a), u[1:] * np.sin(a)]]
     return Cleft(pts, width=2 * MM, wall_stiffness=150.0, along_stiffness=15.0, depth_stiffness=150.0)
+
+
+def sticky_kidney(kidney, mu_sticky, mu_wet=0.05):
+    """The kidney fissure's tissue with its walls' friction ``mu_sticky`` for 8 <= x <= 10 mm (``mu_wet`` elsewhere)."""
+    def friction(x, y):
+        return np.where((x >= 8 * MM) & (x <= 10 * MM), mu_sticky, mu_wet)
+
+    cleft = Cleft(FISSURE_CONTROL_POINTS_MM * MM, width=1.5 * MM, wall_stiffness=KIDNEY_STIFFNESS, friction=friction,
+                  spline=True, samples=321)
+    return Tissue(kidney.surface, kidney.stiffness, friction=0.1, clefts=[cleft])
 
 
 def covered(cleft, r):
@@ -249,24 +259,24 @@ def main(argv=None) -> int:
     tk = time.perf_counter()
     kidney = kidney_fissure(spacing=0.05 * MM)
     build = time.perf_counter() - tk
-    fol = CleftFollower(phantom_tissue(kidney, friction=0.1), CleftSettings(eps_f=0.02))
     start, heading = phantom_start(kidney, 1 * MM)
     lines += [
         "### Fig. 13: kidney-like fissure with friction (tissue sticks to the probe for 8 <= x <= 10 mm)",
         "",
         f"Fissure 32.5 mm long, 1.5 mm wide, 40 N/m, in a grooved dome (surface grid 0.05 mm; built in {build:.0f} s), "
         "probe 1 mm below the surface at the start, eps_f = 0.02 N (the dome's slope puts about 0.01 N of normal "
-        "force into the plane of motion). Adhesion: k_s = 40 N/m, breakaway mu N / k_s with N about 0.107 N "
-        "there. Time limit 300 s simulated.",
+        "force into the plane of motion). The walls' friction is 0.05 outside 8-10 mm and the row's value inside "
+        "(the phantom's own: 0.3); they stick with their shear stiffness up to mu N, then slide. Time limit 300 s "
+        "simulated.",
         "",
-        "| mu in 8-10 mm | remedy | reason | nodes | cycling nodes | nodes with 8 <= x <= 10.5 mm | "
+        "| walls' mu in 8-10 mm | remedy | reason | nodes | cycling nodes | nodes with 8 <= x <= 10.5 mm | "
         "progress [mm] | max error [mm] | simulated [s] |",
         "|---:|---|---|---:|---:|---:|---:|---:|---:|",
     ]
-    for mu in (0.0, 0.35, 0.5):
-        fol.set_adhesion(Adhesion(40.0, mu, region=(8 * MM, 10 * MM, -1.0, 1.0)) if mu > 0 else None)
+    for mu in (0.05, 0.3, 0.5):
+        fol = CleftFollower(sticky_kidney(kidney, mu), CleftSettings(eps_f=0.02))
         for remedy in (False, True):
-            if mu == 0 and not remedy:
+            if mu == 0.05 and not remedy:
                 continue
             fol.set(remedy=remedy)
             r = fol.run(start, heading, 31 * MM, seed=1, max_duration=300.0)

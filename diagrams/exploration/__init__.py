@@ -20,12 +20,13 @@ from importlib import import_module as _import_module
 
 _WHERE = {  # public name -> the submodule that defines it (names load on first use; edit this table
             # when a name moves)
-    "Adhesion": ".cleft", "CleftFollower": ".cleft", "CleftResult": ".cleft", "CleftSettings": ".cleft",
+    "CleftFollower": ".cleft", "CleftResult": ".cleft", "CleftSettings": ".cleft",
     "follow_cleft": ".cleft", "follow_cleft_model": ".cleft",
-    "ExplorationResult": ".pipeline", "ExplorationScore": ".pipeline", "Feature": ".pipeline",
-    "PalpationRecord": ".pipeline", "SurfaceEstimate": ".pipeline", "explore": ".pipeline",
-    "explore_phantom": ".pipeline", "plot_exploration": ".pipeline", "score_exploration": ".pipeline",
+    "ExplorationResult": ".pipeline", "ExplorationScore": ".pipeline", "ExploreSettings": ".pipeline",
+    "Feature": ".pipeline", "PalpationRecord": ".pipeline", "SurfaceEstimate": ".pipeline",
+    "explore": ".pipeline", "explore_phantom": ".pipeline", "score_exploration": ".pipeline",
     "sensed_eps": ".pipeline", "sensed_force": ".pipeline", "sensed_steps": ".pipeline",
+    "plot_exploration": ".experiments.explore",
     "FAST_FORCE_KI": ".force_loop", "FAST_FORCE_KP": ".force_loop", "FORCE_KI": ".force_loop",
     "FORCE_KP": ".force_loop", "NORMAL_DAMPING": ".force_loop", "critical_stiffness": ".force_loop",
     "force_controller": ".force_loop", "margin_sweep": ".force_loop",
@@ -53,8 +54,8 @@ __all__ = [
     "two_means_threshold",
     "force_controller", "margin_sweep", "critical_stiffness",
     "FORCE_KP", "FORCE_KI", "NORMAL_DAMPING", "FAST_FORCE_KP", "FAST_FORCE_KI",
-    "follow_cleft", "CleftFollower", "CleftResult", "CleftSettings", "Adhesion", "follow_cleft_model",
-    "explore", "ExplorationResult", "ExplorationScore", "SurfaceEstimate", "Feature", "PalpationRecord",
+    "follow_cleft", "CleftFollower", "CleftResult", "CleftSettings", "follow_cleft_model",
+    "explore", "ExploreSettings", "ExplorationResult", "ExplorationScore", "SurfaceEstimate", "Feature", "PalpationRecord",
     "score_exploration", "explore_phantom", "plot_exploration", "sensed_eps", "sensed_force", "sensed_steps",
 ]
 

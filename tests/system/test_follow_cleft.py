@@ -15,7 +15,7 @@ import math
 import numpy as np
 import pytest
 
-from palpate.diagrams.exploration.cleft import Adhesion, CleftFollower, CleftSettings, follow_cleft, follow_cleft_model
+from palpate.diagrams.exploration.cleft import CleftFollower, CleftSettings, follow_cleft, follow_cleft_model
 from palpate.plants.cleft import Cleft
 from palpate.plants.fields import HeightMap, StiffnessMap
 from palpate.plants.phantoms import foam_cleft
@@ -194,8 +194,6 @@ def test_run_inputs_raise_value_errors_naming_the_field():
             follow_cleft_model(cleft, **good, **{field: value})
     with pytest.raises(ValueError, match="cleft"):
         follow_cleft_model("a cleft", **good)
-    with pytest.raises(ValueError, match="adhesion.stiffness"):
-        Adhesion(stiffness=-1.0, mu=0.3)
     with pytest.raises(ValueError, match="release_max"):
         follow_cleft_model(cleft, **good, release_max=-1.0)
 
