@@ -15,39 +15,45 @@ the remaining ("late") updates. Updates write only their own block's state, so
 this is the two-phase tick exactly: every update reads the state from before
 the tick. Kernels get borrowed views (``palpate.diagrams.views``), never
 reference-counted slices; small kernels are inlined into the loop, large ones
-(:data:`INLINE_MAX`) are called as their own cached compiled functions.
+(``compiler.INLINE_MAX``) are called as their own compiled functions. Either
+way the loop binds the kernel's compiled copy (:func:`palpate.diagrams.cache.compiled_copy`),
+never the user's dispatcher.
 
 The generated source is written to ``<cache>/loops/palpate_loop_<hash>.py``,
 where the hash covers the source, which names every kernel by its identity
-(:func:`palpate.diagrams.compiler.kernel_fingerprint`: code, closure cells,
+(:func:`palpate.diagrams.cache.kernel_fingerprint`: code, closure cells,
 global values read, source file and callees), and the numba version; so a
 changed kernel, or a changed value it reads, gets a new file and never a stale
 cache entry, in this process (``_loaded`` is keyed by the same hash) and in the
-next. ``<cache>`` is ``$PALPATE_CACHE_DIR``, else ``~/.cache/palpate``.
+next. ``<cache>`` is ``$PALPATE_CACHE_DIR``, else ``~/.cache/palpate``
+(:mod:`palpate.diagrams.cache`).
 """
 
 from __future__ import annotations
 
-import dis
 import hashlib
 import importlib.util
-import os
-import pickle
+import linecache
 import sys
-import tempfile
-import warnings
 from pathlib import Path
 
 import numba
 import numpy as np
 
+from . import compiler
+from .cache import (
+    CacheWarning, cache_dir, compiled_copy, drop_entries, is_cache_error, kernel_fingerprint, safe_name, write_source,
+    GuardedCache,
+)
 from .compiler import (
     DISPATCH, GHI, GLO, KIND, MODE, OFFSET, PHI, PLO, RATE, UHI, ULO, UPDATE_INLINE, XHI, XLO, YHI, YLO, Kind,
-    Variant, _safe_name, kernel_fingerprint,
+    Variant,
 )
-from .compiler import INLINE_MAX as _COMPILER_INLINE_MAX
 
-CODEGEN_VERSION = "7"
+__all__ = ["load_loop", "generate_source", "generate_specialized_source", "CacheWarning", "cache_dir",
+           "drop_cache_entry", "is_cache_error", "stack_fits"]
+
+CODEGEN_VERSION = "8"
 
 _loaded: dict[str, object] = {}
 
@@ -63,86 +69,22 @@ many loops plus one, not one per width; loops already on disk always load.
 _new_sized_loops: dict[str, int] = {}
 
 
-class CacheWarning(UserWarning):
-    """The compiled-code cache was unusable (not writable, or an entry was broken) and was worked around."""
-
-
-_warned: set[str] = set()
-
-
-def _warn_once(message: str) -> None:
-    if message not in _warned:
-        _warned.add(message)
-        warnings.warn(message, CacheWarning, stacklevel=3)
-
-
-def _unwritable(root: Path) -> str | None:
-    """Why compiled code cannot be written under ``root`` (None if it can)."""
-    try:
-        (root / "loops").mkdir(parents=True, exist_ok=True)
-        with tempfile.NamedTemporaryFile(dir=root / "loops", prefix=".write-test-"):
-            pass
-    except OSError as exc:
-        return exc.strerror or str(exc)
-    return None
-
-
-def cache_dir() -> Path:
-    """Where generated loops and their compiled code live: ``$PALPATE_CACHE_DIR``, else ``~/.cache/palpate``.
-
-    A location that cannot be written (read-only, or a file) gives a one-line
-    :class:`CacheWarning` and a per-user folder under the system's temporary directory instead.
-    """
-    root = Path(os.environ.get("PALPATE_CACHE_DIR") or os.path.join(os.path.expanduser("~"), ".cache", "palpate"))
-    reason = _unwritable(root)
-    if reason is None:
-        return root
-    fallback = Path(tempfile.gettempdir()) / f"palpate-cache-{os.getuid() if hasattr(os, 'getuid') else 'user'}"
-    if _unwritable(fallback) is not None:
-        fallback = Path(tempfile.mkdtemp(prefix="palpate-cache-"))
-    _warn_once(f"palpate: the compiled-code cache {root} cannot be written ({reason}); using {fallback} "
-               "instead (set PALPATE_CACHE_DIR to choose another)")
-    return fallback
-
-
-def is_cache_error(exc: BaseException) -> bool:
-    """Whether ``exc`` came from reading numba's on-disk cache (a truncated index, garbage data)."""
-    tb = exc.__traceback__
-    while tb is not None:
-        if tb.tb_frame.f_code.co_filename.replace("\\", "/").endswith("numba/core/caching.py"):
-            return True
-        tb = tb.tb_next
-    return isinstance(exc, (pickle.UnpicklingError, EOFError))
-
-
 def drop_cache_entry(loop, exc: BaseException) -> None:
     """Delete the on-disk compiled code of ``loop`` (a broken entry) and forget it here, with a warning."""
     module_name = loop.py_func.__module__
     cache = getattr(loop, "_cache", None)
     folder = Path(getattr(cache, "_cache_path", "") or cache_dir() / "loops" / "__pycache__")
-    removed = []
-    for entry in folder.glob(f"{module_name}.*"):
-        if entry.suffix in (".nbi", ".nbc"):
-            entry.unlink(missing_ok=True)
-            removed.append(entry.name)
+    drop_entries(folder, module_name, exc)
     _loaded.pop(module_name.removeprefix("palpate_loop_"), None)
     sys.modules.pop(module_name, None)
-    text = str(exc).strip().splitlines()
-    _warn_once(f"palpate: dropped a broken compiled-code cache entry in {folder} ({type(exc).__name__}: "
-               f"{text[0] if text else ''}; removed {', '.join(removed) or 'nothing'}); recompiling")
-
-
-def _kernel_fingerprint(fn) -> str:
-    """A kernel's identity (:func:`palpate.diagrams.compiler.kernel_fingerprint`)."""
-    return kernel_fingerprint(fn)
 
 
 def _header(kinds: list[Kind], check: bool = False) -> list[str]:
     """Comment lines naming the kinds and their identities: generated names and hex digests only."""
     lines = [
-        *[f"# kernel {k.index} ({_safe_name(k.name)}): {_identity(k, 'output')} | {_identity(k, 'update')}"
+        *[f"# kernel {k.index} ({safe_name(k.name)}): {_identity(k, 'output')} | {_identity(k, 'update')}"
           for k in kinds],
-        f"# numba {numba.__version__}, codegen {CODEGEN_VERSION}, inline max {INLINE_MAX}",
+        f"# numba {numba.__version__}, codegen {CODEGEN_VERSION}, inline max {compiler.INLINE_MAX}",
     ]
     called = [f"{role}_{k.index}" for k in kinds for role in ("output", "update")
               if _called(getattr(k, role), check)]
@@ -436,47 +378,25 @@ def generate_specialized_source(layout, check: bool = False) -> str:
     return "\n".join(head + body + tail)
 
 
-def _write_atomically(path: Path, text: str) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=".tmp-", suffix=".py")
-    with os.fdopen(fd, "w") as fh:
-        fh.write(text)
-    os.replace(tmp, path)
-
-
-INLINE_MAX = int(os.environ.get("PALPATE_INLINE_MAX", str(_COMPILER_INLINE_MAX)))
-"""Kernels of at most this many bytecode instructions are inlined into the loop; larger ones are called.
-
-A called kernel is its own compiled function (its ``@njit(cache=True)`` dispatcher),
-compiled once and cached on disk for every loop that uses it, instead of being
-copied into each branch of every loop: numba's inlining, SSA reconstruction and
-typing of the loop grow faster than linearly with its size. A call costs a few
-nanoseconds, which a kernel of this size does not notice; small kernels, where it
-would dominate, stay inlined.
-"""
-
-
 def _called(fn, check: bool = False) -> bool:
-    """Whether the loop calls ``fn`` (a large compiled kernel) instead of inlining it (:data:`INLINE_MAX`).
+    """Whether the loop calls ``fn`` (a large compiled kernel) instead of inlining it (``compiler.INLINE_MAX``).
 
     The bounds-checked loop (``check``) inlines every kernel, so its bounds checks cover them.
     """
     if check or fn is None or numba.config.DISABLE_JIT or not isinstance(fn, numba.core.dispatcher.Dispatcher):
         return False
-    code = getattr(fn.py_func, "__code__", None)
-    return code is not None and sum(1 for _ in dis.get_instructions(code)) > INLINE_MAX
+    n = compiler.instruction_count(fn)
+    return n is not None and n > compiler.INLINE_MAX
 
 
-def _inlined(fn):
-    """The kernel re-jitted to be inlined at numba-IR level into the loop (plain function without JIT)."""
-    if fn is None or numba.config.DISABLE_JIT:
-        return fn
-    return numba.njit(inline="always")(getattr(fn, "py_func", fn))
+def _bound(kind: Kind, role: str, check: bool = False):
+    """What the loop's ``output_i``/``update_i`` name is bound to: the kernel's compiled copy, called or inlined.
 
-
-def _bound(fn, check: bool = False):
-    """What the loop's ``output_i``/``update_i`` name is bound to: the kernel itself if called, else inlined."""
-    return fn if _called(fn, check) else _inlined(fn)
+    A copy (:func:`palpate.diagrams.cache.compiled_copy`), never the user's own
+    dispatcher, so what runs is what the kind's identity describes.
+    """
+    fn = getattr(kind, role)
+    return compiled_copy(fn, "call" if _called(fn, check) else "inline", kind.identities)
 
 
 def _python_view(array, start, stop):
@@ -508,10 +428,12 @@ def load_loop(kinds: list[Kind], layout=None, check: bool = False, variants: lis
         if _new_sized_loops.get(family, 0) >= SIZED_LOOPS_PER_KINDS:
             return load_loop(kinds, None, check, None)
         _new_sized_loops[family] = _new_sized_loops.get(family, 0) + 1
-    if not path.exists() or path.read_text() != source:
-        _write_atomically(path, source)
-    spec = importlib.util.spec_from_file_location(module_name, path)
-    module = importlib.util.module_from_spec(spec)
+    on_disk = write_source(path, source)
+    if on_disk:
+        spec = importlib.util.spec_from_file_location(module_name, path)
+        module = importlib.util.module_from_spec(spec)
+    else:
+        module = type(sys)(module_name)
     if numba.config.DISABLE_JIT:
         module.__dict__["view"] = _python_view
         module.__dict__["stack_array"] = _python_stack_array
@@ -521,9 +443,18 @@ def load_loop(kinds: list[Kind], layout=None, check: bool = False, variants: lis
         module.__dict__["view"] = view
         module.__dict__["stack_array"] = stack_array
     for kind in kinds:
-        module.__dict__[f"output_{kind.index}"] = _bound(kind.output, check)
-        module.__dict__[f"update_{kind.index}"] = _bound(kind.update, check)
+        module.__dict__[f"output_{kind.index}"] = _bound(kind, "output", check)
+        module.__dict__[f"update_{kind.index}"] = _bound(kind, "update", check)
     sys.modules[module_name] = module
-    spec.loader.exec_module(module)
-    _loaded[digest] = module.run_ticks
-    return module.run_ticks
+    if on_disk:
+        spec.loader.exec_module(module)
+    else:
+        text = source.replace("@njit(cache=True,", "@njit(cache=False,")
+        filename = f"<palpate loop {digest}>"
+        linecache.cache[filename] = (len(text), None, text.splitlines(True), filename)
+        exec(compile(text, filename, "exec"), module.__dict__)
+    loop = module.run_ticks
+    if type(getattr(loop, "_cache", None)).__name__ == "FunctionCache":
+        loop._cache = GuardedCache(loop.py_func)
+    _loaded[digest] = loop
+    return loop

@@ -10,23 +10,18 @@ from __future__ import annotations
 
 import copy
 import dis
-import hashlib
 import heapq
-import inspect
 import os
-import re
-import sys
-import sysconfig
 import types
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING
 
-import numba
 import numpy as np
 
 from palpate.blocks.base import Block, Port
 from palpate.blocks.sources import Constant
 
+from .cache import Fingerprint, kernel_cachable, kernel_fingerprint, safe_name
 from .errors import DiagramError
 
 if TYPE_CHECKING:
@@ -67,6 +62,7 @@ class Flattened:
     aliases: dict[str, tuple[str, str]]
     exported_inputs: dict[str, tuple[list[tuple[str, str]], int | None]]
     exported_outputs: dict[str, tuple[str, str]]
+    nested_inputs: dict[str, list[tuple[str, str]]] = field(default_factory=dict)
 
 
 @dataclass
@@ -81,6 +77,7 @@ class Kind:
     output_key: str = "-"
     update_key: str = "-"
     cachable: bool = True
+    identities: Fingerprint | None = None
 
 
 @dataclass(frozen=True)
@@ -103,8 +100,23 @@ def _literal(n: int, read: bool) -> int | None:
     return n if read and n <= LITERAL_MAX else None
 
 
-INLINE_MAX = 160
-"""Kernels of more than this many bytecode instructions are called, not inlined (``codegen.INLINE_MAX``)."""
+INLINE_MAX = int(os.environ.get("PALPATE_INLINE_MAX", "160"))
+"""Kernels of at most this many bytecode instructions are inlined into the loop; larger ones are called.
+
+A called kernel is its own compiled function (``cache.compiled_copy``), compiled once
+per identity and cached on disk for every loop that uses it, instead of being
+copied into each branch of every loop: numba's inlining, SSA reconstruction and
+typing of the loop grow faster than linearly with its size. A call costs a few
+nanoseconds, which a kernel of this size does not notice; small kernels, where it
+would dominate, stay inlined. A called kernel reads no literal size (:func:`sizes_read`).
+"""
+
+
+def instruction_count(fn) -> int | None:
+    """The number of bytecode instructions of kernel ``fn``'s own body (None without Python code)."""
+    code = getattr(getattr(fn, "py_func", fn), "__code__", None)
+    return None if code is None else sum(1 for _ in dis.get_instructions(code))
+
 
 _SIZE_ATTRIBUTES = ("size", "shape")
 
@@ -187,6 +199,7 @@ class Layout:
     exported_inputs: dict[str, str]
     exported_outputs: dict[str, str]
     nested_outputs: dict[str, str]
+    nested_inputs: dict[str, list[tuple[str, str]]] = field(default_factory=dict)
 
 
 # -- flattening -------------------------------------------------------------------
@@ -229,7 +242,7 @@ def working_copy(block: Block) -> Block:
 
 
 def _flatten(diagram: Diagram, prefix: str, dt_here: float, multiple: int, base_dt: float,
-             out: list[FlatBlock], aliases: dict[str, tuple[str, str]]):
+             out: list[FlatBlock], aliases: dict[str, tuple[str, str]], nested_in: dict | None = None):
     """Append this diagram's blocks to ``out`` and the exported outputs of nested
     diagrams to ``aliases``; return its (drivers, exported inputs, exported outputs)."""
     drivers: dict[tuple[str, str], tuple[str, str]] = {}
@@ -240,7 +253,10 @@ def _flatten(diagram: Diagram, prefix: str, dt_here: float, multiple: int, base_
         if not isinstance(block, Block):  # a nested Diagram (Diagram.add admits nothing else)
             child_dt = dt_here if block.dt is None else block.dt
             m = _ratio(child_dt, dt_here, f"nested diagram {flat_name!r}")
-            sub_drivers, sub_in, sub_out = _flatten(block, flat_name + ".", child_dt, multiple * m, base_dt, out, aliases)
+            sub_drivers, sub_in, sub_out = _flatten(block, flat_name + ".", child_dt, multiple * m, base_dt, out, aliases,
+                                                    nested_in)
+            if nested_in is not None:
+                nested_in.update({f"{flat_name}.{k}": v[0] for k, v in sub_in.items()})
             aliases.update({f"{flat_name}.{k}": v for k, v in sub_out.items()})
             drivers.update(sub_drivers)
             child_inputs[name] = {k: v[0] for k, v in sub_in.items()}
@@ -279,8 +295,9 @@ def flatten(diagram: Diagram) -> Flattened:
         raise DiagramError("the top-level diagram needs a base period: Diagram(dt=...)")
     blocks: list[FlatBlock] = []
     aliases: dict[str, tuple[str, str]] = {}
-    drivers, exported_in, exported_out = _flatten(diagram, "", diagram.dt, 1, diagram.dt, blocks, aliases)
-    return Flattened(blocks, drivers, aliases, exported_in, exported_out)
+    nested_in: dict[str, list[tuple[str, str]]] = {}
+    drivers, exported_in, exported_out = _flatten(diagram, "", diagram.dt, 1, diagram.dt, blocks, aliases, nested_in)
+    return Flattened(blocks, drivers, aliases, exported_in, exported_out, nested_in)
 
 
 # -- widths -----------------------------------------------------------------------
@@ -439,213 +456,6 @@ def kernels_of(block: Block) -> tuple[object, object]:
     return found[0], found[1]
 
 
-# -- kernel identity ----------------------------------------------------------------------
-#
-# A kind is the code that runs, so its key is a digest of everything numba
-# freezes into a kernel when the loop compiles it: the function's bytecode and
-# constants, its default arguments, its closure cells, the global values it
-# reads (numbers, strings, arrays, tuples; attributes of modules it names), the
-# contents of the file it was defined in, and the same, recursively, for every
-# compiled or plain Python function it reaches through globals or cells. The
-# generated loop's file name is a hash of these digests, so a changed value
-# anywhere gives a new loop in this process (codegen's ``_loaded``) and in the
-# next (numba's disk cache).
-#
-# A function whose module is not registered in sys.modules (a file loaded with
-# importlib.util.spec_from_file_location and never registered, code exec'd in
-# a fresh namespace) cannot be rebuilt from numba's disk cache in another
-# process: the loop holding it is compiled without the disk cache.
-#
-# Functions of installed libraries (numpy, numba, the standard library; not
-# palpate) are named, not hashed: they change only with a reinstall. A value
-# with no stable description (its repr shows a memory address) is identified
-# by the object itself: it is pinned, so its id is never reused, and the loop
-# holding it is compiled once per process.
-
-_LIBRARY_ROOTS = tuple(sorted({
-    os.path.realpath(path) + os.sep
-    for path in (sysconfig.get_paths().get(k) for k in ("stdlib", "platstdlib", "purelib", "platlib")) if path
-}))
-_ADDRESS = re.compile(r"0x[0-9a-fA-F]{4,}")
-_file_digests: dict[str, tuple[int, int, str]] = {}
-_pinned: dict[int, object] = {}
-
-
-def _safe_name(text: str) -> str:
-    """``text`` reduced to identifier characters and dots, for comments of generated code."""
-    return re.sub(r"[^A-Za-z0-9_.]", "_", str(text))[:120] or "_"
-
-
-def _file_digest(path: str) -> str:
-    try:
-        st = os.stat(path)
-    except OSError:
-        return "no-file"
-    memo = _file_digests.get(path)
-    if memo is not None and memo[:2] == (st.st_mtime_ns, st.st_size):
-        return memo[2]
-    try:
-        with open(path, "rb") as fh:
-            digest = hashlib.sha256(fh.read()).hexdigest()
-    except OSError:
-        return "unreadable"
-    _file_digests[path] = (st.st_mtime_ns, st.st_size, digest)
-    return digest
-
-
-def _code_names(code) -> set[str]:
-    names = set(code.co_names)
-    for const in code.co_consts:
-        if isinstance(const, types.CodeType):
-            names |= _code_names(const)
-    return names
-
-
-def _code_digest(code, h) -> None:
-    h.update(code.co_code)
-    h.update(repr((code.co_names, code.co_varnames, code.co_freevars, code.co_cellvars, code.co_argcount,
-                   code.co_kwonlyargcount, code.co_flags)).encode())
-    for const in code.co_consts:
-        if isinstance(const, types.CodeType):
-            h.update(b"code:")
-            _code_digest(const, h)
-        else:
-            h.update(f"{type(const).__name__}:{const!r};".encode())
-
-
-def _is_library(obj) -> bool:
-    """An object defined by an installed library or the standard library, not by palpate or the user.
-
-    Its name identifies it (it changes only with a reinstall, and the numba
-    version is part of the loop's name); palpate's own helpers are always hashed.
-    """
-    module_name = str(getattr(obj, "__module__", "") or "")
-    if not module_name or module_name.split(".")[0] == "palpate":
-        return False
-    code = getattr(getattr(obj, "py_func", obj), "__code__", None)
-    filename = getattr(code, "co_filename", None)
-    if filename is None:
-        module = sys.modules.get(module_name)
-        if module is None:
-            return False
-        filename = getattr(module, "__file__", None)
-        if filename is None:
-            return module_name in sys.builtin_module_names
-    return os.path.realpath(filename).startswith(_LIBRARY_ROOTS)
-
-
-class _Fingerprint:
-    """Digests of kernels and of the values they read, memoized for one compile."""
-
-    def __init__(self):
-        self.functions: dict[int, str] = {}
-        self.cachable: dict[int, bool] = {}
-        self.active: set[int] = set()
-        self._stack: list[int] = []
-
-    def function(self, fn) -> str:
-        py = getattr(fn, "py_func", fn)
-        key = id(py)
-        if key in self.functions:
-            return self.functions[key]
-        if key in self.active:
-            return f"recursive:{_safe_name(getattr(py, '__qualname__', '?'))}"
-        code = getattr(py, "__code__", None)
-        if code is None:
-            return self.opaque(fn)
-        self.active.add(key)
-        self._stack.append(key)
-        self.cachable[key] = _registered(py)
-        h = hashlib.sha256()
-        h.update(f"{getattr(py, '__module__', None)}.{getattr(py, '__qualname__', None)}|".encode())
-        options = getattr(fn, "targetoptions", None)
-        if options:
-            h.update(repr(sorted((k, repr(v)) for k, v in options.items())).encode())
-        _code_digest(code, h)
-        h.update(b"|defaults:" + self.value(getattr(py, "__defaults__", None)).encode())
-        h.update(b"|kwdefaults:" + self.value(sorted((getattr(py, "__kwdefaults__", None) or {}).items())).encode())
-        for name, cell in zip(code.co_freevars, getattr(py, "__closure__", None) or ()):
-            try:
-                content = cell.cell_contents
-            except ValueError:
-                h.update(f"|cell {name}: empty".encode())
-                continue
-            h.update(f"|cell {name}: {self.value(content)}".encode())
-        names = _code_names(code)
-        scope = getattr(py, "__globals__", {})
-        for name in sorted(names):
-            if name in scope:
-                h.update(f"|global {name}: {self.value(scope[name], names)}".encode())
-        h.update(f"|file: {_file_digest(code.co_filename)}".encode())
-        self.active.discard(key)
-        self._stack.pop()
-        if self._stack and not self.cachable[key]:
-            self.cachable[self._stack[-1]] = False
-        digest = h.hexdigest()
-        self.functions[key] = digest
-        return digest
-
-    def opaque(self, obj) -> str:
-        text = repr(obj)
-        if _ADDRESS.search(text) is None:
-            return f"{type(obj).__module__}.{type(obj).__qualname__}:{text}"
-        if _is_library(obj) and hasattr(obj, "__qualname__"):
-            return f"library:{obj.__module__}.{obj.__qualname__}"
-        _pinned[id(obj)] = obj
-        return f"object:{type(obj).__qualname__}@{id(obj)}"
-
-    def value(self, obj, names: set[str] | None = None) -> str:
-        if obj is None or isinstance(obj, (bool, int, float, complex, str, bytes, np.generic)):
-            return f"{type(obj).__name__}:{obj!r}"
-        if isinstance(obj, np.ndarray):
-            data = hashlib.sha256(np.ascontiguousarray(obj).tobytes()).hexdigest()
-            return f"ndarray:{obj.dtype.str}:{obj.shape}:{data}"
-        if isinstance(obj, (tuple, list)):
-            return f"{type(obj).__name__}({','.join(self.value(v) for v in obj)})"
-        if isinstance(obj, types.ModuleType):
-            attrs = [f"{a}={self.value(getattr(obj, a))}" for a in sorted(names or ()) if hasattr(obj, a)]
-            return f"module:{obj.__name__}[{';'.join(attrs)}]"
-        if isinstance(obj, numba.core.dispatcher.Dispatcher) or inspect.isfunction(obj):
-            if _is_library(getattr(obj, "py_func", obj)):
-                return f"library:{getattr(obj, '__module__', '?')}.{getattr(obj, '__qualname__', '?')}"
-            digest = self.function(obj)
-            inner = id(getattr(obj, "py_func", obj))
-            if self._stack and not self.cachable.get(inner, True):
-                self.cachable[self._stack[-1]] = False
-            return f"function:{digest}"
-        if isinstance(obj, type):
-            return f"type:{obj.__module__}.{obj.__qualname__}"
-        return self.opaque(obj)
-
-
-def _registered(py) -> bool:
-    """Whether ``py``'s module is in sys.modules with ``py``'s globals (numba can rebuild it from a cache)."""
-    module = sys.modules.get(getattr(py, "__module__", None) or "")
-    return module is not None and getattr(module, "__dict__", None) is getattr(py, "__globals__", None)
-
-
-def kernel_cachable(fn, memo: _Fingerprint) -> bool:
-    """After :func:`kernel_fingerprint` with ``memo``: whether ``fn`` and its callees may use the disk cache."""
-    if fn is None:
-        return True
-    return memo.cachable.get(id(getattr(fn, "py_func", fn)), True)
-
-
-def kernel_fingerprint(fn, memo: _Fingerprint | None = None) -> str:
-    """The identity of a kernel: ``<sanitized module.qualname>:<digest>``, ``"-"`` for None.
-
-    Equal for two kernels only when numba would compile the same code for both
-    (see the comment above: code, defaults, closure cells, global values read,
-    source file, callees). Numba semantics still apply inside a callee already
-    compiled in this process: it keeps the globals it was first compiled with.
-    """
-    if fn is None:
-        return "-"
-    py = getattr(fn, "py_func", fn)
-    name = _safe_name(f"{getattr(py, '__module__', '?')}.{getattr(py, '__qualname__', '?')}")
-    return f"{name}:{(memo or _Fingerprint()).function(fn)[:32]}"
-
-
 def _check_kernels(fb: FlatBlock) -> None:
     cls = type(fb.block)
     output, update = kernels_of(fb.block)
@@ -662,12 +472,12 @@ def _check_kernels(fb: FlatBlock) -> None:
 def _kind_name(fn) -> str:
     if fn is None:
         return "-"
-    return _safe_name(getattr(getattr(fn, "py_func", fn), "__qualname__", "?")).rsplit(".", 1)[-1]
+    return safe_name(getattr(getattr(fn, "py_func", fn), "__qualname__", "?")).rsplit(".", 1)[-1]
 
 
 def _assign_kinds(blocks: list[FlatBlock]) -> list[Kind]:
     """One kind per distinct (output, update, can_stop) code, ordered by identity (stable across processes)."""
-    memo = _Fingerprint()
+    memo = Fingerprint()
     keys = {}
     block_keys = []
     for fb in blocks:
@@ -679,7 +489,7 @@ def _assign_kinds(blocks: list[FlatBlock]) -> list[Kind]:
     for i, key in enumerate(sorted(keys)):
         output, update, name = keys[key]
         cachable = kernel_cachable(output, memo) and kernel_cachable(update, memo)
-        kinds.append(Kind(i, name, output, update, key[2], key[0], key[1], cachable))
+        kinds.append(Kind(i, name, output, update, key[2], key[0], key[1], cachable, memo))
     kind_of = {key: i for i, key in enumerate(sorted(keys))}
     for fb, key in zip(blocks, block_keys):
         fb.kind = kind_of[key]
@@ -825,6 +635,7 @@ def build_layout(diagram: Diagram) -> Layout:
         exported_inputs=exported_inputs,
         exported_outputs=exported_outputs,
         nested_outputs=nested_outputs,
+        nested_inputs=flat.nested_inputs,
     )
 
 

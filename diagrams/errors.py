@@ -19,3 +19,7 @@ class SimulationInterrupted(KeyboardInterrupt):
     def __init__(self, result):
         super().__init__("run interrupted")
         self.result = result
+
+
+class CacheWarning(UserWarning):
+    """The compiled-code cache was unusable (not writable, or an entry was broken) and was worked around."""

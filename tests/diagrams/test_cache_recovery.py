@@ -10,7 +10,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from palpate.diagrams import codegen
+from palpate.diagrams import cache as palpate_cache
 
 from .test_cache_and_debug import SCRIPT, _reference
 
@@ -60,20 +60,20 @@ def test_a_cache_path_that_is_a_file_falls_back_with_a_warning(tmp_path):
 
 def test_an_unwritable_cache_falls_back_to_a_writable_one(tmp_path, monkeypatch):
     locked = tmp_path / "locked"
-    real = codegen.tempfile.NamedTemporaryFile
+    real = palpate_cache.tempfile.NamedTemporaryFile
 
     def refuse_locked(*args, dir=None, **kwargs):
         if dir is not None and Path(dir).is_relative_to(locked):
             raise PermissionError(13, "Permission denied")
         return real(*args, dir=dir, **kwargs)
 
-    monkeypatch.setattr(codegen.tempfile, "NamedTemporaryFile", refuse_locked)
+    monkeypatch.setattr(palpate_cache.tempfile, "NamedTemporaryFile", refuse_locked)
     monkeypatch.setenv("PALPATE_CACHE_DIR", str(locked))
-    monkeypatch.setattr(codegen, "_warned", set())
-    with pytest.warns(codegen.CacheWarning, match=r"cannot be written \(Permission denied\); using "):
-        where = codegen.cache_dir()
+    monkeypatch.setattr(palpate_cache, "_warned", set())
+    with pytest.warns(palpate_cache.CacheWarning, match=r"cannot be written \(Permission denied\); using "):
+        where = palpate_cache.cache_dir()
     assert not where.is_relative_to(locked)
-    assert codegen._unwritable(where) is None
+    assert palpate_cache._unwritable(where) is None
 
 
 @pytest.mark.skipif(os.geteuid() == 0, reason="root writes into read-only folders")

@@ -193,10 +193,10 @@ def test_set_param_fast_path_still_refuses_what_the_full_path_refuses(name, valu
 
 @pytest.mark.parametrize("specialize", [False, True])
 def test_called_kernels_compute_what_inlined_kernels_compute(monkeypatch, specialize):
-    from palpate.diagrams import codegen
+    from palpate.diagrams import compiler
 
     inlined = _pid_loop().compile(log=["plant.y", "pid.y"], specialize=specialize)
-    monkeypatch.setattr(codegen, "INLINE_MAX", 0)
+    monkeypatch.setattr(compiler, "INLINE_MAX", 0)
     called = _pid_loop().compile(log=["plant.y", "pid.y"], specialize=specialize)
     assert called._loop is not inlined._loop
     a, b = inlined.run(steps=400), called.run(steps=400)
@@ -206,9 +206,9 @@ def test_called_kernels_compute_what_inlined_kernels_compute(monkeypatch, specia
 
 
 def test_a_called_kernel_that_raises_fails_the_run_with_its_message(monkeypatch):
-    from palpate.diagrams import codegen
+    from palpate.diagrams import compiler
 
-    monkeypatch.setattr(codegen, "INLINE_MAX", 0)
+    monkeypatch.setattr(compiler, "INLINE_MAX", 0)
     d = Diagram(dt=0.01)
     d.add("clock", TickCounter())
     d.add("fail", FailAtTick7())
