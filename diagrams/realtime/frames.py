@@ -147,9 +147,10 @@ class FramedPlant:
 
     def describe(self) -> dict:
         """What a DESCRIBE reply carries (module docstring)."""
+        layout = self.sim.layout
         initial = []
         for name, _ in self.inputs:
-            initial += self.sim.get_param(f"{name}.value").ravel().tolist()
+            initial += layout.p0[layout.by_name[name].p].tolist()
         return {"inputs": [list(p) for p in self.inputs], "outputs": [list(p) for p in self.outputs],
                 "initial": initial, "dt": self.sim.dt, "ticks_per_frame": self.ticks_per_frame,
                 "reply": self.reply}
