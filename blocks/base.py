@@ -34,7 +34,9 @@ block may derive kernel coefficients from physical parameters.
 
 from __future__ import annotations
 
+import copy
 import numbers
+import types
 import warnings
 
 import numpy as np
@@ -298,3 +300,38 @@ class Block(RecordsArguments):
         ins = ", ".join(f"{n}[{p.width}]" for n, p in self.inputs.items())
         outs = ", ".join(f"{n}[{p.width}]" for n, p in self.outputs.items())
         return f"{type(self).__name__}(in: {ins or '-'}; out: {outs or '-'}; rate={self.rate})"
+
+
+def _port_copy(owner: Block, port: Port) -> Port:
+    twin = Port(owner, port.name, port.width, port.is_input, port.unit, port.finite)
+    twin.declared_width = port.declared_width
+    return twin
+
+
+def working_copy(block: Block) -> Block:
+    """The copy a compile (or :func:`palpate.blocks.testing.run_block`) works on: own ports, parameters, states.
+
+    Resolving widths, ``configure`` and the period then change only the copy, never the user's block.
+    """
+    twin = copy.copy(block)
+    twin.inputs = {n: _port_copy(twin, p) for n, p in block.inputs.items()}
+    twin.outputs = {n: _port_copy(twin, p) for n, p in block.outputs.items()}
+    twin.params = {n: np.array(v, copy=True) for n, v in block.params.items()}
+    twin.states = {n: np.array(v, copy=True) for n, v in block.states.items()}
+    twin.feedthrough = None if block.feedthrough is None else set(block.feedthrough)
+    twin.finite_params = set(block.finite_params)
+    twin.nonfinite_states = set(block.nonfinite_states)
+    twin._base_dt = None
+    twin._effective_rate = None
+    return twin
+
+
+def kernels_of(block: Block) -> tuple[object, object]:
+    """The (output, update) kernels of a block: class attributes, or per-instance properties."""
+    found = []
+    for role in ("output", "update"):
+        fn = getattr(block, role)
+        if isinstance(fn, types.MethodType):
+            fn = fn.__func__
+        found.append(fn)
+    return found[0], found[1]
