@@ -78,3 +78,15 @@ def test_pendulum_cart_balances_and_matches_a_plain_python_loop_with_scipy():
     assert np.abs(state[late, 1]).max() < np.radians(0.01)
     n = 2600
     np.testing.assert_allclose(state[:n], _pendulum_cart_reference(module, n), rtol=0, atol=1e-9)
+
+
+def test_hardware_in_the_loop_palpates_over_udp_in_real_time_as_in_process():
+    # the whole palpation (3.7 s of wall-clock time at 1 kHz) against the plant in a child process
+    over_udp, in_process = _load("hardware_in_the_loop").main()
+    assert over_udp.status == "ok" == in_process.status
+    assert abs(over_udp.K_nn - 1500.0) / 1500.0 < 0.05  # the tissue's stiffness
+    # the split loop runs the same ticks in the same order: equal to rounding (its clock is j * 1 ms)
+    np.testing.assert_allclose(over_udp.K, in_process.K, rtol=1e-6, atol=1e-6 * np.abs(in_process.K).max())
+    report = over_udp.report
+    assert report.ticks == over_udp.ticks and report.stopped_by == "ctrl.sm"
+    assert np.isfinite([report.lateness_p50, report.lateness_p99, report.lateness_max, report.step_p99]).all()
