@@ -200,5 +200,45 @@ class Diagram:
         if name in self.exported_inputs or name in self.exported_outputs:
             raise DiagramError(f"port {name!r} is already exported by this diagram")
 
+    # -- seeing and saving (diagrams/drawing.py, diagrams/files.py) ----------------
+
+    def to_dot(self) -> str:
+        """The diagram as Graphviz DOT text: :func:`palpate.diagrams.drawing.to_dot`."""
+        from .drawing import to_dot
+
+        return to_dot(self)
+
+    def draw(self, path=None, *, engine: str = "auto"):
+        """Draw the diagram: SVG or PNG by ``path``'s extension, or a matplotlib Figure (:mod:`.drawing`)."""
+        from .drawing import draw
+
+        return draw(self, path, engine=engine)
+
+    def to_dict(self) -> dict:
+        """The diagram as plain data (the schema of :mod:`palpate.diagrams.files`)."""
+        from .files import diagram_to_dict
+
+        return diagram_to_dict(self)
+
+    @classmethod
+    def from_dict(cls, data: dict) -> "Diagram":
+        """The diagram that :meth:`to_dict` gave."""
+        from .files import diagram_from_dict
+
+        return diagram_from_dict(data)
+
+    def save(self, path):
+        """Write the diagram to ``path``, TOML or JSON by its extension (``.toml``, ``.json``)."""
+        from .files import save_diagram
+
+        return save_diagram(self, path)
+
+    @classmethod
+    def load(cls, path) -> "Diagram":
+        """The diagram saved in ``path`` (``.toml`` or ``.json``)."""
+        from .files import load_diagram
+
+        return load_diagram(path)
+
     def __repr__(self) -> str:
         return f"Diagram(dt={self.dt}, blocks={list(self.blocks)})"
