@@ -288,6 +288,18 @@ class Simulator:
         values[param] = new
         self.P[fb.p] = packed
 
+    def save_params(self, path):
+        """Write every parameter (:attr:`params`) to ``path`` as JSON ``{name: [values...]}`` (:mod:`.files`)."""
+        from .files import save_params
+
+        return save_params(self, path)
+
+    def load_params(self, path) -> list[str]:
+        """Set the parameters :meth:`save_params` wrote; unknown names and wrong widths refused, naming them."""
+        from .files import load_params
+
+        return load_params(self, path)
+
     def _bind_params(self) -> dict[str, tuple]:
         """Per ``"block.param"``: (flat block, its declared values, name, declared shape, finite, packed shape)."""
         slots = {}
