@@ -4,6 +4,8 @@
     palpate demo [--out DIR] [--duration S]
     palpate scan | palpate | kernel-search | follow-cleft | explore | active-search [--config FILE] [--out DIR] [options]
     palpate bench [--quick] [--only NAME ...] [--list]
+    palpate draw FILE [-o out.svg] [--engine auto|graphviz|matplotlib]
+    palpate run FILE (--duration T | --steps N) [--log a.y,b.y] [--set pid.kp=3] [--params FILE] --out results.csv
 
 Exit codes: 0 success; 1 a failed experiment (or one that cannot be
 imported); 2 bad arguments or configuration, with a one-line message naming
@@ -13,8 +15,9 @@ the field and its allowed range; 130 interrupted. No traceback for user errors
 The experiment commands take their parameters as options or from a TOML file
 (``--config FILE``): top-level keys for this command, or a table named after it
 (``[scan]``, ``[follow-cleft]``), so one file can hold every command's
-parameters. Keys are the option names with underscores (``spacing_mm = 2.0``).
-Precedence: defaults < config file < command line.
+parameters. Keys are the options' names, with hyphens as on the command line or
+underscores (``spacing-mm = 2.0`` or ``spacing_mm = 2.0``), and ``out = "folder"``.
+Precedence: defaults < config file < command line. A config file is at most 1 MiB.
 """
 
 from __future__ import annotations
@@ -147,7 +150,10 @@ def _num(v: float) -> str:
 
 
 SEED = Param("seed", "int", 0, "base seed of every random draw", low=0, high=2**32 - 1)
-CONFIG_HELP = "TOML file with this command's parameters (keys as the options, with underscores)"
+CONFIG_HELP = ("TOML file with this command's parameters: keys as the options, hyphens or underscores "
+               "(spacing-mm = 2.0 or spacing_mm = 2.0), and out = \"folder\"; at most 1 MiB")
+CONFIG_MAX_BYTES = 2**20
+"""The largest ``--config`` file read (1 MiB)."""
 
 SCAN_PARAMS = (
     Param("pattern", "str", "both", "scan pattern: raster, cycloid, or both (Figs. 9, 10)",
@@ -246,7 +252,11 @@ def load_config(path: Path, command: str, params) -> dict:
     """The parameters in a TOML file for ``command``, checked; :class:`UsageError` naming the bad field."""
     path = Path(path)
     try:
-        raw = tomllib.loads(path.read_text(encoding="utf-8-sig"))
+        with open(path, "rb") as fh:
+            data = fh.read(CONFIG_MAX_BYTES + 1)
+        if len(data) > CONFIG_MAX_BYTES:
+            raise UsageError(f"--config {path}: larger than {CONFIG_MAX_BYTES // 2**20} MiB; not a parameter file")
+        raw = tomllib.loads(data.decode("utf-8-sig"))
     except FileNotFoundError:
         raise UsageError(f"--config: no such file: {path}") from None
     except IsADirectoryError:
@@ -259,22 +269,42 @@ def load_config(path: Path, command: str, params) -> dict:
     tables = {command, command.replace("-", "_")}
     others = set(COMMAND_PARAMS) | {c.replace("-", "_") for c in COMMAND_PARAMS} | {"reproduce", "demo", "bench"}
     values = {}
-    merged = {k: v for k, v in raw.items() if not isinstance(v, dict)}
+    merged = _config_keys(path, {k: v for k, v in raw.items() if not isinstance(v, dict)})
     for name, table in raw.items():
         if isinstance(table, dict):
             if name in tables:
-                merged.update(table)
+                merged.update(_config_keys(path, table))
             elif name not in others:
                 raise UsageError(f"{path}: unknown table [{name}] (this command reads top-level keys or [{command}])")
-    for key, value in merged.items():
+    for key, (written, value) in merged.items():
+        if key == "out":
+            if not isinstance(value, str) or not value:
+                raise UsageError(f"out in {path} must be a folder name (a string), got {value!r}")
+            values["out"] = Path(value)
+            continue
         if key not in by_name:
-            raise UsageError(f"{path}: unknown field {key!r} for {command} (known: {', '.join(by_name)})")
-        values[key] = by_name[key].check(value, f"{key} in {path}")
+            raise UsageError(f"{path}: unknown field {written!r} for {command} (known: {', '.join(by_name)}, out; "
+                             "hyphens may replace underscores)")
+        values[key] = by_name[key].check(value, f"{written} in {path}")
     return values
 
 
+def _config_keys(path: Path, table: dict) -> dict:
+    """``{name with underscores: (key as written, value)}``; a field written both ways is refused."""
+    out = {}
+    for key, value in table.items():
+        name = key.replace("-", "_")
+        if name in out:
+            raise UsageError(f"{path}: {out[name][0]!r} and {key!r} are the same field; give it once")
+        out[name] = (key, value)
+    return out
+
+
 def resolve_params(args, command: str, params) -> dict:
-    """Defaults, overridden by ``--config``, overridden by options; each checked."""
+    """Defaults, overridden by ``--config``, overridden by options; each checked.
+
+    A config file's ``out`` comes back under ``"out"`` (a Path) when the file gives one.
+    """
     values = {p.name: p.default for p in params}
     if getattr(args, "config", None) is not None:
         values.update(load_config(args.config, command, params))
@@ -318,7 +348,7 @@ def _parser() -> argparse.ArgumentParser:
     for command, params in COMMAND_PARAMS.items():
         p = sub.add_parser(command, help=COMMAND_HELP[command], description=COMMAND_HELP[command] + ".")
         p.add_argument("--config", type=Path, default=None, metavar="FILE", help=CONFIG_HELP)
-        p.add_argument("--out", type=Path, default=None, help=f"output folder (default: ./palpate-{command})")
+        p.add_argument("--out", type=Path, default=None, help=f"output folder (default: the config file's out, else ./palpate-{command})")
         _add_params(p, params)
 
     bench = sub.add_parser("bench", help="run the benchmarks in benchmarks/ (python -m benchmarks.run and the others)")
@@ -326,7 +356,60 @@ def _parser() -> argparse.ArgumentParser:
     bench.add_argument("--only", action="append", default=None, metavar="NAME",
                        help="run only this benchmark (repeatable; see --list)")
     bench.add_argument("--list", action="store_true", help="list the benchmarks and exit")
+    for name, command in COMMANDS.items():
+        command.options(sub.add_parser(name, help=command.help, description=command.description or command.help + "."))
     return parser
+
+
+# -- commands in a table: options here, the implementation imported when the command runs ------
+
+
+@dataclass(frozen=True)
+class Command:
+    """A subcommand: its one-line help, a function adding its options to its parser, and
+    ``"module:function"`` that runs it (``function(args) -> exit code``; raise :class:`UsageError`
+    for bad arguments), imported only when the command runs so ``palpate --help`` stays fast."""
+
+    help: str
+    options: object
+    run: str
+    description: str = ""
+
+
+def _draw_options(p: argparse.ArgumentParser) -> None:
+    p.add_argument("file", type=Path, metavar="FILE", help="a saved diagram (.toml or .json)")
+    p.add_argument("-o", "--out", type=Path, default=None,
+                   help="the picture, .svg, .png or .pdf (default: FILE with .svg)")
+    p.add_argument("--engine", choices=("auto", "graphviz", "matplotlib"), default="auto",
+                   help="graphviz (the dot program), matplotlib (needs nothing else), or auto: graphviz when "
+                        "dot is on PATH (default)")
+
+
+def _run_options(p: argparse.ArgumentParser) -> None:
+    p.add_argument("file", type=Path, metavar="FILE", help="a saved diagram (.toml or .json)")
+    length = p.add_mutually_exclusive_group(required=True)
+    length.add_argument("--duration", metavar="T", default=None, help="simulated seconds")
+    length.add_argument("--steps", metavar="N", default=None, help="ticks")
+    p.add_argument("--log", metavar="A.Y,B.Y", default=None,
+                   help="signals to record, comma-separated (default: the exported outputs, or every output "
+                        "when there are none)")
+    p.add_argument("--log-every", metavar="N", default=None, help="record one sample every N ticks (default 1)")
+    p.add_argument("--set", metavar="BLOCK.PARAM=VALUE", action="append", default=[],
+                   help="set a parameter before the run: pid.kp=3 or ref.amplitude=[0.1,0.2] (repeatable)")
+    p.add_argument("--params", type=Path, metavar="FILE", default=None,
+                   help="parameters from a JSON file that sim.save_params wrote (applied before --set)")
+    p.add_argument("--out", type=Path, required=True,
+                   help="results: .csv (columns t, a.y[0], a.y[1], ...) or .npz (one array per signal, and t)")
+    p.add_argument("--progress", action=argparse.BooleanOptionalAction, default=None,
+                   help="a progress bar on long runs (default: when stderr is a terminal)")
+
+
+COMMANDS = {
+    "draw": Command("draw a saved diagram: SVG, PNG or PDF", _draw_options,
+                    "palpate.diagrams.exploration.diagram_commands:draw"),
+    "run": Command("run a saved diagram and write the logged signals to CSV or NPZ", _run_options,
+                   "palpate.diagrams.exploration.diagram_commands:run"),
+}
 
 
 # -- commands ---------------------------------------------------------------------
@@ -405,8 +488,9 @@ def _experiment_command(args) -> int:
 
     command = args.command
     params = resolve_params(args, command, COMMAND_PARAMS[command])
+    configured_out = params.pop("out", None)
     _cross_check(command, params)
-    out = writable_folder(args.out if args.out is not None else Path(f"palpate-{command}"))
+    out = writable_folder(args.out if args.out is not None else configured_out or Path(f"palpate-{command}"))
     result = R.run_single(command, params, out, progress=None)
     from palpate.diagrams.io import write_json_atomically
 
@@ -486,6 +570,13 @@ def _bench(args) -> int:
     return 0
 
 
+def _imported(target: str):
+    import importlib
+
+    module, _, function = target.partition(":")
+    return getattr(importlib.import_module(module), function)
+
+
 class Terminated(KeyboardInterrupt):
     """SIGTERM, handled like Ctrl-C (partial results kept, workers stopped), then exit 143."""
 
@@ -524,6 +615,8 @@ def _main(argv: list[str] | None) -> int:
     args = _parser().parse_args(argv)
     handlers = {"demo": _demo, "reproduce": _reproduce, "bench": _bench}
     handler = handlers.get(args.command, _experiment_command)
+    if args.command in COMMANDS:
+        handler = _imported(COMMANDS[args.command].run)
     try:
         return handler(args)
     except UsageError as exc:
