@@ -21,8 +21,9 @@ from numba import njit
 
 from .base import Block, StateSpaceLTI, as_float_array
 from .filters import require_period
+from .layout import Fields
 
-__all__ = ["PID", "DiscreteIntegrator"]
+__all__ = ["PID", "DiscreteIntegrator", "default_tracking_gain"]
 
 
 # -- shared helpers ------------------------------------------------------------------------
@@ -68,9 +69,24 @@ def _check_limits(owner: str, lower: np.ndarray, upper: np.ndarray, w: int) -> N
 
 
 # -- PID ----------------------------------------------------------------------------------
-# p = [kp, ki T, kd Nf, a, 1 / (1 + Nf T), lower, upper], each w entries (a = 1; for Nf = inf:
-# kd Nf -> kd / T, a = 0, 1 / (1 + Nf T) -> 1, the unfiltered backward difference).
-# x = [i (w), e[k-1] (w), d[k-1] (w)].
+# The kernel's p is one row of _PID_CHANNEL per coefficient, w entries each (field f of channel
+# c at f * w + c); a bumpless PID (track= or reset=) has the _BUMPLESS_HEADER in front and the
+# extra per-channel field "tracking". For Nf = inf: kd Nf -> kd / T, a = 0, 1 / (1 + Nf T) -> 1.
+
+_PID_CHANNEL = Fields("PID coefficients (one row of w per field)", ("kp", 1), ("ki_T", 1), ("kd_Nf", 1),
+                      ("a", 1), ("inverse", 1), ("lower", 1), ("upper", 1))
+_C_KP, _C_KIT, _C_KDNF, _C_A, _C_INV, _C_LO, _C_HI = _PID_CHANNEL.offset(
+    "kp", "ki_T", "kd_Nf", "a", "inverse", "lower", "upper")
+_PID_STATE = Fields("PID state (one row of w per field)", ("i", 1), ("e_prev", 1), ("d_prev", 1))
+_S_I, _S_E, _S_D = _PID_STATE.offset("i", "e_prev", "d_prev")
+_S_ROWS = _PID_STATE.size
+
+_BUMPLESS_HEADER = Fields("bumpless PID header", ("has_track", 1), ("has_reset", 1))
+_B_TRACK, _B_RESET = _BUMPLESS_HEADER.offset("has_track", "has_reset")
+_BUMPLESS_CHANNEL = Fields("bumpless PID coefficients (one row of w per field)", *(
+    (name, 1) for name in _PID_CHANNEL.names), ("tracking", 1))
+_BC_TRACK = _BUMPLESS_CHANNEL.offset("tracking")
+_BH = _BUMPLESS_HEADER.size
 
 
 @njit(cache=True)
@@ -78,10 +94,10 @@ def _pid_output(k, x, u, p, y):
     w = y.size
     for c in range(w):
         e = u[c]
-        d = (p[3 * w + c] * x[2 * w + c] + p[2 * w + c] * (e - x[w + c])) * p[4 * w + c]
-        v = p[c] * e + x[c] + d
-        lo = p[5 * w + c]
-        hi = p[6 * w + c]
+        d = (p[_C_A * w + c] * x[_S_D * w + c] + p[_C_KDNF * w + c] * (e - x[_S_E * w + c])) * p[_C_INV * w + c]
+        v = p[_C_KP * w + c] * e + x[_S_I * w + c] + d
+        lo = p[_C_LO * w + c]
+        hi = p[_C_HI * w + c]
         if v > hi:
             v = hi
         elif v < lo:
@@ -91,37 +107,107 @@ def _pid_output(k, x, u, p, y):
 
 @njit(cache=True)
 def _pid_update(k, x, u, p):
-    w = u.size
+    w = x.size // _S_ROWS
     for c in range(w):
         e = u[c]
-        d = (p[3 * w + c] * x[2 * w + c] + p[2 * w + c] * (e - x[w + c])) * p[4 * w + c]
-        v = p[c] * e + x[c] + d
-        blocked = (v > p[6 * w + c] and e > 0.0) or (v < p[5 * w + c] and e < 0.0)
+        d = (p[_C_A * w + c] * x[_S_D * w + c] + p[_C_KDNF * w + c] * (e - x[_S_E * w + c])) * p[_C_INV * w + c]
+        v = p[_C_KP * w + c] * e + x[_S_I * w + c] + d
+        blocked = (v > p[_C_HI * w + c] and e > 0.0) or (v < p[_C_LO * w + c] and e < 0.0)
         if not blocked:
-            x[c] = x[c] + p[w + c] * e
-        x[w + c] = e
-        x[2 * w + c] = d
+            x[_S_I * w + c] = x[_S_I * w + c] + p[_C_KIT * w + c] * e
+        x[_S_E * w + c] = e
+        x[_S_D * w + c] = d
+
+
+@njit(cache=True)
+def _bumpless_output(k, x, u, p, y):
+    w = y.size
+    has_track = p[_B_TRACK] != 0.0
+    at_reset = w + w if has_track else w
+    reset = p[_B_RESET] != 0.0 and u[at_reset] != 0.0
+    for c in range(w):
+        i = 0.0 if reset else x[_S_I * w + c]
+        ep = 0.0 if reset else x[_S_E * w + c]
+        dp = 0.0 if reset else x[_S_D * w + c]
+        e = u[c]
+        d = (p[_BH + _C_A * w + c] * dp + p[_BH + _C_KDNF * w + c] * (e - ep)) * p[_BH + _C_INV * w + c]
+        v = p[_BH + _C_KP * w + c] * e + i + d
+        lo = p[_BH + _C_LO * w + c]
+        hi = p[_BH + _C_HI * w + c]
+        if v > hi:
+            v = hi
+        elif v < lo:
+            v = lo
+        y[c] = v
+
+
+@njit(cache=True)
+def _bumpless_update(k, x, u, p):
+    w = x.size // _S_ROWS
+    has_track = p[_B_TRACK] != 0.0
+    at_reset = w + w if has_track else w
+    reset = p[_B_RESET] != 0.0 and u[at_reset] != 0.0
+    for c in range(w):
+        i = 0.0 if reset else x[_S_I * w + c]
+        ep = 0.0 if reset else x[_S_E * w + c]
+        dp = 0.0 if reset else x[_S_D * w + c]
+        e = u[c]
+        d = (p[_BH + _C_A * w + c] * dp + p[_BH + _C_KDNF * w + c] * (e - ep)) * p[_BH + _C_INV * w + c]
+        v = p[_BH + _C_KP * w + c] * e + i + d
+        if has_track:
+            i = i + p[_BH + _C_KIT * w + c] * e + p[_BH + _BC_TRACK * w + c] * (u[w + c] - v)
+        elif not ((v > p[_BH + _C_HI * w + c] and e > 0.0) or (v < p[_BH + _C_LO * w + c] and e < 0.0)):
+            i = i + p[_BH + _C_KIT * w + c] * e
+        x[_S_I * w + c] = i
+        x[_S_E * w + c] = e
+        x[_S_D * w + c] = d
+
+
+def _tracking_coefficient(kt: np.ndarray, T: float) -> np.ndarray:
+    """``kt T / (1 + kt T)`` (backward Euler of ``di/dt = kt (track - v)``; 1 for kt = inf)."""
+    kt = np.asarray(kt, dtype=np.float64)
+    with np.errstate(invalid="ignore", over="ignore"):
+        return np.where(np.isinf(kt), 1.0, kt * T / (1.0 + kt * T))
+
+
+def default_tracking_gain(kp, ki, kd) -> np.ndarray:
+    """Astrom and Hagglund's back-calculation gain ``kt = 1 / Tt`` in 1/s, per channel.
+
+    ``Tt = sqrt(Ti Td)`` with ``Ti = kp / ki``, ``Td = kd / kp``, i.e. ``kt = sqrt(ki / kd)``,
+    when ``kd != 0``; ``Tt = Ti``, ``kt = ki / kp``, for a PI (inf when ``kp = 0``: the
+    integrator follows the applied signal in one tick). Magnitudes, so reverse-acting
+    gains work too. ValueError where ``ki = 0`` (no integral action to track).
+    """
+    kp, ki, kd = (np.abs(np.asarray(v, dtype=np.float64)) for v in (kp, ki, kd))
+    if np.any(ki == 0.0):
+        raise ValueError("PID kt: the default tracking gain 1/sqrt(Ti Td) (1/Ti for a PI) needs ki != 0 on every "
+                         f"channel, got ki={np.asarray(ki).tolist()}; give kt= explicitly (1/s)")
+    with np.errstate(divide="ignore"):
+        return np.where(kd > 0.0, np.sqrt(ki / np.where(kd > 0.0, kd, 1.0)), ki / kp)
 
 
 def _pid_coefficients(kp, ki, kd, nf, lower, upper, T: float) -> list[float] | None:
     """The PID's packed parameters from per-channel lists of floats; None if a value is out of range."""
     finite = math.isfinite
-    out_kdnf, out_a, out_inv = [], [], []
+    out_kit, out_kdnf, out_a, out_inv = [], [], [], []
     for c in range(len(kp)):
         if not (finite(kp[c]) and finite(ki[c]) and finite(kd[c]) and nf[c] > 0.0):
             return None
         lo, hi = lower[c], upper[c]
         if not lo <= hi or lo == math.inf or hi == -math.inf:
             return None
+        kit = ki[c] * T
         if finite(nf[c]):
-            out_kdnf.append(kd[c] * nf[c])
-            out_a.append(1.0)
-            out_inv.append(1.0 / (1.0 + nf[c] * T))
+            kdnf, a, inv = kd[c] * nf[c], 1.0, 1.0 / (1.0 + nf[c] * T)
         else:
-            out_kdnf.append(kd[c] / T)
-            out_a.append(0.0)
-            out_inv.append(1.0)
-    return [*kp, *(v * T for v in ki), *out_kdnf, *out_a, *out_inv, *lower, *upper]
+            kdnf, a, inv = kd[c] / T, 0.0, 1.0
+        if not (finite(kit) and finite(kdnf) and finite(inv)):
+            return None
+        out_kit.append(kit)
+        out_kdnf.append(kdnf)
+        out_a.append(a)
+        out_inv.append(inv)
+    return [*kp, *out_kit, *out_kdnf, *out_a, *out_inv, *lower, *upper]
 
 
 class PID(Block):
@@ -142,31 +228,74 @@ class PID(Block):
     Unsaturated, the transfer function from e to y is
     ``kp + ki T / (z - 1) + kd Nf (z - 1) / ((1 + Nf T) z - 1)``.
 
+    Bumpless transfer (for a controller that is switched in and out):
+
+    * ``track=True`` declares the input ``track`` (width w): the signal actually
+      applied to the plant. The integrator is then driven by back-calculation
+      instead of conditional integration::
+
+          i[k+1] = i[k] + ki T e[k] + g (track[k] - v[k]),   g = kt T / (1 + kt T)
+
+      the backward-Euler step of ``di/dt = ki e + kt (track - v)`` (``g = 1`` for
+      ``kt = inf``: ``v`` meets ``track`` after one tick). An idle PID so follows the
+      applied signal and taking over makes no jump; while it is in the loop, with
+      ``track`` = its own saturated output, the same term is its anti-windup.
+      ``kt`` [1/s] is a parameter (``set_param``); default Astrom and Hagglund's
+      ``1/sqrt(Ti Td) = sqrt(ki/kd)``, ``1/Ti = ki/kp`` for a PI
+      (:func:`default_tracking_gain`, computed from the gains given here).
+      ``track`` does not feed through to ``y``, so ``pid.y -> switch -> pid.track``
+      is no algebraic loop.
+    * ``reset=True`` declares the input ``reset`` (width 1): at every tick it is
+      nonzero the states return to ``i = e_prev = d_prev = 0`` before that tick's
+      output is computed (``reset`` feeds through to ``y``).
+
     Ports: input ``u`` (the error), output ``y`` (direct feedthrough), any width,
-    element-wise. Parameters, each a scalar or one value per channel: ``kp``
-    [output / error], ``ki`` [output / (error s)], ``kd`` [output s / error],
-    ``derivative_filter`` [rad/s, > 0 or inf], ``lower``, ``upper`` [output units,
-    default -inf / +inf]. All changeable by ``set_param``. States ``i``,
-    ``e_prev``, ``d_prev`` (w each). ``lti()`` (when both limits are infinite) has
-    exactly these states.
+    element-wise; ``track`` and ``reset`` as above. Parameters, each a scalar or one
+    value per channel: ``kp`` [output / error], ``ki`` [output / (error s)], ``kd``
+    [output s / error], ``derivative_filter`` [rad/s, > 0 or inf], ``lower``,
+    ``upper`` [output units, default -inf / +inf], ``kt`` [1/s, >= 0 or inf; with
+    track]. All changeable by ``set_param``; coefficients that overflow (``ki T``,
+    ``kd Nf``, ``kd / T``) are refused naming the parameters. States ``i``,
+    ``e_prev``, ``d_prev`` (w each). ``lti()`` (both limits infinite, neither
+    option) has exactly these states.
     """
 
-    output = staticmethod(_pid_output)
-    update = staticmethod(_pid_update)
+    _FIELDS = ("kp", "ki", "kd", "derivative_filter", "lower", "upper")
 
     def __init__(self, kp=1.0, ki=0.0, kd=0.0, derivative_filter=math.inf, lower=-math.inf, upper=math.inf,
-                 width: int | None = None, **kw):
+                 width: int | None = None, *, track: bool = False, kt=None, reset: bool = False, **kw):
         super().__init__(**kw)
         values = {
             "kp": kp, "ki": ki, "kd": kd, "derivative_filter": derivative_filter, "lower": lower, "upper": upper,
         }
+        self.track = _flag("PID", "track", track)
+        self.reset = _flag("PID", "reset", reset)
+        if kt is not None and not self.track:
+            raise ValueError(f"PID kt applies with track=True only, got kt={kt!r}")
         arrays = {name: _channel_values("PID", name, v) for name, v in values.items()}
+        if self.track:
+            arrays["kt"] = _kt("PID", default_tracking_gain(arrays["kp"], arrays["ki"], arrays["kd"])
+                               if kt is None else kt)
         w = _common_width("PID", width, arrays)
         self._check(arrays, w or 1)
         for name, arr in arrays.items():
             self.declare_param(name, arr)
         self.declare_input("u", w)
+        if self.track:
+            self.declare_input("track", w)
+        if self.reset:
+            self.declare_input("reset", 1)
         self.declare_output("y", w)
+        if self.track or self.reset:
+            self.declare_direct_feedthrough(("u", "y"), *((("reset", "y"),) if self.reset else ()))
+
+    @property
+    def output(self):
+        return _bumpless_output if (self.track or self.reset) else _pid_output
+
+    @property
+    def update(self):
+        return _bumpless_update if (self.track or self.reset) else _pid_update
 
     @staticmethod
     def _check(values, w: int) -> None:
@@ -178,33 +307,48 @@ class PID(Block):
                 f"PID derivative_filter must be positive (rad/s) or inf (no filter), got {nf.tolist()}"
             )
         _check_limits("PID", values["lower"], values["upper"], w)
+        if "kt" in values:
+            _kt("PID", values["kt"])
 
     def configure(self, dt):
         w = self.output_width("y")
-        self.declare_state("i", np.zeros(w))
-        self.declare_state("e_prev", np.zeros(w))
-        self.declare_state("d_prev", np.zeros(w))
+        for name in _PID_STATE.names:          # one row of w per field
+            self.declare_state(name, np.zeros(w))
 
     def _coefficients(self, values, T):
         w = self.outputs["y"].width or 1
         self._check(values, w)
         kp, ki, kd, nf = (_broadcast(values[n], w) for n in ("kp", "ki", "kd", "derivative_filter"))
         filtered = np.isfinite(nf)
-        kdnf = np.where(filtered, kd * np.where(filtered, nf, 0.0), kd / T)
+        with np.errstate(over="ignore", invalid="ignore"):
+            kdnf = np.where(filtered, kd * np.where(filtered, nf, 0.0), kd / T)
+            den = np.where(filtered, 1.0 + np.where(filtered, nf, 0.0) * T, 1.0)
+            kit = ki * T
         a = np.where(filtered, 1.0, 0.0)
-        den = np.where(filtered, 1.0 + np.where(filtered, nf, 0.0) * T, 1.0)
-        return kp, ki * T, kdnf, a, den, _broadcast(values["lower"], w), _broadcast(values["upper"], w)
-
-    _FIELDS = ("kp", "ki", "kd", "derivative_filter", "lower", "upper")
+        if not np.isfinite(kit).all():
+            raise ValueError(f"PID ki * T = {kit.tolist()} is not finite (ki={ki.tolist()}, T={T:g} s); "
+                             "give a smaller ki")
+        if not np.isfinite(kdnf).all() or not np.isfinite(den).all():
+            what = "kd * derivative_filter" if np.any(filtered) else "kd / T"
+            raise ValueError(f"PID {what} is not finite (kd={kd.tolist()}, derivative_filter={nf.tolist()}, "
+                             f"T={T:g} s): the derivative coefficient overflows; give a smaller kd or "
+                             "derivative_filter")
+        return kp, kit, kdnf, a, den, _broadcast(values["lower"], w), _broadcast(values["upper"], w)
 
     def pack_params(self, values, dt):
         """The kernel's coefficients, computed with Python floats per channel (a few microseconds).
 
-        Any value that is not a finite-where-required scalar or w-vector, or limits out of
-        order, goes through :meth:`_coefficients`, which raises the ValueError naming it.
+        Any value that is not a finite-where-required scalar or w-vector, limits out of
+        order, or a derived coefficient that overflows goes through :meth:`_coefficients`,
+        which raises the ValueError naming it.
         """
         T = self.period(dt)
         w = self.outputs["y"].width or 1
+        if self.track or self.reset:
+            kp, kit, kdnf, a, den, lo, hi = self._coefficients(values, T)
+            kt = _broadcast(values["kt"], w) if self.track else np.zeros(w)
+            header = _BUMPLESS_HEADER.pack(has_track=float(self.track), has_reset=float(self.reset))
+            return np.concatenate([header, kp, kit, kdnf, a, 1.0 / den, lo, hi, _tracking_coefficient(kt, T)])
         channels = []
         for name in self._FIELDS:
             v = values[name]
@@ -223,7 +367,9 @@ class PID(Block):
         return np.concatenate([kp, kit, kdnf, a, 1.0 / den, lo, hi])
 
     def lti(self, dt: float | None = None):
-        """The unsaturated PID over states ``[i, e_prev, d_prev]``; None if a limit is finite."""
+        """The unsaturated PID over states ``[i, e_prev, d_prev]``; None if a limit is finite or with track/reset."""
+        if self.track or self.reset:
+            return None
         if np.any(np.isfinite(self.params["lower"])) or np.any(np.isfinite(self.params["upper"])):
             return None
         T = require_period(self, dt)
@@ -241,21 +387,45 @@ class PID(Block):
         return StateSpaceLTI(A, B, C, D, T)
 
 
+def _flag(owner: str, field: str, value) -> bool:
+    if not isinstance(value, (bool, np.bool_)):
+        raise ValueError(f"{owner} {field} must be True or False, got {value!r}")
+    return bool(value)
+
+
+def _kt(owner: str, value) -> np.ndarray:
+    arr = _channel_values(owner, "kt", value)
+    if np.any(~(arr >= 0)):
+        raise ValueError(f"{owner} kt must be >= 0 (1/s) or inf, got {np.asarray(arr).tolist()}")
+    return arr
+
+
 # -- discrete integrator ----------------------------------------------------------------
-# p = [feedthrough, c_out (w), c_upd (w), lower (w), upper (w)]; x = [s (w)].
-# y = clip(s + c_out u, lower, upper); s <- y + c_upd u.
+# p is the _INTEGRATOR_HEADER, then one row of w per field of _INTEGRATOR_CHANNEL
+# (field f of channel c at header + f * w + c). y = clip(s + c_out u, lower, upper);
+# s <- y + c_upd u (+ g (track - y) with track).
+
+_INTEGRATOR_HEADER = Fields("DiscreteIntegrator header", ("feedthrough", 1), ("has_track", 1), ("has_reset", 1))
+_I_FT, _I_TRACK, _I_RESET = _INTEGRATOR_HEADER.offset("feedthrough", "has_track", "has_reset")
+_IH = _INTEGRATOR_HEADER.size
+_INTEGRATOR_CHANNEL = Fields("DiscreteIntegrator coefficients (one row of w per field)", ("c_out", 1),
+                             ("c_upd", 1), ("lower", 1), ("upper", 1), ("tracking", 1), ("initial", 1))
+_I_COUT, _I_CUPD, _I_LO, _I_HI, _I_G, _I_INIT = _INTEGRATOR_CHANNEL.offset(
+    "c_out", "c_upd", "lower", "upper", "tracking", "initial")
 
 
 @njit(cache=True)
 def _integrator_output(k, x, u, p, y):
     w = y.size
-    ft = p[0] != 0.0
+    ft = p[_I_FT] != 0.0
+    at_reset = w + w if p[_I_TRACK] != 0.0 else w
+    reset = p[_I_RESET] != 0.0 and u[at_reset] != 0.0
     for c in range(w):
-        v = x[c]
+        v = p[_IH + _I_INIT * w + c] if reset else x[c]
         if ft:
-            v = v + p[1 + c] * u[c]
-        lo = p[1 + 2 * w + c]
-        hi = p[1 + 3 * w + c]
+            v = v + p[_IH + _I_COUT * w + c] * u[c]
+        lo = p[_IH + _I_LO * w + c]
+        hi = p[_IH + _I_HI * w + c]
         if v > hi:
             v = hi
         elif v < lo:
@@ -265,16 +435,22 @@ def _integrator_output(k, x, u, p, y):
 
 @njit(cache=True)
 def _integrator_update(k, x, u, p):
-    w = u.size
+    w = x.size
+    has_track = p[_I_TRACK] != 0.0
+    at_reset = w + w if has_track else w
+    reset = p[_I_RESET] != 0.0 and u[at_reset] != 0.0
     for c in range(w):
-        v = x[c] + p[1 + c] * u[c]
-        lo = p[1 + 2 * w + c]
-        hi = p[1 + 3 * w + c]
+        s = p[_IH + _I_INIT * w + c] if reset else x[c]
+        v = s + p[_IH + _I_COUT * w + c] * u[c]
+        lo = p[_IH + _I_LO * w + c]
+        hi = p[_IH + _I_HI * w + c]
         if v > hi:
             v = hi
         elif v < lo:
             v = lo
-        x[c] = v + p[1 + w + c] * u[c]
+        if has_track:
+            v = v + p[_IH + _I_G * w + c] * (u[w + c] - v)
+        x[c] = v + p[_IH + _I_CUPD * w + c] * u[c]
 
 
 class DiscreteIntegrator(Block):
@@ -291,12 +467,19 @@ class DiscreteIntegrator(Block):
     becomes ``y[k]`` (a saturating integrator: it never winds up beyond the
     limits, and leaves a limit as soon as ``u`` changes sign).
 
+    Bumpless options, as :class:`PID`'s: ``track=True`` declares the input
+    ``track`` (w; no feedthrough) and adds ``g (track[k] - y[k])`` to the state's
+    update, ``g = kt T / (1 + kt T)``, ``kt`` [1/s] a parameter, default inf
+    (``g = 1``: the integrator takes the applied value in one tick);
+    ``reset=True`` declares the input ``reset`` (width 1; feeds through): at every
+    tick it is nonzero the state returns to ``initial`` before the output is computed.
+
     Ports: input ``u``, output ``y``, any width (element-wise; inherited unless
     ``width``, a vector ``initial`` or vector limits/gain fix it). Parameters
-    ``gain``, ``lower``, ``upper`` (scalars or per channel). State ``s``: ``y[k-1]``
-    plus, for the trapezoidal rule, ``K T u[k-1] / 2`` (for forward Euler, the
-    next output before clipping). ``lti()`` (limits infinite): ``(I, K T I, I, c I, T)``
-    with ``c = 0, K T, K T / 2``.
+    ``gain``, ``lower``, ``upper`` (scalars or per channel) and ``kt`` (with track).
+    State ``s``: ``y[k-1]`` plus, for the trapezoidal rule, ``K T u[k-1] / 2`` (for
+    forward Euler, the next output before clipping). ``lti()`` (limits infinite, no
+    option): ``(I, K T I, I, c I, T)`` with ``c = 0, K T, K T / 2``.
     """
 
     output = staticmethod(_integrator_output)
@@ -305,13 +488,19 @@ class DiscreteIntegrator(Block):
     METHODS = ("forward", "backward", "trapezoidal")
 
     def __init__(self, gain=1.0, method: str = "forward", initial=0.0, lower=-math.inf, upper=math.inf,
-                 width: int | None = None, **kw):
+                 width: int | None = None, *, track: bool = False, kt=None, reset: bool = False, **kw):
         super().__init__(**kw)
         if method not in self.METHODS:
             raise ValueError(f"DiscreteIntegrator method must be one of {self.METHODS}, got {method!r}")
         self.method = method
+        self.track = _flag("DiscreteIntegrator", "track", track)
+        self.reset = _flag("DiscreteIntegrator", "reset", reset)
+        if kt is not None and not self.track:
+            raise ValueError(f"DiscreteIntegrator kt applies with track=True only, got kt={kt!r}")
         arrays = {name: _channel_values("DiscreteIntegrator", name, v)
                   for name, v in dict(gain=gain, lower=lower, upper=upper).items()}
+        if self.track:
+            arrays["kt"] = _kt("DiscreteIntegrator", math.inf if kt is None else kt)
         init = _channel_values("DiscreteIntegrator", "initial", initial)
         _check_finite("DiscreteIntegrator", "initial", init)
         w = _common_width("DiscreteIntegrator", width, {**arrays, "initial": init})
@@ -320,14 +509,25 @@ class DiscreteIntegrator(Block):
         for name, arr in arrays.items():
             self.declare_param(name, arr)
         self.declare_input("u", w)
+        if self.track:
+            self.declare_input("track", w)
+        if self.reset:
+            self.declare_input("reset", 1)
         self.declare_output("y", w)
         if method == "forward":
-            self.declare_no_feedthrough()
+            if self.reset:
+                self.declare_direct_feedthrough(("reset", "y"))
+            else:
+                self.declare_no_feedthrough()
+        elif self.track or self.reset:
+            self.declare_direct_feedthrough(("u", "y"), *((("reset", "y"),) if self.reset else ()))
 
     @staticmethod
     def _check(values, w: int) -> None:
         _check_finite("DiscreteIntegrator", "gain", values["gain"])
         _check_limits("DiscreteIntegrator", values["lower"], values["upper"], w)
+        if "kt" in values:
+            _kt("DiscreteIntegrator", values["kt"])
 
     def configure(self, dt):
         w = self.output_width("y")
@@ -342,7 +542,11 @@ class DiscreteIntegrator(Block):
     def _coefficients(self, values, T):
         w = self.outputs["y"].width or 1
         self._check(values, w)
-        KT = _broadcast(values["gain"], w) * T
+        with np.errstate(over="ignore"):
+            KT = _broadcast(values["gain"], w) * T
+        if not np.isfinite(KT).all():
+            raise ValueError(f"DiscreteIntegrator gain * T = {KT.tolist()} is not finite (T={T:g} s); "
+                             "give a smaller gain")
         if self.method == "forward":
             c_out, c_upd = np.zeros(w), KT
         elif self.method == "backward":
@@ -352,11 +556,18 @@ class DiscreteIntegrator(Block):
         return c_out, c_upd, _broadcast(values["lower"], w), _broadcast(values["upper"], w)
 
     def pack_params(self, values, dt):
-        ft = 0.0 if self.method == "forward" else 1.0
-        return np.concatenate([[ft], *self._coefficients(values, self.period(dt))])
+        T = self.period(dt)
+        w = self.outputs["y"].width or 1
+        c_out, c_upd, lo, hi = self._coefficients(values, T)
+        g = _tracking_coefficient(_broadcast(values["kt"], w), T) if self.track else np.zeros(w)
+        header = _INTEGRATOR_HEADER.pack(feedthrough=0.0 if self.method == "forward" else 1.0,
+                                         has_track=float(self.track), has_reset=float(self.reset))
+        return np.concatenate([header, c_out, c_upd, lo, hi, g, _broadcast(self._initial, w)])
 
     def lti(self, dt: float | None = None):
-        """``s[k+1] = s + K T u``, ``y = s + c u``; None if a limit is finite."""
+        """``s[k+1] = s + K T u``, ``y = s + c u``; None if a limit is finite or with track/reset."""
+        if self.track or self.reset:
+            return None
         if np.any(np.isfinite(self.params["lower"])) or np.any(np.isfinite(self.params["upper"])):
             return None
         T = require_period(self, dt)
