@@ -25,12 +25,28 @@ their operating values and do not appear.
 
 Rates. A path whose blocks all run at one rate gives a model at that rate. A
 path through blocks of several rates (or through a ``Decimate``, which is
-periodic in its factor) is refused with an error naming the blocks of each rate,
-unless ``period`` is given: the model is then *lifted* to that period (a
-multiple of every rate on the path), its state is the state at the start of a
-period, its inputs are held over the period and its outputs are sampled at the
-period's first tick. That is exact for ports of blocks that run at the period
-(e.g. a 1 kHz controller's input in a loop whose plant runs at 5 kHz).
+periodic in its factor) gives the *lifted* model: the product of the tick maps
+over one period, so its state is the state at the start of a period, its inputs
+are held over the period and its outputs are sampled at the period's first
+tick. Without ``period`` that period is the slowest rate on the path, which
+must be a multiple of every rate on it (else the error names the blocks of each
+rate and asks for ``period=``); ``period=`` (s, a multiple of every rate on the
+path) chooses it explicitly, also for a single-rate path (a 1 ms period over a
+0.2 ms path is the model's five-step map). ``info.ticks`` says how many base
+ticks a step spans.
+
+The lifted model is exact for ports of blocks that run at the period (a 1 kHz
+controller's input in a loop whose plant runs at 5 kHz): it *is* the sampled-data
+loop the controller sees, with the hold of its output over the period and the
+sampling of its measurements at the period's ticks. A model built at the fast
+rate with the controller's transfer function (as if it ran every base tick)
+leaves that hold out; the hold delays by about half a period, so such a model
+shows about ``180 * f * T`` degrees more phase at ``f`` Hz for a period of ``T`` s
+(0.36 deg at 1 Hz for T = 1 ms): the phase margin differs by that at the gain
+crossover, the gain margin by the magnitude change that moves the phase crossover.
+For a break at a port of a fast block, the lifted loop sees only the period's
+first tick (inputs held, outputs sampled): it is the loop of a controller that
+would act once a period, not the fast loop; break at the slow side.
 
 Operating point. ``None``: a Simulator's current state (the model is of its
 next tick, ``sim.k``; the simulator is left as it was), a Diagram's initial
@@ -57,6 +73,7 @@ negative of the driver's signal, ``L = -driver / input``, so that
 
 from __future__ import annotations
 
+import math
 import warnings
 from dataclasses import dataclass, field
 
@@ -132,12 +149,14 @@ def _frame(layout: Layout, names: list[str], period) -> int:
     if period is None:
         if len(groups) <= 1:
             return next(iter(groups))[0] if groups else 1
-        slowest = max(t for t, _ in groups) * dt
-        raise DiagramError(
-            f"the path runs at several rates ({listing()}); a single-rate model would mix them. "
-            f"Pass period={slowest:g} (s) to linearize the lifted map over one period, "
-            "or linearize a single-rate sub-diagram"
-        )
+        ticks = math.lcm(*(t for t, _ in groups))
+        slowest = max(t for t, _ in groups)
+        if ticks != slowest:
+            raise DiagramError(
+                f"the path runs at several rates ({listing()}) and the slowest ({slowest * dt:g} s) is not a "
+                f"multiple of the others; pass period= (s), a multiple of every one, e.g. period={ticks * dt:g}"
+            )
+        return ticks
     if not (np.isfinite(period) and period > 0):
         raise DiagramError(f"period must be a positive number of seconds, got {period!r}")
     ticks = int(round(period / dt))
@@ -297,17 +316,14 @@ class _Assembly:
         self.loop_mode = loop_mode
         self.w_at: dict[tuple[str, tuple[str, str]], tuple[int, int]] = {}
         nw = 0
-        if loop_mode:
-            for b in breaks:
-                self.w_at[("cut", b.ref)] = (nw, b.width)
-                nw += b.width
-        else:
-            for p in inputs:
-                self.w_at[(p.side, p.ref)] = (nw, p.width)
-                nw += p.width
+        for p in breaks if loop_mode else inputs:
+            kind = "cut" if loop_mode else p.side
+            for ref in p.refs:
+                self.w_at[(kind, ref)] = (nw, p.width)
+            nw += p.width
         self.nw = nw
         self.nv = nz + nw
-        self.cut_in = {b.ref for b in breaks if b.side == "in"}
+        self.cut_in = {t for b in breaks if b.side == "in" for t in b.refs}
         self.cut_out = {b.ref for b in breaks if b.side == "out"}
 
     # expressions are (rows, nz + nw) matrices over [state; input]
@@ -497,7 +513,9 @@ def linearize(target, inputs=None, outputs=None, operating_point=None, loop_brea
     inputs, outputs: port names (a name or a list); both, or neither with ``loop_break``.
     operating_point: None or a dict of state / external-input overrides.
     loop_break: a port name or a list of them, cut open; alone, the loop transfer at the cut(s).
-    period: seconds; lift a multirate path to this period.
+        An input port, an output port (cut where the signal leaves) or an exported input or
+        output of a nested diagram at any depth; the loops not cut stay closed.
+    period: seconds; the lifted model's period (default: the path's slowest rate, module docstring).
     fd_step: relative finite-difference step (see :mod:`palpate.diagrams.analysis.jacobian`).
     prune: drop states structurally unreachable from the inputs or unobservable at the outputs.
     return_info: also return a :class:`LinearizationInfo`.

@@ -5,17 +5,23 @@ palpate names signals:
 
 * ``"block.port"`` for an output port: the signal every reader of it sees;
 * ``"block.port"`` for an input port: what that one block reads there;
-* an exported output (``"force"``, or ``"chain.f_filtered"`` of a nested diagram),
-  which is the output port it exports;
+* an exported output (``"force"``, or ``"chain.f_filtered"`` of a nested diagram at
+  any depth), which is the output port it exports;
+* an exported input of a nested diagram at any depth (``"ctrl.meas"``,
+  ``"rig.ctrl.f_sensed"``), which is every inner input port it feeds (one
+  signal: they all read the same driver);
 * a top-level exported input (``"ref"``), which is the output of the constant
   block that holds it.
 
 As a linearization *input*, a point adds a perturbation: at an output port to
-the signal (all its readers see it), at an input port to that reader only; the
-diagram's loops stay closed. As an *output*, it is the value at the point
-(perturbations injected there included). A *loop break* at a point cuts the
-connection there: the readers take the break's input instead of the driver, and
-the driver's signal becomes the break's output.
+the signal (all its readers see it), at an input port to that reader only (at a
+nested diagram's exported input, to every inner port it feeds); the diagram's
+loops stay closed. As an *output*, it is the value at the point (perturbations
+injected there included). A *loop break* at a point cuts the connection there:
+at an input port (or a nested exported input) the reader(s) take the break's
+input instead of the driver; at an output port the signal is cut where it
+leaves, so every reader takes the break's input; the driver's signal becomes
+the break's output. Loops not cut stay closed.
 
 python-control does not allow ``.`` in signal names, so the signals of a
 linearized system are named by :func:`signal_label`: ``"pid.u"`` -> ``"pid_u[0]"``.
@@ -34,17 +40,27 @@ __all__ = ["Point", "resolve", "signal_label", "path_blocks", "rate_groups"]
 
 @dataclass(frozen=True)
 class Point:
-    """A port of the flat diagram: ``side`` is ``"out"`` (an output port) or ``"in"`` (an input port)."""
+    """A port of the flat diagram: ``side`` is ``"out"`` (an output port) or ``"in"`` (an input port).
+
+    ``targets``: for an input point, every flat input port it stands for (one for a block's
+    port, all those a nested diagram's exported input feeds); ``(block, port)`` is the first.
+    """
 
     side: str
     block: str
     port: str
     name: str
     width: int
+    targets: tuple[tuple[str, str], ...] = ()
 
     @property
     def ref(self) -> tuple[str, str]:
         return (self.block, self.port)
+
+    @property
+    def refs(self) -> tuple[tuple[str, str], ...]:
+        """The flat ports of the point: its targets (input), or its one port (output)."""
+        return self.targets or (self.ref,)
 
     def __str__(self) -> str:
         return self.name
@@ -57,7 +73,7 @@ def signal_label(name: str, i: int) -> str:
 
 def _known_names(layout: Layout) -> list[str]:
     names = list(layout.signals) + list(layout.exported_outputs) + list(layout.nested_outputs)
-    names += list(layout.exported_inputs)
+    names += list(layout.exported_inputs) + list(layout.nested_inputs)
     names += [f"{fb.name}.{p}" for fb in layout.blocks for p in fb.block.inputs]
     return names
 
@@ -69,6 +85,13 @@ def resolve(layout: Layout, name, role: str) -> Point:
     if name in layout.exported_inputs:
         fb = layout.by_name[name]
         return Point("out", name, "y", name, fb.block.outputs["y"].width)
+    if name in layout.nested_inputs:
+        targets = tuple(layout.nested_inputs[name])
+        block, port = targets[0]
+        drivers = {layout.drivers[t] for t in targets}
+        if len(drivers) != 1:  # a Diagram connects one source to an exported input; guard the assumption
+            raise DiagramError(f"{role} {name!r}: its inner ports {targets} read different drivers {sorted(drivers)}")
+        return Point("in", block, port, name, layout.by_name[block].block.inputs[port].width, targets)
     target = layout.exported_outputs.get(name) or layout.nested_outputs.get(name) or name
     block, dot, port = target.rpartition(".")
     fb = layout.by_name.get(block) if dot else None
@@ -76,7 +99,7 @@ def resolve(layout: Layout, name, role: str) -> Point:
         if port in fb.block.outputs:
             return Point("out", block, port, name, fb.block.outputs[port].width)
         if port in fb.block.inputs:
-            return Point("in", block, port, name, fb.block.inputs[port].width)
+            return Point("in", block, port, name, fb.block.inputs[port].width, ((block, port),))
         raise DiagramError(
             f"unknown {role} {name!r}: block {block!r} has no port {port!r}; "
             f"inputs: {list(fb.block.inputs)}, outputs: {list(fb.block.outputs)}"
@@ -102,7 +125,7 @@ def path_blocks(layout: Layout, inputs: list[Point], outputs: list[Point], break
     no input reaches.
     """
     readers = _readers(layout)
-    cut_in = {p.ref for p in breaks if p.side == "in"}
+    cut_in = {t for p in breaks if p.side == "in" for t in p.refs}
     cut_out = {p.ref for p in breaks if p.side == "out"}
 
     def edge_cut(dst, src) -> bool:
@@ -110,7 +133,7 @@ def path_blocks(layout: Layout, inputs: list[Point], outputs: list[Point], break
 
     def seeds_forward(p: Point) -> set[str]:
         if p.side == "in":
-            return {p.block}
+            return {t[0] for t in p.refs}
         return {dst[0] for dst in readers.get(p.ref, [])}
 
     def forward(start: set[str]) -> set[str]:
@@ -142,7 +165,7 @@ def path_blocks(layout: Layout, inputs: list[Point], outputs: list[Point], break
 
     def direct(i: Point, o: Point) -> bool:
         """The output sees the input without passing through a block."""
-        if i.ref == o.ref and i.side == o.side:
+        if i.side == o.side and set(o.refs) <= set(i.refs):
             return True
         return i.side == "out" and o.side == "in" and layout.drivers[o.ref] == i.ref and o.ref not in cut_in
 

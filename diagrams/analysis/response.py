@@ -131,8 +131,12 @@ class FrequencyResponse:
         return np.degrees(np.unwrap(np.angle(self.response), axis=-1))
 
     def plot(self, **kw):
-        """``control.bode_plot`` of the model at these frequencies, the axis in Hz like :attr:`frequency_hz`."""
+        """``control.bode_plot`` of the model at these frequencies: magnitude in dB, phase in deg, frequency in Hz.
+
+        Keywords go to ``control.bode_plot``; returns its ``ControlPlot`` (``.axes[0, 0]``: magnitude).
+        """
         kw.setdefault("Hz", True)
+        kw.setdefault("dB", True)
         return control.bode_plot(self.system, self.omega, **kw)
 
 
@@ -181,15 +185,40 @@ class Margins:
                 self.phase_crossover_hz * two_pi, self.gain_crossover_hz * two_pi, self.stability_margin_hz * two_pi)
 
     def plot(self, frequency_hz=None, **kw):
-        """``control.bode_plot`` of the loop transfer with its margins displayed, in Hz like the crossovers.
+        """Bode plot of the loop transfer (``control.bode_plot``) with these margins marked.
 
-        frequency_hz: the frequencies to draw, in Hz (default: python-control's choice up to Nyquist).
-        Other keywords go to ``control.bode_plot``.
+        Magnitude in dB on a dB axis, phase in degrees, frequency in Hz. The gain margin is a
+        vertical segment from 0 dB down to ``-gain_margin_db`` at the phase crossover, the phase
+        margin one from -180 deg (or the -180 + 360 n deg the drawn phase crosses) to
+        ``-180 + phase_margin_deg`` at the gain crossover; the title gives both in dB and deg,
+        the crossovers in Hz. The marks are these margins (the nearest to instability), not
+        python-control's own choice among several crossovers.
+
+        frequency_hz: the frequencies to draw, in Hz (default: ``all_*`` crossovers within a
+        python-control range up to Nyquist). Other keywords go to ``control.bode_plot``
+        (``dB`` and ``Hz`` are fixed). Returns its ``ControlPlot``.
         """
-        kw.setdefault("display_margins", True)
-        kw.setdefault("Hz", True)
+        from .loop_charts import mark_margins
+
+        for fixed in ("dB", "Hz", "display_margins"):
+            if fixed in kw:
+                raise DiagramError(f"Margins.plot draws dB over Hz with its own margin marks; drop {fixed}=")
         omega = None if frequency_hz is None else 2.0 * np.pi * np.asarray(frequency_hz, dtype=np.float64)
-        return control.bode_plot(self.system, omega, **kw)
+        cplt = control.bode_plot(self.system, omega, dB=True, Hz=True, **kw)
+        mark_margins(cplt, self)
+        return cplt
+
+    def nichols_plot(self, frequency_hz=None, **kw):
+        """``control.nichols_plot`` of the loop transfer (open-loop dB against phase in deg, with its grid)."""
+        from .loop_charts import nichols
+
+        return nichols(self.system, frequency_hz, **kw)
+
+    def nyquist_plot(self, frequency_hz=None, **kw):
+        """``control.nyquist_plot`` of the loop transfer (real against imaginary part, -1 marked)."""
+        from .loop_charts import nyquist
+
+        return nyquist(self.system, frequency_hz, **kw)
 
 
 def _crossings(f, grid: np.ndarray, values: np.ndarray, keep=None) -> np.ndarray:

@@ -412,15 +412,35 @@ def test_simulator_target_is_the_diagram_target_and_is_left_as_it_was():
     assert sim.k == k
 
 
-def test_a_multirate_path_is_refused_with_the_blocks_of_each_rate():
-    with pytest.raises(DiagramError) as info:
-        linearize(multirate_diagram(), "ref.y", "robot.p")
-    text = str(info.value)
-    assert "several rates" in text and "period=0.001" in text
-    # a decimator is grouped with its output's rate
-    assert "0.2 ms: robot, x, ma;" in text and "1 ms: dec, err, pi, axis" in text
+def test_a_multirate_path_is_lifted_to_its_slowest_rate_unless_a_period_is_given():
+    """The default period is the slowest rate on the path (here the decimator's output, 1 ms)."""
+    sim = multirate_diagram().compile(log=[])
+    lifted, info = linearize(sim, "ref.y", "robot.p", return_info=True)
+    assert info.ticks == 5 and lifted.dt == pytest.approx(5 * DT)
+    explicit = linearize(sim, "ref.y", "robot.p", period=5 * DT)
+    np.testing.assert_array_equal(lifted.A, explicit.A)
+    np.testing.assert_array_equal(lifted.C @ lifted.B, explicit.C @ explicit.B)
+    slower = linearize(sim, "ref.y", "robot.p", period=10 * DT)  # chosen explicitly: two control periods
+    assert slower.dt == pytest.approx(10 * DT)
+    np.testing.assert_allclose(slower.A, explicit.A @ explicit.A, atol=1e-12)  # the two-period map
     with pytest.raises(DiagramError, match=r"period 0.0006 s is not a multiple of the period of"):
-        linearize(multirate_diagram(), "ref.y", "robot.p", period=3 * DT)
+        linearize(sim, "ref.y", "robot.p", period=3 * DT)
+
+
+def test_rates_whose_slowest_is_not_a_multiple_of_the_others_ask_for_a_period():
+    d = Diagram(T)
+    d.add("a", UnitDelay(width=1, rate=2))
+    d.add("b", UnitDelay(rate=3))
+    d.add("g", Gain(0.5))
+    d.connect("a.y", "b.u")
+    d.connect("b.y", "g.u")
+    d.connect("g.y", "a.u")
+    with pytest.raises(DiagramError) as info:
+        linearize(d, loop_break="a.u")
+    text = str(info.value)
+    assert "2 ms: a" in text and "3 ms: b" in text and "period=0.006" in text
+    L = linearize(d, loop_break="a.u", period=6 * T)  # a multiple of both: lifted
+    assert L.dt == pytest.approx(6 * T)
 
 
 def test_lifted_model_reproduces_the_compiled_loop_at_the_control_instants():
