@@ -200,7 +200,6 @@ class Layout:
     exported_outputs: dict[str, str]
     nested_outputs: dict[str, str]
     nested_inputs: dict[str, list[tuple[str, str]]] = field(default_factory=dict)
-    nested_inputs: dict[str, list[tuple[str, str]]] = field(default_factory=dict)
 
 
 # -- flattening -------------------------------------------------------------------
