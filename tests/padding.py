@@ -67,3 +67,28 @@ def run_block(block, u, group: str, dt: float, steps=None):
     sim = pad(d, group).compile(log=["b.y"])
     res = sim.run(steps=len(u) if steps is None else steps)
     return res["b.y"], sim
+
+
+def diagram(dt: float, group: str):
+    """A new diagram of base period ``dt`` padded to ``group``'s block kinds."""
+    from palpate.diagrams import Diagram
+
+    return pad(Diagram(dt), group)
+
+
+def play(block, datasets, group: str, dt: float, steps=None, name: str = "b", **compile_kw):
+    """Play each array of ``datasets`` (rows = ticks) through a Playback into ``block``'s inputs.
+
+    datasets: a list in input order, or ``{input: rows}``; empty for a source. steps: default the
+    longest dataset. Returns (simulator, results) of the diagram padded to ``group``.
+    """
+    d = diagram(dt, group)
+    d.add(name, block)
+    named = datasets if isinstance(datasets, dict) else dict(zip(block.inputs, datasets))
+    for port, data in named.items():
+        d.add(f"src_{port}", Playback(data))
+        d.connect(f"src_{port}.y", f"{name}.{port}")
+    sim = d.compile(**compile_kw)
+    if steps is None:
+        steps = max(len(np.atleast_1d(x)) for x in named.values())
+    return sim, sim.run(steps=steps)

@@ -5,14 +5,8 @@ import pytest
 
 from palpate.blocks.computed_torque import ComputedTorque, error_impulse_norms, tracking_error_bound, tracking_error_estimate
 from palpate.blocks.sources import Constant, Sine
-from tests.padding import pad
-from palpate.diagrams import Diagram
+from tests import padding
 from palpate.plants.robot import CartesianRobot
-
-
-def padded_diagram(dt: float) -> Diagram:
-    """A new diagram padded to the 'plants' test group's block kinds (tests/padding.py)."""
-    return pad(Diagram(dt), 'plants')
 
 
 def law(m, kp, kd, b, fc, eps, pd, vd, ad, p, v, fx, vc):
@@ -28,7 +22,7 @@ def test_output_is_the_computed_torque_law(mode, eps):
         "p_d": [0.01, -0.02, 0.0], "v_d": [0.0005, -0.2, 0.0], "a_d": [1.0, 0.0, -2.0],
         "p": [0.012, -0.019, 0.001], "v": [-0.0002, -0.1, 0.3], "f_extra": [0.0, 0.5, -0.25],
     }
-    d = padded_diagram(1e-3)
+    d = padding.diagram(1e-3, "plants")
     ct = d.add("ct", ComputedTorque(m, kp, kd, viscous=b, coulomb=fc, coulomb_smoothing=eps, coulomb_velocity=mode))
     for name, value in ins.items():
         d.add(f"in_{name}", Constant(value))
@@ -49,7 +43,7 @@ def closed_loop(kp, kd, *, m=1.0, b=0.0, fc=0.0, model_b=None, model_fc=None, am
                 x0=None, v0=None, steps=10000, dt=2e-4, f_extra=(0.0, 0.0, 0.0), **ct_kw):
     """Robot at the base rate (dt) under ComputedTorque at 1 kHz tracking a sine on all three axes."""
     W = 2 * np.pi * freq
-    d = padded_diagram(dt)
+    d = padding.diagram(dt, "plants")
     d.add("pd", Sine(amplitude, freq, [0.0, 0.0, 0.0]))
     d.add("vd", Sine(amplitude * W, freq, [np.pi / 2] * 3))
     d.add("ad", Sine(amplitude * W**2, freq, [np.pi] * 3))

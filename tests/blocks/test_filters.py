@@ -3,21 +3,19 @@
 import numpy as np
 import pytest
 import scipy.signal
-from hypothesis import HealthCheck, given, settings, strategies as st
+from hypothesis import given, settings, strategies as st
 
 from palpate.blocks.filters import Decimate, FirstOrderLowPass, MovingAverage, UnitDelay
 from palpate.blocks.sources import Playback
 from tests import padding
-from tests.padding import pad
 from palpate.diagrams import Diagram
 
 DT = 0.01
-SETTINGS = settings(max_examples=30, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 
 
 def compile_padded(d: Diagram, **kw):
     """Compile ``d`` padded to the 'linear' test group's block kinds (tests/padding.py)."""
-    return pad(d, 'linear').compile(**kw)
+    return padding.pad(d, 'linear').compile(**kw)
 
 
 def run_block(block, u, dt=DT, steps=None):
@@ -124,7 +122,7 @@ def convolve_reference(u, n):
     return np.stack([np.convolve(u[:, c], np.ones(n) / n)[: len(u)] for c in range(u.shape[1])], axis=1)
 
 
-@SETTINGS
+@settings(max_examples=30)
 @given(
     width=st.integers(1, 4),
     n=st.one_of(st.integers(1, 12), st.sampled_from([1, 2, 40, 257, 3000])),
@@ -217,7 +215,7 @@ def test_decimate_sample_mode_is_every_factor_th_sample_held():
     np.testing.assert_array_equal(y, np.repeat(u[::4], 4, axis=0))
 
 
-@SETTINGS
+@settings(max_examples=30)
 @given(
     factor=st.integers(1, 9),
     mode=st.sampled_from(["average", "sample"]),

@@ -4,32 +4,17 @@ from functools import reduce
 
 import numpy as np
 import pytest
-from hypothesis import HealthCheck, given, settings, strategies as st
+from hypothesis import given, settings, strategies as st
 
 from palpate.blocks.math import Gain, Product, Saturation, Sum
 from palpate.blocks.sources import Playback
-from tests.padding import pad
-from palpate.diagrams import Diagram, DiagramError
-
-SETTINGS = settings(max_examples=25, deadline=None, suppress_health_check=[HealthCheck.too_slow])
-
-
-def padded_diagram(dt: float) -> Diagram:
-    """A new diagram padded to the 'sources' test group's block kinds (tests/padding.py)."""
-    return pad(Diagram(dt), 'sources')
+from tests import padding
+from palpate.diagrams import DiagramError
 
 
 def run_on_data(block, datasets, steps=None):
     """Feed each array of ``datasets`` (rows = ticks) through a Playback into inputs u1, u2, ... (or u)."""
-    d = padded_diagram(0.01)
-    d.add("b", block)
-    names = list(block.inputs)
-    for name, data in zip(names, datasets):
-        d.add(f"src_{name}", Playback(data))
-        d.connect(f"src_{name}.y", f"b.{name}")
-    sim = d.compile()
-    n = steps if steps is not None else max(len(x) for x in datasets)
-    return sim, sim.run(steps=n)
+    return padding.play(block, datasets, "sources", 0.01, steps)
 
 
 # -- Gain and Sum -----------------------------------------------------------------
@@ -50,7 +35,7 @@ def test_gain_rejects_a_vector():
         Gain([1.0, 2.0])
 
 
-@SETTINGS
+@settings(max_examples=25)
 @given(st.text("+-", min_size=1, max_size=4), st.integers(1, 5), st.integers(0, 2**32 - 1))
 def test_sum_against_numpy(signs, width, seed):
     rng = np.random.default_rng(seed)
@@ -74,7 +59,7 @@ def numpy_product(ops, data):
                       zip(ops, data), np.ones_like(data[0]))
 
 
-@SETTINGS
+@settings(max_examples=25)
 @given(st.text("*/", min_size=1, max_size=4), st.integers(1, 6), st.integers(1, 8), st.integers(0, 2**32 - 1))
 def test_product_against_numpy(ops, width, rows, seed):
     rng = np.random.default_rng(seed)
@@ -138,7 +123,7 @@ def bounds(draw):
     return width, lo, hi
 
 
-@SETTINGS
+@settings(max_examples=25)
 @given(bounds(), st.integers(0, 2**32 - 1))
 def test_saturation_against_numpy_clip(bound, seed):
     width, lo, hi = bound
@@ -149,7 +134,7 @@ def test_saturation_against_numpy_clip(bound, seed):
 
 def test_saturation_passes_nan_and_defaults_are_unbounded():
     # parameters (so Playback data) refuse NaN: make one inside the diagram as 0 / 0
-    d = padded_diagram(0.01)
+    d = padding.diagram(0.01, "sources")
     d.add("num", Playback([[0.0, -1e300, 1e300]]))
     d.add("den", Playback([[0.0, 1.0, 1.0]]))
     d.add("div", Product("*/"))

@@ -3,11 +3,10 @@
 import numpy as np
 import pytest
 import scipy.linalg
-from hypothesis import HealthCheck, given, settings, strategies as st
+from hypothesis import given, settings, strategies as st
 
 from palpate.blocks.paper.projections import constraint_projection, motion_projection, surface_bases, tangent_frame
 
-SETTINGS = settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 NORMALS = [(0.0, 0.0, 1.0), (0.3, -0.2, 1.0), (-0.14093418, 0.13274052, 0.98107977), (1.0, 0.0, 0.0),
            (0.0, 1.0, 0.0), (0.0, -1.0, 1e-4), (-1.0, 2.0, -0.5)]
 
@@ -66,7 +65,7 @@ def random_bases(seed: int, r: int, n: int = 6):
     return N, T
 
 
-@SETTINGS
+@settings(max_examples=60)
 @given(seed=st.integers(0, 2**32 - 1), r=st.integers(1, 5))
 def test_random_full_rank_bases(seed, r):
     N, T = random_bases(seed, r)
@@ -76,7 +75,7 @@ def test_random_full_rank_bases(seed, r):
     np.testing.assert_allclose(omega + omega_bar, np.eye(6), atol=1e-10)
 
 
-@SETTINGS
+@settings(max_examples=60)
 @given(seed=st.integers(0, 2**32 - 1), r=st.integers(1, 2))
 def test_random_translational_bases(seed, r):
     N, T = random_bases(seed, r, n=3)

@@ -2,36 +2,23 @@
 
 import numpy as np
 import pytest
-from hypothesis import HealthCheck, given, settings, strategies as st
+from hypothesis import given, settings, strategies as st
 
 from palpate.blocks.routing import Demux, Mux, Selector
 from palpate.blocks.sources import Playback
-from tests.padding import pad
-from palpate.diagrams import Diagram, DiagramError
-
-SETTINGS = settings(max_examples=25, deadline=None, suppress_health_check=[HealthCheck.too_slow])
-
-
-def padded_diagram(dt: float) -> Diagram:
-    """A new diagram padded to the 'sources' test group's block kinds (tests/padding.py)."""
-    return pad(Diagram(dt), 'sources')
+from tests import padding
+from palpate.diagrams import DiagramError
 
 
 def run_on_data(block, datasets, steps=None):
     """Feed each array of ``datasets`` (rows = ticks) through a Playback into the block's inputs in order."""
-    d = padded_diagram(0.01)
-    d.add("b", block)
-    for name, data in zip(block.inputs, datasets):
-        d.add(f"src_{name}", Playback(data))
-        d.connect(f"src_{name}.y", f"b.{name}")
-    sim = d.compile()
-    return sim, sim.run(steps=steps if steps is not None else max(len(x) for x in datasets))
+    return padding.play(block, datasets, "sources", 0.01, steps)
 
 
 # -- Mux ----------------------------------------------------------------------------
 
 
-@SETTINGS
+@settings(max_examples=25)
 @given(st.lists(st.tuples(st.integers(1, 5), st.booleans()), min_size=1, max_size=5), st.integers(0, 2**32 - 1))
 def test_mux_against_numpy_concatenate(ports, seed):
     rng = np.random.default_rng(seed)
@@ -70,7 +57,7 @@ def test_mux_bad_widths_name_the_field(widths, message):
 # -- Demux --------------------------------------------------------------------------
 
 
-@SETTINGS
+@settings(max_examples=25)
 @given(st.lists(st.integers(1, 5), min_size=1, max_size=5), st.integers(0, 2**32 - 1))
 def test_demux_against_numpy_split(widths, seed):
     u = np.random.default_rng(seed).normal(size=(6, sum(widths)))
@@ -99,7 +86,7 @@ def test_demux_input_width_is_the_sum_of_widths():
 def test_mux_then_demux_round_trips():
     rng = np.random.default_rng(6)
     a, b = rng.normal(size=(5, 2)), rng.normal(size=(5, 3))
-    d = padded_diagram(0.01)
+    d = padding.diagram(0.01, "sources")
     d.add("a", Playback(a))
     d.add("b", Playback(b))
     d.add("mux", Mux([None, None]))
@@ -122,7 +109,7 @@ def selections(draw):
     return width, indices, draw(st.booleans())
 
 
-@SETTINGS
+@settings(max_examples=25)
 @given(selections(), st.integers(0, 2**32 - 1))
 def test_selector_against_numpy_indexing(selection, seed):
     width, indices, declare = selection

@@ -8,20 +8,11 @@ import scipy.integrate
 import scipy.signal
 
 from palpate.blocks.sources import Chirp, Constant, Playback, Sine, Step
-from tests.padding import pad
-from palpate.diagrams import Diagram
-
-
-def padded_diagram(dt: float) -> Diagram:
-    """A new diagram padded to the 'sources' test group's block kinds (tests/padding.py)."""
-    return pad(Diagram(dt), 'sources')
+from tests import padding
 
 
 def run_one(block, steps, dt=0.01, name="b"):
-    d = padded_diagram(dt)
-    d.add(name, block)
-    sim = d.compile()
-    return sim, sim.run(steps=steps)
+    return padding.play(block, [], "sources", dt, steps, name)
 
 
 # -- Constant -------------------------------------------------------------------
@@ -71,7 +62,7 @@ def test_step_timing_matches_exact_arithmetic(time, dt):
 
 def test_step_timing_late_in_a_long_run():
     # 13682 * 0.3 == 4104.599999999999 < 4104.6: the step must still come at tick 13682.
-    d = padded_diagram(0.3)
+    d = padding.diagram(0.3, "sources")
     d.add("b", Step(time=4104.6))
     res = d.compile(log=["b.y"]).run(steps=13690)
     first = int(np.argmax(res["b.y"][:, 0] > 0.5))

@@ -4,18 +4,12 @@ import numpy as np
 import pytest
 
 from palpate.blocks.sources import Constant
-from tests.padding import pad
-from palpate.diagrams import Diagram
+from tests import padding
 from palpate.plants.robot import CartesianRobot
 
 
-def padded_diagram(dt: float) -> Diagram:
-    """A new diagram padded to the 'plants' test group's block kinds (tests/padding.py)."""
-    return pad(Diagram(dt), 'plants')
-
-
 def run_robot(robot, f, f_ext=(0.0, 0.0, 0.0), steps=1000, dt=1e-3):
-    d = padded_diagram(dt)
+    d = padding.diagram(dt, "plants")
     d.add("fc", Constant(np.broadcast_to(f, 3).astype(float)))
     d.add("fe", Constant(np.broadcast_to(f_ext, 3).astype(float)))
     d.add("robot", robot)

@@ -4,8 +4,8 @@ import numpy as np
 import pytest
 
 from palpate.blocks.sources import Constant, Playback
-from tests.padding import pad
-from palpate.diagrams import Diagram, DiagramError
+from tests import padding
+from palpate.diagrams import DiagramError
 from palpate.diagrams.exploration.sensing import (
     chain_group_delay, chain_impulse_response, chain_noise_gain, predicted_noise_std, raw_noise_for, sensor_chain,
 )
@@ -14,13 +14,8 @@ from palpate.plants.sensor import NANO17_RESOLUTION, ForceSensor, output_noise_s
 DT = 2e-4
 
 
-def padded_diagram(dt: float) -> Diagram:
-    """A new diagram padded to the 'plants' test group's block kinds (tests/padding.py)."""
-    return pad(Diagram(dt), 'plants')
-
-
 def run_sensor(sensor, force=(0.0, 0.0, 0.0), steps=1000, dt=DT):
-    d = padded_diagram(dt)
+    d = padding.diagram(dt, "plants")
     src = Playback(force) if np.ndim(force) == 2 else Constant(force)
     d.add("force", src)
     d.add("s", sensor)
@@ -135,7 +130,7 @@ def test_bad_set_param_raises_value_error():
 
 
 def run_chain(force, steps, dt=DT, **chain_kw):
-    d = padded_diagram(dt)
+    d = padding.diagram(dt, "plants")
     src = Playback(force) if np.ndim(force) == 2 else Constant(force)
     d.add("force", src)
     d.add("chain", sensor_chain(**chain_kw))
