@@ -3,24 +3,32 @@
 from .base import Block, Port, StateSpaceLTI
 from .computed_torque import ComputedTorque
 from .control import PID, DiscreteIntegrator
+from .delay import Delay
 from .estimation import RLS
 from .filters import Decimate, FirstOrderLowPass, MovingAverage, UnitDelay
+from .function import Function
+from .kalman import KalmanFilter
 from .lti import DiscreteStateSpace, DiscreteTransferFunction, StateSpace, TransferFunction
 from .math import Gain, Product, Saturation, Sum
+from .noise import BandLimitedNoise, WhiteNoise
+from .nonlinear import DeadZone, Quantizer, RateLimiter, Relay
 from .ode import ODE
 from .routing import Demux, Mux, Selector
 from .sources import Chirp, Constant, Playback, Sine, Step
 from .supervisory import Machine, StateMachine
+from .switch import Switch
+from .tables import LookupTable, LookupTable2D
 
 __all__ = [
     "Block", "Port", "StateSpaceLTI",
-    "Constant", "Step", "Sine", "Chirp", "Playback",
+    "Constant", "Step", "Sine", "Chirp", "Playback", "WhiteNoise", "BandLimitedNoise",
     "Gain", "Sum", "Product", "Saturation",
-    "Mux", "Demux", "Selector",
-    "UnitDelay", "FirstOrderLowPass", "MovingAverage", "Decimate",
+    "DeadZone", "Quantizer", "RateLimiter", "Relay", "LookupTable", "LookupTable2D", "Function",
+    "Mux", "Demux", "Selector", "Switch",
+    "UnitDelay", "Delay", "FirstOrderLowPass", "MovingAverage", "Decimate",
     "DiscreteStateSpace", "DiscreteTransferFunction", "StateSpace", "TransferFunction", "ODE",
     "PID", "DiscreteIntegrator", "ComputedTorque",
-    "RLS",
+    "RLS", "KalmanFilter",
     "Machine", "StateMachine",
 ]
 

@@ -89,6 +89,7 @@ class UnitDelay(Block):
     """
 
     output = staticmethod(_state_output)
+    passes_units = True
     update = staticmethod(_store_input_update)
 
     def __init__(self, initial=0.0, width: int | None = None, **kw):
@@ -143,6 +144,7 @@ class FirstOrderLowPass(Block):
     """
 
     output = staticmethod(_lowpass_output)
+    passes_units = True
     update = staticmethod(_lowpass_update)
 
     def __init__(self, cutoff: float, initial=0.0, **kw):
@@ -224,6 +226,7 @@ class MovingAverage(Block):
     """
 
     output = staticmethod(_moving_average_output)
+    passes_units = True
     update = staticmethod(_moving_average_update)
 
     def __init__(self, n: int, **kw):
@@ -329,6 +332,7 @@ class Decimate(Block):
     """
 
     output = staticmethod(_decimate_output)
+    passes_units = True
     update = staticmethod(_decimate_update)
 
     MODES = ("average", "sample")

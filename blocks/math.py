@@ -32,6 +32,8 @@ def _matrix_gain_output(k, x, u, p, y):
 class Gain(Block):
     """``y = gain * u``: a scalar gain (any width) or a matrix (``y`` = matrix @ ``u``)."""
 
+    passes_units = True
+
     def __init__(self, gain, **kw):
         super().__init__(**kw)
         g = as_float_array("Gain gain", gain)
@@ -75,6 +77,7 @@ class Sum(Block):
     """
 
     output = staticmethod(_sum_output)
+    passes_units = True
 
     def __init__(self, signs: str = "++", width: int | None = None, **kw):
         super().__init__(**kw)
@@ -200,6 +203,7 @@ class Saturation(Block):
     """
 
     output = staticmethod(_saturation_output)
+    passes_units = True
 
     def __init__(self, lower=-np.inf, upper=np.inf, **kw):
         super().__init__(**kw)

@@ -74,6 +74,7 @@ class Mux(Block):
     """
 
     output = staticmethod(_copy_input_output)
+    passes_units = True
 
     def __init__(self, widths=2, **kw):
         super().__init__(**kw)
@@ -103,6 +104,7 @@ class Demux(Block):
     """
 
     output = staticmethod(_copy_input_output)
+    passes_units = True
 
     def __init__(self, widths=2, **kw):
         super().__init__(**kw)
@@ -150,6 +152,7 @@ class Selector(Block):
     """
 
     output = staticmethod(_selector_output)
+    passes_units = True
 
     def __init__(self, indices, input_width: int | None = None, **kw):
         super().__init__(**kw)
