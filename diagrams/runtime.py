@@ -17,6 +17,7 @@ import warnings
 
 import numpy as np
 
+from palpate.blocks import checks
 from palpate.blocks.base import as_float_array, check_finite_values
 
 from .codegen import drop_cache_entry, is_cache_error, load_loop, stack_fits
@@ -99,6 +100,54 @@ def _fast_value(value, shape: tuple, finite: bool) -> np.ndarray | None:
     return None
 
 
+_NUMBERS = frozenset({float, int, np.float64, np.float32, np.float16, np.longdouble, np.int8, np.int16, np.int32,
+                      np.int64, np.uint8, np.uint16, np.uint32, np.uint64, np.intc, np.uintc, np.longlong,
+                      np.ulonglong})
+"""The scalar types :func:`_fast_input` takes (bool and numpy bool are not numbers here)."""
+
+
+def _fast_input(value, width: int):
+    """An input value that needs no checking beyond this: a float (one value; fills the width) or a float64 array.
+
+    Numbers of :data:`_NUMBERS`, 0-d arrays of them, 1-d integer or float arrays,
+    lists and tuples of exactly ``width`` numbers. None (the full path and its
+    message) for anything else, NaN and a wrong width included.
+    """
+    kind = type(value)
+    if kind in _NUMBERS:
+        try:
+            v = float(value)
+        except OverflowError:
+            return None
+        return v if v == v else None
+    if kind is np.ndarray:
+        if value.size == 1 and (width == 1 or value.ndim == 0):
+            v = value.item()
+            if type(v) is float or type(v) is int:
+                v = float(v)
+                return v if v == v else None
+            return None
+        if value.ndim != 1 or value.shape[0] != width or value.dtype.kind not in "fiu":
+            return None
+        arr = value.astype(np.float64)
+        return None if np.isnan(arr).any() else arr
+    if kind is list or kind is tuple:
+        if len(value) != width:
+            return None
+        for item in value:
+            if type(item) not in _NUMBERS:
+                return None
+        try:
+            if width == 1:
+                v = float(value[0])
+                return v if v == v else None
+            arr = np.array(value, dtype=np.float64)
+        except OverflowError:
+            return None
+        return None if np.isnan(arr).any() else arr
+    return None
+
+
 SPECIALIZE_MAX_BLOCKS = 48
 """The most blocks ``compile(specialize=True)`` specializes; a larger diagram runs the shared table loop.
 
@@ -145,8 +194,16 @@ class Simulator:
                        for name, port in fb.block.outputs.items() if port.unit}
         self._checked_signals, self._checked_states = self._finite_indices()
         self._input_slots = self._bind_inputs()
+        self._inputs_pending = False
         self._param_slots = self._bind_params()
         self._output_slices = [(name, self._signal(name)) for name in layout.exported_outputs]
+        self._output_index = np.array([i for _, sl in self._output_slices for i in range(sl.start, sl.stop)],
+                                      dtype=np.int64)
+        self._output_views, at = [], 0
+        for name, sl in self._output_slices:
+            self._output_views.append((name, slice(at, at + sl.stop - sl.start)))
+            at += sl.stop - sl.start
+        self._single_output = self._output_slices[0][0] if len(self._output_slices) == 1 else None
         self._no_log = np.zeros(0, dtype=np.int64)
         self._no_rows = np.zeros((0, 0))
         check_log_every(log_every)
@@ -174,6 +231,9 @@ class Simulator:
         self.stopped_by = None
         self._status = np.array([0, 0, -1, 0], dtype=np.int64)
         self._failed: str | None = None
+        lay = self.layout
+        self._tick_args = (lay.sched, lay.late, self.X, self.P, self.S, self.U, lay.gather_index, self._no_log,
+                           self._no_rows, 1, self._status)
 
     def _call(self, k0, n, log_idx, log_rows, log_every) -> None:
         lay = self.layout
@@ -247,6 +307,8 @@ class Simulator:
 
     def get_param(self, name: str):
         """Parameter ``"block.param"`` as declared (a copy); ``"block"`` alone: all its parameters by name."""
+        if self._inputs_pending:
+            self._sync_inputs()
         if name in self._values:
             return {param: value.copy() for param, value in self._values[name].items()}
         _, values, param = self._block_param(name)
@@ -261,6 +323,8 @@ class Simulator:
         the parameter is declared finite, the packed size; anything else, and every
         value the fast path would refuse, goes through the full validation and its message.
         """
+        if self._inputs_pending:
+            self._sync_inputs()
         slot = self._param_slots.get(name)
         if slot is not None:
             new = _fast_value(value, slot[3], slot[4])
@@ -311,36 +375,62 @@ class Simulator:
         return slots
 
     def set_input(self, name: str, value) -> None:
-        """Set the external input ``name`` (held until set again)."""
-        slot = self._input_slots.get(name)
-        if slot is None:
-            raise DiagramError(f"unknown external input {name!r}; inputs: {self.inputs}")
-        if not self._set_input_fast(slot, value):
-            self.set_param(f"{name}.value", value)
+        """Set the external input ``name`` (held until set again); ``get_param(name + ".value")`` then reads it.
 
-    def _bind_inputs(self) -> dict[str, tuple[int, int, np.ndarray]]:
-        """Per exported input: where its value sits in P, its width, and the declared value it mirrors."""
+        Takes what :meth:`step` takes, validated the same way.
+        """
+        self._apply_inputs(self._prepare_inputs({name: value}))
+
+    def _bind_inputs(self) -> dict[str, tuple[int, int]]:
+        """Per exported input: where its value sits in P, and its width."""
         slots = {}
         for name in self.layout.exported_inputs:
             fb = self.layout.by_name[name]
-            slots[name] = (fb.p.start, fb.p.stop - fb.p.start, self._values[name]["value"])
+            slots[name] = (fb.p.start, fb.p.stop - fb.p.start)
         return slots
 
-    def _set_input_fast(self, slot, value) -> bool:
-        """Write a plain float, or a float64 vector of the right width, straight into P; False if it is neither."""
-        start, width, declared = slot
-        if type(value) is float or (type(value) is int and width == 1):
-            if width != 1 or value != value:
-                return False
-            self.P[start] = value
-            declared.flat[0] = value
-            return True
-        if type(value) is np.ndarray and value.dtype == np.float64 and value.shape == (width,) \
-                and not np.isnan(value).any():
-            self.P[start:start + width] = value
-            declared.flat[:] = value
-            return True
-        return False
+    def _input_value(self, name: str, value, width: int):
+        """``value`` validated for input ``name`` of ``width`` values: a float (filling the width) or a float64 array.
+
+        The full path behind :func:`_fast_input`; a clear :class:`ValueError` for NaN, a
+        non-number or a wrong width.
+        """
+        field = f"input {name!r}"
+        if isinstance(value, (list, tuple, np.ndarray)) and np.ndim(value) >= 1 and np.size(value) != width:
+            raise DiagramError(f"{field} has width {width}; got {np.size(value)} values: {checks.show(value)}")
+        arr = as_float_array(field, value, shape=(width,))
+        return float(arr[0]) if width == 1 else arr
+
+    def _prepare_inputs(self, inputs: dict) -> list:
+        """Every input validated and converted, nothing applied yet: [(start, width, value), ...]."""
+        prepared = []
+        slots = self._input_slots
+        for name, value in inputs.items():
+            slot = slots.get(name)
+            if slot is None:
+                raise DiagramError(f"unknown external input {name!r}; inputs: {self.inputs}")
+            v = _fast_input(value, slot[1])
+            if v is None:
+                v = self._input_value(name, value, slot[1])
+            prepared.append((slot[0], slot[1], v))
+        return prepared
+
+    def _apply_inputs(self, prepared: list) -> None:
+        P = self.P
+        for start, width, v in prepared:
+            if width == 1:
+                P[start] = v
+            else:
+                P[start:start + width] = v
+        if prepared:
+            self._inputs_pending = True
+
+    def _sync_inputs(self) -> None:
+        """The declared ``value`` of every exported input from P, where :meth:`step` writes it."""
+        self._inputs_pending = False
+        for name, (start, width) in self._input_slots.items():
+            declared = self._values[name]["value"]
+            declared[...] = self.P[start:start + width].reshape(declared.shape)
 
     def read(self, name: str) -> np.ndarray:
         """The latest value of a signal (``"block.port"`` or an exported name)."""
@@ -393,26 +483,55 @@ class Simulator:
         return self._failed
 
     def step(self, **inputs) -> dict[str, np.ndarray]:
-        """Run one tick with the given external inputs; returns the exported outputs of that tick."""
+        """Run one tick with the given external inputs; returns the exported outputs of that tick.
+
+        An input is a number (Python or numpy, float or integer of any width; it fills the
+        input's width), a 0-d array, or a 1-d array, list or tuple of exactly the input's
+        width. Every input is validated before any is applied: a bad one (NaN, a wrong
+        width, not a number) raises and leaves every input and the tick as they were.
+        """
         if self._failed is not None:
             self._refuse_if_failed()
-        for name, value in inputs.items():
-            slot = self._input_slots.get(name)
-            if slot is None or not self._set_input_fast(slot, value):
-                self.set_input(name, value)
-        status = self._status
-        status[0] = self.k
-        status[2] = -1
+        if inputs:
+            if len(inputs) == 1:
+                ((name, value),) = inputs.items()
+                slot = self._input_slots.get(name)
+                if slot is None:
+                    self._prepare_inputs(inputs)  # raises, naming the known inputs
+                start, width = slot
+                v = value if type(value) is float and value == value else _fast_input(value, width)
+                if v is None:
+                    self._apply_inputs(self._prepare_inputs(inputs))
+                elif width == 1:
+                    self.P[start] = v
+                else:
+                    self.P[start:start + width] = v
+            else:
+                self._apply_inputs(self._prepare_inputs(inputs))
+            self._inputs_pending = True
+        k = self.k
         try:
-            self._call(self.k, 1, self._no_log, self._no_rows, 1)
+            self._loop(k, 1, *self._tick_args)
         except Exception as exc:
-            raise SimulationError(self._fail(str(self.k), exc), None) from exc
-        self.k += 1
-        if status[2] >= 0:
-            self.stopped_by = self.layout.blocks[status[2]].name
-            status[2] = -1
-        S = self.S
-        return {name: S[sl].copy() for name, sl in self._output_slices}
+            self._step_failed(k, exc)
+        self.k = k + 1
+        if self._status.item(2) >= 0:
+            self.stopped_by = self.layout.blocks[self._status[2]].name
+            self._status[2] = -1
+        values = self.S[self._output_index]
+        if self._single_output is not None:
+            return {self._single_output: values}
+        return {name: values[sl] for name, sl in self._output_views}
+
+    def _step_failed(self, k: int, exc: Exception) -> None:
+        """After the loop raised in :meth:`step`: the table loop's replay of a specialized tick, else the error."""
+        self._status[0] = k
+        try:
+            if not self._stacked or is_cache_error(exc):
+                raise exc
+            self._call(k, 1, self._no_log, self._no_rows, 1)
+        except Exception as again:
+            raise SimulationError(self._fail(str(k), again), None) from again
 
     def _log_columns(self, log):
         if log is None:
@@ -496,6 +615,7 @@ class Simulator:
         check = check_finite_default() if check_finite is None else bool(check_finite)
         try:
             self._run_chunks(k0, steps, log_idx, rows, every, show, check)
+            return self._results(k0, columns, rows, every, complete=True)
         except KeyboardInterrupt:
             raise SimulationInterrupted(self._results(k0, columns, rows, every, complete=False)) from None
         except _NonFinite as found:
@@ -504,7 +624,8 @@ class Simulator:
         except Exception as exc:
             res = self._results(k0, columns, rows, every, complete=False)
             raise SimulationError(self._fail(f"{self._status[0]} (run failed)", exc), res) from exc
-        return self._results(k0, columns, rows, every, complete=True)
+        finally:
+            self._status[2] = -1  # read by the results; step() relies on it being -1 between calls
 
     def _run_chunks(self, k0, steps, log_idx, rows, every, show, check=False) -> None:
         end = k0 + steps
