@@ -410,6 +410,10 @@ COMMANDS = {
     "run": Command("run a saved diagram and write the logged signals to CSV or NPZ", _run_options,
                    "palpate.diagrams.exploration.diagram_commands:run"),
 }
+COMMANDS["serve-plant"] = Command(
+    "serve a saved diagram's exported ports over UDP (frames of palpate.diagrams.realtime.frames)",
+    lambda p: _imported("palpate.diagrams.exploration.serve_plant:options")(p),
+    "palpate.diagrams.exploration.serve_plant:main")
 
 
 # -- commands ---------------------------------------------------------------------

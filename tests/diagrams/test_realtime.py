@@ -517,3 +517,29 @@ def test_server_arguments_are_checked():
         PlantServer(Diagram(dt=None))
     with pytest.raises(ValueError, match="reply must be one of 'tick', 'after'"):
         PlantServer(plant_diagram(), reply="before")
+
+
+def test_palpate_serve_plant_serves_a_saved_diagram(tmp_path, reference):
+    path = tmp_path / "plant.toml"
+    plant_diagram().save(path)
+    server = subprocess.Popen([sys.executable, "-m", "palpate", "serve-plant", str(path), "--ticks-per-frame", "3"],
+                              stdout=subprocess.PIPE, text=True)
+    try:
+        line = [None]
+        reader = threading.Thread(target=lambda: line.__setitem__(0, server.stdout.readline()), daemon=True)
+        reader.start()
+        reader.join(240)
+        assert line[0] and line[0].startswith("serving 2 inputs, 3 outputs on udp://127.0.0.1:"), line[0]
+        port = int(line[0].rsplit(":", 1)[1])
+        expected = in_process_frames(reference, 5, 3)
+        with UdpPlant(("127.0.0.1", port), timeout=0.5) as plant:
+            plant.reset()
+            for j in range(5):
+                out = plant.step(**inputs_at(j))
+                assert np.concatenate([out["y"], out["y_slow"], out["drift"]]).tobytes() == expected[j][0].tobytes()
+            plant.close_server()
+        assert server.wait(20) == 0
+    finally:
+        if server.poll() is None:
+            server.kill()
+            server.wait(10)
