@@ -87,7 +87,6 @@ _LIBM = {
     for suffix in ("", "f")
 }
 _LIBC = {"malloc", "free", "memcpy", "memmove", "memset", "strcmp", "snprintf", "abort"}
-_STUBBED = {"NRT_MemInfo_call_dtor"}
 
 _C_KEYWORDS = set("""auto break case char const continue default do double else enum extern float for goto if inline
 int long register restrict return short signed sizeof static struct switch typedef union unsigned void volatile
@@ -228,7 +227,9 @@ def _c_bytes(text: str) -> bytes:
 
 
 _GLOBAL_BYTES = re.compile(r'=\s.*?constant \[\d+ x i8\] c"(.*)"', re.S)
-_PICKLE_REF = re.compile(r"ptr (@[^,\s]+)")
+_PICKLEDATA = re.compile(r"\.const\.pickledata\.[0-9a-f]+(\.\d+)?\Z")
+_DEFINE = re.compile(r'define .*?@"?([^"(\s]+)"?\(')
+_SYMBOL = re.compile(r'@"?([A-Za-z_][^"\s(),]*)"?')
 
 
 def _exception_text(data: bytes) -> str:
@@ -237,32 +238,66 @@ def _exception_text(data: bytes) -> str:
     except Exception:  # noqa: BLE001 - anything numba pickled that we cannot read is shown as unknown
         return "an exception"
     name = cls.qualname if isinstance(cls, _Name) else type(cls).__name__
-    text = ", ".join(str(a) for a in args) if isinstance(args, tuple) else str(args)
-    return f"{name}: {text}" if text else name
+    shown = [a.qualname if isinstance(a, _Name) else str(a) for a in args] if isinstance(args, tuple) else [str(args)]
+    return f"{name}: {', '.join(shown)}" if shown else name
 
 
 def _exceptions(module) -> dict[str, bytes]:
-    """The module's static exceptions: numba's ``.const.picklebuf.*`` globals, each to its pickled exception."""
-    texts = {g.name: str(g) for g in module.global_variables}
+    """numba's pickled exceptions in ``module``: each ``.const.pickledata.*`` global's name, to its bytes.
+
+    An exception's info struct (static, or built when a dynamic one is raised) points to one of them first.
+    """
     found = {}
-    for name, text in texts.items():
-        if not name.startswith(".const.picklebuf."):
-            continue
-        ref = _PICKLE_REF.search(text.split("=", 1)[1])
-        data = texts.get(ref.group(1)[1:].strip('"')) if ref else None
-        body = _GLOBAL_BYTES.search(data) if data else None
-        found[name] = _c_bytes(body.group(1)) if body else b""
+    for g in module.global_variables:
+        if _PICKLEDATA.match(g.name) and not g.is_declaration:
+            body = _GLOBAL_BYTES.search(str(g))
+            if body:
+                found[g.name] = _c_bytes(body.group(1))
     return found
 
 
-def _foreign(module) -> set[str]:
-    """Functions ``module`` declares but does not define that are not libm's, libc's or LLVM intrinsics."""
-    return {f.name for f in module.functions if f.is_declaration and not f.name.startswith("llvm.")
-            and f.name not in _LIBM and f.name not in _LIBC and f.name not in _STUBBED}
+def _undefined(module) -> set[str]:
+    """Symbols ``module`` uses but does not define that are not libm's, libc's or LLVM intrinsics."""
+    names = {f.name for f in module.functions if f.is_declaration and not f.name.startswith("llvm.")}
+    names |= {g.name for g in module.global_variables if g.is_declaration}
+    return names - _LIBM - _LIBC
 
 
-def _kernel_modules(kind):
-    """The LLVM modules of a kind's kernels compiled on their own, as the loop's types call them."""
+def _users(module, symbols: set[str]) -> dict[str, set[str]]:
+    """For each symbol, the functions of ``module`` whose bodies name it."""
+    users: dict[str, set[str]] = {s: set() for s in symbols}
+    current = None
+    for line in str(module).splitlines():
+        if line.startswith("define "):
+            match = _DEFINE.match(line)
+            current = match.group(1) if match else None
+        elif line.startswith("}"):
+            current = None
+        elif current is not None and "@" in line:
+            for name in _SYMBOL.findall(line):
+                if name in users:
+                    users[name].add(current)
+    return users
+
+
+def _keep_only(module, keep: set[str], machine) -> None:
+    """Make every definition but ``keep`` local and drop what nothing kept reaches (no other change)."""
+    import llvmlite.binding as ll
+
+    for fn in module.functions:
+        if not fn.is_declaration:
+            fn.linkage = "external" if fn.name in keep else "internal"
+    for g in module.global_variables:
+        if not g.is_declaration:
+            g.linkage = "internal"
+    passes = ll.create_new_module_pass_manager()
+    passes.add_global_dead_code_eliminate_pass()
+    passes.add_strip_dead_prototype_pass()
+    passes.run(module, ll.create_pass_builder(machine, ll.create_pipeline_tuning_options(speed_level=0)))
+
+
+def _kernel_modules(kind, machine):
+    """The LLVM modules of a kind's kernels compiled on their own, as the loop calls them, without wrappers."""
     from numba import types
     from numba.core.dispatcher import Dispatcher
 
@@ -274,24 +309,27 @@ def _kernel_modules(kind):
         sig = (types.int64,) + (vec,) * n_arrays
         if sig not in fn.overloads:
             fn.compile(sig)
-        modules.append(_linkable_module(fn.overloads[sig].library))
+        cres = fn.overloads[sig]
+        module = _linkable_module(cres.library)
+        _keep_only(module, {cres.fndesc.mangled_name}, machine)
+        modules.append(module)
     return modules
 
 
 @dataclass
 class _KindUse:
     exceptions: set[bytes]
-    foreign: set[str]
+    undefined: set[str]
 
 
-def _kind_uses(layout) -> list[_KindUse]:
+def _kind_uses(layout, machine) -> list[_KindUse]:
     uses = []
     for kind in layout.kinds:
-        exceptions, foreign = set(), set()
-        for module in _kernel_modules(kind):
+        exceptions, undefined = set(), set()
+        for module in _kernel_modules(kind, machine):
             exceptions |= set(_exceptions(module).values())
-            foreign |= _foreign(module)
-        uses.append(_KindUse(exceptions, foreign))
+            undefined |= _undefined(module)
+        uses.append(_KindUse(exceptions, undefined))
     return uses
 
 
@@ -300,10 +338,16 @@ def _blocks_of(layout, kinds: set[int]) -> list[str]:
 
 
 def _what(symbol: str) -> str:
+    if symbol.startswith(("numba_ez_", "numba_xx")):
+        return "np.linalg: LAPACK or BLAS from SciPy through numba's helper library"
+    if "rnd" in symbol or "random" in symbol:
+        return "np.random or random: numba's generator state, kept by its helper library"
+    if symbol.startswith("numba_gil") or symbol.startswith(("PyObject", "PySys")):
+        return "Python objects, e.g. print()"
     if symbol.startswith("NRT_"):
-        return "numba's runtime (array allocation, reference counting, dynamic exception messages)"
+        return "numba's runtime beyond plain array allocation (lists, dicts, growing or copied containers)"
     if symbol.startswith("numba_"):
-        return "numba's helper library (np.linalg, np.random, dynamic exceptions; it needs Python)"
+        return "numba's helper library, which lives in its Python extension"
     if symbol.startswith(("Py", "_Py")):
         return "the Python C API"
     return "a function outside libc and libm"
@@ -312,7 +356,7 @@ def _what(symbol: str) -> str:
 def _refuse(layout, uses: list[_KindUse], foreign: set[str]) -> None:
     lines = []
     for symbol in sorted(foreign):
-        kinds = {i for i, use in enumerate(uses) if symbol in use.foreign}
+        kinds = {i for i, use in enumerate(uses) if symbol in use.undefined}
         where = ", ".join(_blocks_of(layout, kinds)) or "the generated loop"
         lines.append(f"{symbol} ({_what(symbol)}) used by {where}")
     raise DiagramError("export_c: this diagram cannot run without Python: " + "; ".join(lines)
@@ -429,10 +473,9 @@ class _Glue:
         self.emit("declare ptr @malloc(i64)", "declare void @free(ptr)", "declare i32 @strcmp(ptr, ptr)",
                   "declare i32 @snprintf(ptr, i64, ptr, ...)",
                   "declare void @llvm.memcpy.p0.p0.i64(ptr, ptr, i64, i1)",
-                  "declare void @llvm.memset.p0.i64(ptr, i8, i64, i1)",
-                  "define void @NRT_MemInfo_call_dtor(ptr %mi) {", "  ret void", "}")
+                  "declare void @llvm.memset.p0.i64(ptr, i8, i64, i1)")
         for name in self.exceptions:
-            self.emit(f"@\"{name}\" = external constant {{ ptr, i32, ptr, ptr, i32 }}")
+            self.emit(f"@\"{name}\" = external constant i8")
 
     def new_reset_free(self) -> None:
         n, g = self.name, self.g
@@ -492,13 +535,22 @@ class _Glue:
                   "  store i64 -1, ptr %st2")
         declaration, call = self.run_call()
         self.emit(call, "  %bad = icmp ne i32 %rc, 0", "  br i1 %bad, label %error, label %ran", "error:",
-                  "  store i64 1, ptr %failedp", "  %e = load ptr, ptr %excinfo")
+                  "  store i64 1, ptr %failedp", "  %e = load ptr, ptr %excinfo",
+                  "  %noinfo = icmp eq ptr %e, null", "  br i1 %noinfo, label %report, label %described",
+                  "described:", "  %pickled = load ptr, ptr %e")
         text = g("unknown")
         for i, exc in enumerate(self.exceptions):
             same, chosen = self.tmp(), self.tmp()
-            self.emit(f"  {same} = icmp eq ptr %e, @\"{exc}\"", f"  {chosen} = select i1 {same}, ptr {g(f'exc{i}')}, "
-                      f"ptr {text}")
+            self.emit(f"  {same} = icmp eq ptr %pickled, @\"{exc}\"",
+                      f"  {chosen} = select i1 {same}, ptr {g(f'exc{i}')}, ptr {text}")
             text = chosen
+        # a dynamic exception's info and its arguments were malloc'd when it was raised (NRT_Allocate)
+        self.emit("  %unwrapp = getelementptr inbounds i8, ptr %e, i64 24", "  %unwrap = load ptr, ptr %unwrapp",
+                  "  %dynamic = icmp ne ptr %unwrap, null", "  br i1 %dynamic, label %release, label %report",
+                  "release:", "  %argsp = getelementptr inbounds i8, ptr %e, i64 16", "  %args = load ptr, ptr %argsp",
+                  "  call void @free(ptr %args)", "  call void @free(ptr %e)", "  br label %report", "report:",
+                  f"  %text = phi ptr [ {g('unknown')}, %error ], [ {text}, %described ], [ {text}, %release ]")
+        text = "%text"
         self.emit(f"  %msg = getelementptr inbounds i8, ptr %s, i64 {_MESSAGE}",
                   f"  call i32 (ptr, i64, ptr, ...) @snprintf(ptr %msg, i64 {MESSAGE_BYTES}, ptr {g('fmt_error')}, "
                   f"i64 %k, ptr {text})", "  ret i32 -1", "ran:", "  %k1 = add i64 %k, 1", "  store i64 %k1, ptr %s")
@@ -671,31 +723,232 @@ def _target_machine(target: str):
     return machine, cpu
 
 
-def _link(loop_module, run_name: str, glue_text: str, api: list[str], machine):
+_DECLARE = re.compile(r'declare\s+(?P<head>.*?)@"?(?P<name>[^"(]+)"?\((?P<args>.*)\)')
+
+
+def _signature(fn) -> tuple[str, list[str]]:
+    """(return type, parameter types) of a declared function, from its IR text."""
+    match = _DECLARE.search(str(fn))
+    if match is None:
+        return "", []
+    return match.group("head").split()[-1], [a.split()[0] for a in match.group("args").split(",") if a.strip()]
+
+
+_RUNTIME = {
+    # numba's runtime as the loop calls it: allocation through malloc, NRT's MemInfo layout
+    # {refct, dtor, dtor_info, data, size, external_allocator}; dtor(data, size, dtor_info)
+    "NRT_Allocate": ("ptr", ["i64"], ["  %r = call ptr @malloc(i64 %a0)", "  ret ptr %r"]),
+    "NRT_Free": ("void", ["ptr"], ["  call void @free(ptr %a0)", "  ret void"]),
+    "NRT_MemInfo_alloc_safe_aligned": ("ptr", ["i64", "i32"], [
+        "  %r = call ptr @NRT_MemInfo_alloc_aligned(i64 %a0, i32 %a1)", "  ret ptr %r"]),
+    "NRT_MemInfo_alloc_aligned": ("ptr", ["i64", "i32"], [
+        "  %wide = zext i32 %a1 to i64", "  %small = icmp ult i64 %wide, 8",
+        "  %align = select i1 %small, i64 8, i64 %wide", "  %head = add i64 %a0, 48",
+        "  %total = add i64 %head, %align", "  %mi = call ptr @malloc(i64 %total)",
+        "  %none = icmp eq ptr %mi, null", "  br i1 %none, label %fail, label %ok", "ok:",
+        "  %base = ptrtoint ptr %mi to i64", "  %first = add i64 %base, 48", "  %less = sub i64 %align, 1",
+        "  %up = add i64 %first, %less", "  %mask = xor i64 %less, -1", "  %at = and i64 %up, %mask",
+        "  %offset = sub i64 %at, %base", "  %data = getelementptr inbounds i8, ptr %mi, i64 %offset",
+        "  store i64 1, ptr %mi", "  %f1 = getelementptr inbounds i8, ptr %mi, i64 8", "  store ptr null, ptr %f1",
+        "  %f2 = getelementptr inbounds i8, ptr %mi, i64 16", "  store ptr null, ptr %f2",
+        "  %f3 = getelementptr inbounds i8, ptr %mi, i64 24", "  store ptr %data, ptr %f3",
+        "  %f4 = getelementptr inbounds i8, ptr %mi, i64 32", "  store i64 %a0, ptr %f4",
+        "  %f5 = getelementptr inbounds i8, ptr %mi, i64 40", "  store ptr null, ptr %f5", "  ret ptr %mi",
+        "fail:", "  ret ptr null"]),
+    "NRT_MemInfo_call_dtor": ("void", ["ptr"], [
+        "  %f1 = getelementptr inbounds i8, ptr %a0, i64 8", "  %dtor = load ptr, ptr %f1",
+        "  %has = icmp ne ptr %dtor, null", "  br i1 %has, label %call, label %done", "call:",
+        "  %f3 = getelementptr inbounds i8, ptr %a0, i64 24", "  %data = load ptr, ptr %f3",
+        "  %f4 = getelementptr inbounds i8, ptr %a0, i64 32", "  %size = load i64, ptr %f4",
+        "  %f2 = getelementptr inbounds i8, ptr %a0, i64 16", "  %info = load ptr, ptr %f2",
+        "  call void %dtor(ptr %data, i64 %size, ptr %info)", "  br label %done", "done:",
+        "  call void @free(ptr %a0)", "  ret void"]),
+}
+"""The numba runtime functions the object defines (locally), by what they must be declared as."""
+
+
+def _definition(name: str, ret: str, args: list[str], body: list[str]) -> str:
+    params = ", ".join("..." if t == "..." else f"{t} %a{i}" for i, t in enumerate(args))
+    return "\n".join([f'define {ret} @"{name}"({params}) {{', "entry:", *body, "}"])
+
+
+def _runtime_stubs(module) -> str:
+    """Definitions of the numba runtime functions ``module`` declares with the expected signature."""
+    out = ["declare ptr @malloc(i64)", "declare void @free(ptr)"]
+    for fn in module.functions:
+        if fn.is_declaration and fn.name in _RUNTIME and _signature(fn) == _RUNTIME[fn.name][:2]:
+            ret, args, body = _RUNTIME[fn.name]
+            out.append(_definition(fn.name, ret, args, body))
+            if fn.name == "NRT_MemInfo_alloc_safe_aligned" and "NRT_MemInfo_alloc_aligned" not in _declared(module):
+                out.append(_definition("NRT_MemInfo_alloc_aligned", *_RUNTIME["NRT_MemInfo_alloc_aligned"]))
+    return "\n".join(out) + "\n"
+
+
+def _declared(module) -> set[str]:
+    return {f.name for f in module.functions if f.is_declaration}
+
+
+def _kept(dims, nd, m):
+    """The axis of ``dims`` that is the ``m``-th one longer than 1."""
+    seen = 0
+    for i in range(nd):
+        if dims[i] != 1:
+            if seen == m:
+                return i
+            seen += 1
+    return -1
+
+
+def _attempt_nocopy_reshape(nd, dims, strides, newnd, newdims, newstrides, itemsize, is_f_order):
+    """numba's ``numba_attempt_nocopy_reshape`` (numpy's ``_attempt_nocopy_reshape``), step for step.
+
+    The strides of ``newdims`` over the same memory when no copy is needed (1), else 0; the
+    length-1 axes of the old shape are skipped through :func:`_kept` instead of a copied list.
+    """
+    old_nd = 0
+    n_old = 1
+    for i in range(nd):
+        if dims[i] != 1:
+            old_nd += 1
+            n_old *= dims[i]
+    n_new = 1
+    for i in range(newnd):
+        n_new *= newdims[i]
+    if n_new != n_old:
+        return 0
+    if n_new == 0:
+        for i in range(newnd):
+            newstrides[i] = itemsize
+        return 1
+    oi, oj, ni, nj = 0, 1, 0, 1
+    while ni < newnd and oi < old_nd:
+        n_new = newdims[ni]
+        n_old = dims[_kept(dims, nd, oi)]
+        while n_new != n_old:
+            if n_new < n_old:
+                n_new *= newdims[nj]
+                nj += 1
+            else:
+                n_old *= dims[_kept(dims, nd, oj)]
+                oj += 1
+        for ok in range(oi, oj - 1):
+            a, b = _kept(dims, nd, ok), _kept(dims, nd, ok + 1)
+            if is_f_order:
+                if strides[b] != dims[a] * strides[a]:
+                    return 0
+            elif strides[a] != dims[b] * strides[b]:
+                return 0
+        if is_f_order:
+            newstrides[ni] = strides[_kept(dims, nd, oi)]
+            for nk in range(ni + 1, nj):
+                newstrides[nk] = newstrides[nk - 1] * newdims[nk - 1]
+        else:
+            newstrides[nj - 1] = strides[_kept(dims, nd, oj - 1)]
+            for nk in range(nj - 1, ni, -1):
+                newstrides[nk - 1] = newstrides[nk] * newdims[nk]
+        ni = nj
+        nj += 1
+        oi = oj
+        oj += 1
+    last = newstrides[ni - 1] if ni >= 1 else itemsize
+    if is_f_order:
+        last *= newdims[ni - 1]
+    for nk in range(ni, newnd):
+        newstrides[nk] = last
+    return 1
+
+
+_compiled_helpers: dict[str, tuple] = {}
+
+
+def _reshape_helper():
+    """(LLVM module, mangled name) of :func:`_attempt_nocopy_reshape` compiled by numba (once per process)."""
+    if "reshape" not in _compiled_helpers:
+        from numba import njit, types
+
+        intp_p = types.CPointer(types.intp)
+        kept = njit(types.intp(intp_p, types.intp, types.intp), cache=True, nogil=True)(_kept)
+        globals_ = dict(_attempt_nocopy_reshape.__globals__, _kept=kept)
+        py = type(_attempt_nocopy_reshape)(_attempt_nocopy_reshape.__code__, globals_, "_attempt_nocopy_reshape")
+        py.__module__ = __name__
+        sig = types.int32(types.intp, intp_p, intp_p, types.intp, intp_p, intp_p, types.intp, types.int32)
+        fn = njit(sig, nogil=True)(py)
+        cres = fn.overloads[sig.args]
+        _compiled_helpers["reshape"] = (cres.library, cres.fndesc.mangled_name)
+    library, mangled = _compiled_helpers["reshape"]
+    return _linkable_module(library), mangled
+
+
+_HELPERS = {
+    # numba's helper library, C functions with no Python in them, as the loop declares them
+    "numba_attempt_nocopy_reshape": ("i32", ["i64", "ptr", "ptr", "i64", "ptr", "ptr", "i64", "i32"], _reshape_helper),
+}
+
+
+def _link_helpers(module) -> None:
+    """Define the helper-library functions ``module`` declares (:data:`_HELPERS`) by numba-compiled ports."""
+    for fn in list(module.functions):
+        if not (fn.is_declaration and fn.name in _HELPERS and _signature(fn) == _HELPERS[fn.name][:2]):
+            continue
+        ret, args, build = _HELPERS[fn.name]
+        helper, mangled = build()
+        helper_fn = helper.get_function(mangled)
+        helper_fn.linkage = "external"
+        params = ", ".join(f"{t} %a{i}" for i, t in enumerate(args))
+        module.link_in(helper)
+        _link_in(module, "\n".join([
+            f'declare i32 @"{mangled}"(ptr, ptr, {", ".join(args)})',
+            f'define {ret} @"{fn.name}"({params}) {{', "entry:", f"  %ret = alloca {ret}", "  %exc = alloca ptr",
+            f'  %rc = call i32 @"{mangled}"(ptr %ret, ptr %exc, {params})', f"  %v = load {ret}, ptr %ret",
+            f"  ret {ret} %v", "}"]) + "\n")
+
+
+_UNWRAP = "__excinfo_unwrap_args"
+"""numba's function that boxes a dynamic exception's arguments as Python objects; only Python calls it."""
+
+
+def _python_stubs(module, symbols: set[str]) -> str:
+    """Definitions that abort, for Python C API symbols only numba's exception boxing (never called here) names."""
+    out = ["declare void @abort()"]
+    for fn in module.functions:
+        if fn.is_declaration and fn.name in symbols:
+            ret, args = _signature(fn)
+            out.append(_definition(fn.name, ret, args, ["  call void @abort()", "  unreachable"]))
+    for g in module.global_variables:
+        if g.is_declaration and g.name in symbols:
+            kind = str(g).rsplit("global", 1)[-1].strip() or "i8"
+            out.append(f'@"{g.name}" = global {kind} zeroinitializer')
+    return "\n".join(out) + "\n"
+
+
+def _link_in(module, text: str) -> None:
     import llvmlite.binding as ll
 
-    glue = ll.parse_assembly(glue_text)
-    glue.triple = loop_module.triple
-    glue.data_layout = loop_module.data_layout
+    other = ll.parse_assembly(text)
+    other.triple, other.data_layout = module.triple, module.data_layout
+    module.link_in(other)
+
+
+def _link(loop_module, run_name: str, glue_text: str, api: list[str], machine) -> set[str]:
+    """Link the glue and the runtime stubs into the loop's module, keep only the API; return what stays undefined."""
     if run_name not in {f.name for f in loop_module.functions}:
         raise DiagramError(f"export_c: the compiled loop {run_name} is not in its own LLVM module")
     for g in loop_module.global_variables:
-        if g.name.startswith(".const.picklebuf.") and not g.is_declaration:
+        if _PICKLEDATA.match(g.name) and not g.is_declaration:
             g.linkage = "external"
-    loop_module.link_in(glue)
+    _link_in(loop_module, _runtime_stubs(loop_module))
+    _link_helpers(loop_module)
+    _link_in(loop_module, glue_text)
     keep = set(api)
-    for fn in loop_module.functions:
-        if not fn.is_declaration:
-            fn.linkage = "external" if fn.name in keep else "internal"
-    for g in loop_module.global_variables:
-        if not g.is_declaration:
-            g.linkage = "internal"
-    passes = ll.create_new_module_pass_manager()
-    passes.add_global_dead_code_eliminate_pass()
-    passes.add_strip_dead_prototype_pass()
-    passes.run(loop_module, ll.create_pass_builder(machine, ll.create_pipeline_tuning_options(speed_level=0)))
+    _keep_only(loop_module, keep, machine)
+    python = {s for s in _undefined(loop_module) if s.startswith(("Py", "_Py"))}
+    users = _users(loop_module, python)
+    boxing_only = {s for s in python if users[s] and all(u.startswith(_UNWRAP) for u in users[s])}
+    if boxing_only:
+        _link_in(loop_module, _python_stubs(loop_module, boxing_only))
+        _keep_only(loop_module, keep, machine)
     loop_module.verify()
-    return loop_module
+    return _undefined(loop_module)
 
 
 def export_c(sim_or_diagram, directory, name: str = "loop", target: str = "host") -> CExport:
@@ -715,7 +968,7 @@ def export_c(sim_or_diagram, directory, name: str = "loop", target: str = "host"
     machine, cpu = _target_machine(target)
     module, run_name = _loop_module(sim)
     layout = sim.layout
-    uses = _kind_uses(layout)
+    uses = _kind_uses(layout, machine)
     if any(g.name.startswith("numba.dynamic.globals") for g in module.global_variables):
         raise DiagramError("export_c: a kernel holds an address of this Python process (a ctypes or cffi function "
                            "pointer); it cannot run elsewhere: " + ", ".join(
@@ -731,12 +984,10 @@ def export_c(sim_or_diagram, directory, name: str = "loop", target: str = "host"
     inputs, outputs, copy_in, copy_out = _ports(sim)
     glue = _Glue(name, sim, run_name, exceptions, params, copy_in, copy_out)
     api = [f"{name}_{f}" for f in ("new", "reset", "step", "last_error", "free", "set_param")]
-    linked = _link(module, run_name, glue.source(), api, machine)
-    foreign = _foreign(linked)
-    if foreign:
-        _refuse(layout, uses, foreign)
-    linked.triple = machine.triple
-    obj = machine.emit_object(linked)
+    undefined = _link(module, run_name, glue.source(), api, machine)
+    if undefined:
+        _refuse(layout, uses, undefined)
+    obj = machine.emit_object(module)
     directory = Path(directory)
     directory.mkdir(parents=True, exist_ok=True)
     export = CExport(name, directory / f"{name}.o", directory / f"{name}.h", target, cpu, float(layout.dt),
