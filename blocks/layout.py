@@ -32,11 +32,38 @@ the kernel computes those from sizes it reads from ``p``.
 Kernel parameter arrays that :meth:`Block.pack_params` builds (headers of
 derived coefficients, not the declared parameters) are packed by
 :meth:`Fields.pack`, which refuses a value of the wrong size by name.
+
+**Offsets by name.** :attr:`Fields.at` is a namedtuple of the offsets (a nested
+record is a namedtuple of its fields' absolute offsets plus its own ``start``);
+numba reads a module-level namedtuple as compile-time constants, so a kernel
+writes ``x[_X.clock]`` and compiles to the same code as ``x[0]``::
+
+    _X = Fields("ScanPath state", ("clock", 1)).at
+    x[_X.clock] += 1.0
+
+**Sizes per channel or by a count.** A size may also be a count name (``"w"``,
+the block's width, or any name: ``"n"``) or a product of names and ints
+(``("n", "w")``: n rows of w values, row-major; ``(5, "sections")``). Such a
+field's offset, and every later one, depends on the instance: :meth:`resolve`
+gives the concrete layout for the counts, :meth:`header` the record of those
+bases (one value per field whose offset is not a constant) that the block packs
+into its kernel parameters with :meth:`bases`, so the kernel reads them by name
+from ``p``::
+
+    STATE = Fields("MovingAverage state", ("ring", ("n", "w")), ("sum", "w"), ("position", 1))
+    PARAMS = Fields("MovingAverage kernel parameters", ("n", 1), ("inv_n", 1), ("x", STATE.header()))
+    _X, _P = STATE.at, PARAMS.at          # _X.ring == 0 (constant); _P.x.sum, _P.x.position: in p
+    ...
+    PARAMS.pack(n=n, inv_n=1 / n, x=STATE.bases(n=n, w=w))   # in pack_params
+    s = int(p[_P.x.sum])                                       # in the kernel: x[s + c] is channel c
+
+The declaring helpers take the same counts (``counts={"n": n, "w": w}``).
 """
 
 from __future__ import annotations
 
 import numbers
+from collections import namedtuple
 
 import numpy as np
 
@@ -53,11 +80,12 @@ class Fields:
         *fields: ``(name, size)`` pairs, in array order.
         **more: further ``name=size`` fields after those (keyword order is kept).
 
-    Sizes: an int >= 0, a nested :class:`Fields` (fixed size), or ``None``
-    (variable: given per instance).
+    Sizes: an int >= 0, a nested :class:`Fields`, ``None`` (variable: given per
+    instance), a count name (``"w"``, ``"n"``) or a product of names and ints
+    (``("n", "w")``, ``"n*w"``): sized by the instance's counts (:meth:`resolve`).
     """
 
-    __slots__ = ("owner", "_names", "_sizes", "_offsets")
+    __slots__ = ("owner", "_names", "_sizes", "_offsets", "_at")
 
     def __init__(self, owner: str, *fields: tuple[str, int | Fields | None], **more: int | Fields | None):
         if not isinstance(owner, str) or not owner:
@@ -74,12 +102,10 @@ class Fields:
                 raise ValueError(f"{owner}: field names are identifiers, got {name!r}")
             if name in names:
                 raise ValueError(f"{owner}: field {name!r} appears twice")
-            if isinstance(size, Fields):
-                size.size  # noqa: B018 -- a nested record must have a fixed size
-            elif size is not None and (isinstance(size, bool) or not isinstance(size, numbers.Integral) or size < 0):
-                raise ValueError(f"{owner}: size of field {name!r} must be an int >= 0, a Fields or None, got {size!r}")
+            if not isinstance(size, Fields) and size is not None:
+                size = _size_expression(owner, name, size)
             names.append(name)
-            sizes.append(size if isinstance(size, Fields) or size is None else int(size))
+            sizes.append(size)
         self._names = tuple(names)
         self._sizes = tuple(sizes)
         offsets: dict[str, int | None] = {}
@@ -89,6 +115,7 @@ class Fields:
             width = _width(size)
             at = None if at is None or width is None else at + width
         self._offsets = offsets
+        self._at = None
 
     # -- the layout ------------------------------------------------------------------
 
@@ -97,16 +124,96 @@ class Fields:
         return self._names
 
     def sizes(self) -> dict[str, int | None]:
-        """``{field: size}`` in order (``None`` for a variable field; a nested record's total)."""
+        """``{field: size}`` in order (``None`` for a variable or count-sized field; a nested record's total)."""
         return {n: _width(s) for n, s in zip(self._names, self._sizes)}
 
     @property
     def size(self) -> int:
-        """Total number of values; ValueError if a field is variable."""
-        variable = [n for n, s in zip(self._names, self._sizes) if s is None]
+        """Total number of values; ValueError if a field is variable or sized by a count."""
+        variable = [n for n, s in zip(self._names, self._sizes) if _width(s) is None]
         if variable:
             raise ValueError(f"{self.owner}: the size is not fixed (variable field {variable[0]!r})")
         return sum(_width(s) for s in self._sizes)
+
+    @property
+    def counts(self) -> tuple[str, ...]:
+        """The count names the sizes use (``("n", "w")``), nested records included, in first-use order."""
+        found: list[str] = []
+        for size in self._sizes:
+            names = size.counts if isinstance(size, Fields) else size if isinstance(size, tuple) else ()
+            found += [n for n in names if isinstance(n, str) and n not in found]
+        return tuple(found)
+
+    def resolve(self, **counts: int) -> Fields:
+        """The layout with every count-sized field given its size; a variable (None) field takes
+        ``counts[field name]`` when given. ValueError for a missing or bad count."""
+        for name, value in counts.items():
+            if isinstance(value, bool) or not isinstance(value, numbers.Integral) or value < 0:
+                raise ValueError(f"{self.owner}: count {name!r} must be an int >= 0, got {value!r}")
+        pairs = []
+        for name, size in zip(self._names, self._sizes):
+            if isinstance(size, Fields):
+                size = size.resolve(**counts)
+            elif isinstance(size, tuple):
+                missing = [f for f in size if isinstance(f, str) and f not in counts]
+                if missing:
+                    raise ValueError(f"{self.owner}: field {name!r} is sized by {_show_size(size)}; "
+                                     f"give the count {missing[0]!r}")
+                size = int(np.prod([counts[f] if isinstance(f, str) else f for f in size], dtype=np.int64))
+            elif size is None and name in counts:
+                size = int(counts[name])
+            pairs.append((name, size))
+        return Fields(self.owner, *pairs)
+
+    @property
+    def at(self):
+        """The constant offsets by name, as a namedtuple (nested records: a namedtuple with ``start``).
+
+        Only fields whose offset is a constant are in it; the others are in :meth:`header`.
+        """
+        if self._at is None:
+            self._at = self._offsets_tuple(0)
+        return self._at
+
+    def _offsets_tuple(self, base: int):
+        names, values = [], []
+        for name, size in zip(self._names, self._sizes):
+            off = self._offsets[name]
+            if off is None:
+                continue
+            if isinstance(size, Fields):
+                if "start" in size._names:
+                    raise ValueError(f"{self.owner}: nested record {name!r} has a field 'start', the name of "
+                                     "the record's own offset in .at")
+                names.append(name)
+                values.append(size._nested_tuple(base + off))
+            else:
+                names.append(name)
+                values.append(base + off)
+        return namedtuple(_type_name(self.owner), names)(*values)
+
+    def _nested_tuple(self, start: int):
+        inner = self._offsets_tuple(start)
+        return namedtuple(_type_name(self.owner), ("start", *inner._fields))(start, *inner)
+
+    def header(self, owner: str | None = None) -> Fields:
+        """The record of this layout's instance-dependent bases: one value per field whose offset is not a
+        constant (a field after a count-sized or variable one), named as the field. Nest it in the
+        kernel parameters and pack it with :meth:`bases`."""
+        names = [n for n in self._names if self._offsets[n] is None]
+        return Fields(owner or f"{self.owner} bases", *((n, 1) for n in names))
+
+    def bases(self, **counts: int) -> np.ndarray:
+        """The values of :meth:`header` for these counts: the offset of each field listed there."""
+        concrete = self.resolve(**counts)
+        return np.array([float(concrete._offset(n)) for n in self._names if self._offsets[n] is None])
+
+    def size_of(self, name: str, **counts: int) -> int:
+        """The number of values of field ``name`` for these counts."""
+        width = _width(self.resolve(**counts)._resolve(name)[1])
+        if width is None:
+            raise ValueError(f"{self.owner}: field {name!r} has a variable size; give it as a count")
+        return width
 
     def offset(self, name: str, *more: str):
         """The offset of field ``name`` (``"a.b"`` inside a nested record), or a tuple of several.
@@ -153,13 +260,16 @@ class Fields:
 
     # -- declarations and their check ---------------------------------------------
 
-    def check(self, block, kind: str, **variable: int) -> None:
+    def check(self, block, kind: str, *, counts: dict | None = None, **variable: int) -> None:
         """ValueError unless ``block`` declared exactly these fields (names, order, sizes) as ``kind``.
 
         kind: ``"state"``, ``"output"``, ``"input"`` or ``"param"`` (declared parameters, for
         blocks whose kernel sees them concatenated). ``variable``: sizes of variable fields to
-        check too (others are accepted at any size).
+        check too (others are accepted at any size). ``counts``: check count-sized fields at
+        those counts (without, they are accepted at any size).
         """
+        if counts:
+            return self.resolve(**{n: c for n, c in counts.items() if n in self.counts}).check(block, kind, **variable)
         if kind not in _KINDS:
             raise ValueError(f"Fields.check: kind must be one of {_KINDS}, got {kind!r}")
         who = type(block).__name__
@@ -191,12 +301,15 @@ class Fields:
             raise ValueError(f"{who}: {kind} {extra[0]!r} is declared but not in the kernel layout ({self.owner}); "
                              f"layout: {list(self._names)}")
 
-    def declare_states(self, block, *, nonfinite=(), **initial) -> None:
+    def declare_states(self, block, *, nonfinite=(), counts: dict | None = None, **initial) -> None:
         """Declare every field as a state of ``block``, in layout order, then :meth:`check` them.
 
         ``initial``: the initial value of each field (a scalar fills a fixed-size field);
-        ``nonfinite``: names of states declared ``finite=False``.
+        ``nonfinite``: names of states declared ``finite=False``; ``counts``: the sizes of
+        count-sized fields (:meth:`resolve`).
         """
+        if counts or self.counts:
+            return self.resolve(**(counts or {})).declare_states(block, nonfinite=nonfinite, **initial)
         missing = [n for n in self._names if n not in initial]
         unknown = [n for n in initial if n not in self._names]
         who = type(block).__name__
@@ -214,13 +327,16 @@ class Fields:
             block.declare_state(name, value, finite=name not in nonfinite)
         self.check(block, "state")
 
-    def declare_outputs(self, block, *, sizes=None, units=None, nonfinite=()) -> None:
+    def declare_outputs(self, block, *, sizes=None, units=None, nonfinite=(), counts: dict | None = None) -> None:
         """Declare every field as an output port of ``block`` (its size the width), in layout order.
 
         ``sizes``: ``{name: width}`` of variable fields (a variable field not given is
         inherited, width None); ``units``: ``{name: unit}``; ``nonfinite``: names declared
-        ``finite=False``.
+        ``finite=False``; ``counts``: sizes of count-sized fields (a field sized by a count
+        not given, such as ``"w"``, is inherited).
         """
+        if self.counts:
+            return self._partial(counts).declare_outputs(block, sizes=sizes, units=units, nonfinite=nonfinite)
         sizes = dict(sizes or {})
         units = dict(units or {})
         who = type(block).__name__
@@ -233,8 +349,13 @@ class Fields:
             block.declare_output(name, width, units.get(name), finite=name not in nonfinite)
         self.check(block, "output", **{n: w for n, w in sizes.items() if w is not None})
 
-    def declare_inputs(self, block, *, units=None) -> None:
-        """Declare every field as an input port of ``block`` (its size the width, ``None`` inherited), in order."""
+    def declare_inputs(self, block, *, units=None, counts: dict | None = None) -> None:
+        """Declare every field as an input port of ``block`` (its size the width, ``None`` inherited), in order.
+
+        ``counts``: sizes of count-sized fields; one not given (such as ``"w"``) is inherited.
+        """
+        if self.counts:
+            return self._partial(counts).declare_inputs(block, units=units)
         units = dict(units or {})
         for name in units:
             if name not in self._names:
@@ -244,10 +365,28 @@ class Fields:
             block.declare_input(name, _width(size), units.get(name))
         self.check(block, "input")
 
+    def _partial(self, counts: dict | None) -> Fields:
+        """The layout with the given counts resolved and fields of other counts variable (None)."""
+        counts = dict(counts or {})
+        pairs = []
+        for name, size in zip(self._names, self._sizes):
+            if isinstance(size, tuple):
+                known = all(not isinstance(f, str) or f in counts for f in size)
+                size = int(np.prod([counts.get(f, f) if isinstance(f, str) else f for f in size])) if known else None
+            elif isinstance(size, Fields) and size.counts:
+                size = size.resolve(**counts) if all(c in counts for c in size.counts) else None
+            pairs.append((name, size))
+        return Fields(self.owner, *pairs)
+
     # -- packing and reading --------------------------------------------------------
 
-    def pack(self, **values) -> np.ndarray:
-        """The flat float64 array of every field's value in layout order; sizes are checked by name."""
+    def pack(self, *, counts: dict | None = None, **values) -> np.ndarray:
+        """The flat float64 array of every field's value in layout order; sizes are checked by name.
+
+        ``counts``: sizes of count-sized fields (without, they take any size).
+        """
+        if counts or self.counts:
+            return self._partial(counts).pack(**values)
         missing = [n for n in self._names if n not in values]
         unknown = [n for n in values if n not in self._names]
         if missing:
@@ -263,8 +402,10 @@ class Fields:
             parts.append(arr)
         return np.concatenate(parts) if parts else np.zeros(0)
 
-    def split(self, array, **variable: int) -> dict[str, np.ndarray]:
+    def split(self, array, *, counts: dict | None = None, **variable: int) -> dict[str, np.ndarray]:
         """``{field: view}`` of a flat array laid out like this (variable sizes given by name)."""
+        if counts or self.counts:
+            return self.resolve(**(counts or {})).split(array, **variable)
         arr = np.asarray(array).ravel()
         out, at = {}, 0
         for name, size in zip(self._names, self._sizes):
@@ -281,14 +422,47 @@ class Fields:
         return len(self._names)
 
     def __repr__(self) -> str:
-        body = ", ".join(f"{n}={'?' if s is None else _width(s)}" for n, s in zip(self._names, self._sizes))
+        body = ", ".join(f"{n}={_show_size(s)}" for n, s in zip(self._names, self._sizes))
         return f"Fields({self.owner!r}: {body})"
 
 
 def _width(size) -> int | None:
+    """The number of values of a size: None while it is variable or sized by a count."""
     if isinstance(size, Fields):
-        return size.size
+        return None if any(_width(s) is None for s in size._sizes) else size.size
+    if isinstance(size, tuple):
+        return None
     return size
+
+
+def _size_expression(owner: str, name: str, size):
+    """An int, or a count expression as a tuple of factors (count names and ints)."""
+    if isinstance(size, str):
+        size = tuple(f.strip() for f in size.split("*"))
+        size = tuple(int(f) if f.isdigit() else f for f in size)
+    factors = size if isinstance(size, tuple) else (size,)
+    ok = bool(factors) and all(
+        (isinstance(f, str) and f.isidentifier())
+        or (isinstance(f, numbers.Integral) and not isinstance(f, bool) and f >= 0) for f in factors)
+    if not ok:
+        raise ValueError(f"{owner}: size of field {name!r} must be an int >= 0, a Fields, None, a count name "
+                         f"('w', 'n') or a product of them ('n*w', ('n', 'w')), got {size!r}")
+    if all(not isinstance(f, str) for f in factors):
+        return int(np.prod(factors, dtype=np.int64))
+    return tuple(f if isinstance(f, str) else int(f) for f in factors)
+
+
+def _show_size(size) -> str:
+    if size is None:
+        return "?"
+    if isinstance(size, tuple):
+        return "*".join(str(f) for f in size)
+    return str(_width(size)) if _width(size) is not None else repr(size)
+
+
+def _type_name(owner: str) -> str:
+    name = "".join(c if c.isalnum() else "_" for c in owner).strip("_") or "Offsets"
+    return name if name[0].isalpha() else "F_" + name
 
 
 def _declared(block, kind: str) -> list[tuple[str, int | None]]:
