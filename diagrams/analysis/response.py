@@ -135,8 +135,11 @@ class FrequencyResponse:
 
         Keywords go to ``control.bode_plot``; returns its ``ControlPlot`` (``.axes[0, 0]``: magnitude).
         """
+        from .loop_charts import new_figure
+
         kw.setdefault("Hz", True)
         kw.setdefault("dB", True)
+        new_figure(kw)
         return control.bode_plot(self.system, self.omega, **kw)
 
 
@@ -198,12 +201,13 @@ class Margins:
         python-control range up to Nyquist). Other keywords go to ``control.bode_plot``
         (``dB`` and ``Hz`` are fixed). Returns its ``ControlPlot``.
         """
-        from .loop_charts import mark_margins
+        from .loop_charts import mark_margins, new_figure
 
         for fixed in ("dB", "Hz", "display_margins"):
             if fixed in kw:
                 raise DiagramError(f"Margins.plot draws dB over Hz with its own margin marks; drop {fixed}=")
         omega = None if frequency_hz is None else 2.0 * np.pi * np.asarray(frequency_hz, dtype=np.float64)
+        new_figure(kw)
         cplt = control.bode_plot(self.system, omega, dB=True, Hz=True, **kw)
         mark_margins(cplt, self)
         return cplt
@@ -321,7 +325,10 @@ class Poles:
     system: control.StateSpace
 
     def plot(self, **kw):
-        """``control.pole_zero_plot`` of the model."""
+        """``control.pole_zero_plot`` of the model (in a figure of its own unless ``ax=`` is given)."""
+        from .loop_charts import new_figure
+
+        new_figure(kw)
         return control.pole_zero_plot(self.system, **kw)
 
 

@@ -22,7 +22,7 @@ spans three decades beyond its poles on either side. ``omega=`` (rad/s) replaces
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import control
 import numpy as np
@@ -53,9 +53,9 @@ class DiskMargins:
     gain_margin_db: tuple[float, float]
     phase_margin_deg: float
     frequency_hz: float
-    omega: np.ndarray
-    alpha_curve: np.ndarray
-    system: control.StateSpace
+    omega: np.ndarray = field(repr=False)
+    alpha_curve: np.ndarray = field(repr=False)
+    system: control.StateSpace = field(repr=False)
 
 
 def _disk_gains(alpha: float, skew: float) -> tuple[float, float, float]:

@@ -18,7 +18,7 @@ from -1 (the stability margin of :class:`~palpate.diagrams.analysis.response.Mar
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import control
 import numpy as np
@@ -42,11 +42,11 @@ class ClosedLoopResponse:
 
     kind: str
     at: str
-    system: control.StateSpace
+    system: control.StateSpace = field(repr=False)
     peak: float
     peak_hz: float
-    omega: np.ndarray
-    gain: np.ndarray
+    omega: np.ndarray = field(repr=False)
+    gain: np.ndarray = field(repr=False)
 
     @property
     def peak_db(self) -> float:
@@ -66,6 +66,9 @@ class ClosedLoopResponse:
             if fixed in kw:
                 raise DiagramError(f"ClosedLoopResponse.plot draws dB over Hz; drop {fixed}=")
         omega = self.omega if frequency_hz is None else 2.0 * np.pi * np.asarray(frequency_hz, dtype=np.float64)
+        from .loop_charts import new_figure
+
+        new_figure(kw)
         cplt = control.bode_plot(self.system, omega, dB=True, Hz=True, plot_phase=False, **kw)
         ax = cplt.axes[0, 0]
         symbol = "Ms" if self.kind == "sensitivity" else "Mt"
