@@ -106,21 +106,17 @@ class UdpPlant:
                 raise self._gone(what) from None
             deadline = time.monotonic() + self.timeout
             while True:
-                remaining = deadline - time.monotonic()
-                if remaining <= 0:
-                    break
-                sock.settimeout(remaining)
                 try:
                     n = sock.recv_into(buffer)
                 except TimeoutError:
                     break
                 except ConnectionRefusedError:
                     raise self._gone(what) from None
-                if n < HEADER.size:
+                got_command, got_seq = HEADER.unpack_from(buffer) if n >= HEADER.size else (None, None)
+                if got_seq != seq:  # a duplicate, or the late reply to an earlier request
+                    if time.monotonic() >= deadline:
+                        break
                     continue
-                got_command, got_seq = HEADER.unpack_from(buffer)
-                if got_seq != seq:
-                    continue  # a duplicate, or the late reply to an earlier request
                 if got_command == ERROR:
                     message = bytes(buffer[HEADER.size:n]).decode("utf-8", "replace")
                     raise PlantError(f"the plant at {self._where} refused {what} frame {seq}: {message}")

@@ -351,12 +351,15 @@ def test_lockstep_over_udp_is_bit_identical_to_the_plant_in_process(served, refe
 
 
 class LossyProxy:
-    """Forwards datagrams between one client and a server on loopback, dropping chosen ones."""
+    """Forwards datagrams between one client and a server on loopback, dropping, doubling or holding back
+    chosen ones (counted per direction from 1); a held datagram goes out after the next one in its direction."""
 
-    def __init__(self, server, drop_request=(), drop_reply=()):
+    def __init__(self, server, drop=(), duplicate=(), hold=(), direction="reply"):
         self.server = server
-        self.drop = {"request": set(drop_request), "reply": set(drop_reply)}
+        self.rules = {"drop": set(drop), "duplicate": set(duplicate), "hold": set(hold)}
+        self.direction = direction
         self.count = {"request": 0, "reply": 0}
+        self.held = []
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self.sock.bind(("127.0.0.1", 0))
         self.sock.settimeout(0.1)
@@ -376,10 +379,21 @@ class LossyProxy:
             way = "reply" if source == self.server else "request"
             if way == "request":
                 self.client = source
+            target = self.server if way == "request" else self.client
             self.count[way] += 1
-            if self.count[way] in self.drop[way]:
+            n = self.count[way] if way == self.direction else 0
+            if n in self.rules["drop"]:
                 continue
-            self.sock.sendto(data, self.server if way == "request" else self.client)
+            if n in self.rules["hold"]:
+                self.held.append((data, target))
+                continue
+            self.sock.sendto(data, target)
+            if n in self.rules["duplicate"]:
+                self.sock.sendto(data, target)
+            if way == self.direction:
+                for late, to in self.held:
+                    self.sock.sendto(late, to)
+                self.held.clear()
 
     def close(self):
         self.running = False
@@ -387,11 +401,20 @@ class LossyProxy:
         self.sock.close()
 
 
-@pytest.mark.parametrize("lose", ["request", "reply"])
-def test_a_lost_frame_is_retried_and_run_once(served, reference, lose):
+# datagram 1 each way is the describe, 2 the reset, 3 + j step j: these touch the 6th step (datagram 8)
+TROUBLE = {
+    "lost request": (dict(drop={8}, direction="request"), 1),
+    "lost reply": (dict(drop={8}), 1),
+    "duplicated reply": (dict(duplicate={8}), 0),
+    "reply held back behind its retry": (dict(hold={8}), 1),
+}
+
+
+@pytest.mark.parametrize("trouble", list(TROUBLE))
+def test_lost_duplicated_and_reordered_frames_leave_the_trajectory_exact(served, reference, trouble):
+    rules, retries = TROUBLE[trouble]
     expected = in_process_frames(reference, 12, 3)
-    # datagram 1 is the describe, 2 the reset; lose the 6th step's request or reply (datagram 8)
-    proxy = LossyProxy(served.address, **{f"drop_{lose}": {8}})
+    proxy = LossyProxy(served.address, **rules)
     try:
         with UdpPlant(proxy.address, timeout=0.2, retries=3) as plant:
             plant.reset()
@@ -399,7 +422,7 @@ def test_a_lost_frame_is_retried_and_run_once(served, reference, lose):
                 out = plant.step(**inputs_at(j))
                 got = np.concatenate([out["y"], out["y_slow"], out["drift"]])
                 assert got.tobytes() == expected[j][0].tobytes(), j
-            assert plant.retried == 1
+            assert plant.retried == retries
     finally:
         proxy.close()
 
