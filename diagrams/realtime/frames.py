@@ -134,10 +134,7 @@ class FramedPlant:
         for name, width in self.inputs:
             self._slices.append((name, slice(i, i + width)))
             i += width
-        self._output_slices = []
-        for name, _ in self.outputs:
-            sl = layout.signals[sim._aliases.get(name, name)]
-            self._output_slices.append(sl)
+        self._output_slices = [layout.signals[layout.exported_outputs[name]] for name, _ in self.outputs]
         self._client = None
         self._last_seq = -1
         self._last_reply = b""
