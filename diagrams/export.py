@@ -200,16 +200,24 @@ def _loop_module(sim):
 # -- what kernels use: exceptions they raise, symbols they need ---------------------------------------
 
 
-class _Name:
-    """A class reference in a pickled exception, by name only (nothing is imported)."""
+class _Opaque:
+    """A class or object in a pickled exception, by name only: nothing is imported or run."""
 
-    def __init__(self, module: str, qualname: str):
-        self.module, self.qualname = module, qualname
+    qualname = "?"
+
+    def __new__(cls, *args, **kwargs):
+        return object.__new__(cls)
+
+    def __init__(self, *args, **kwargs):
+        pass
+
+    def __setstate__(self, state):
+        pass
 
 
 class _NamesOnly(pickle.Unpickler):
     def find_class(self, module, name):
-        return _Name(module, name)
+        return type(name, (_Opaque,), {"qualname": name, "__module__": module})
 
 
 def _c_bytes(text: str) -> bytes:
@@ -233,12 +241,14 @@ _SYMBOL = re.compile(r'@"?([A-Za-z_][^"\s(),]*)"?')
 
 
 def _exception_text(data: bytes) -> str:
+    """``Class: args`` of a numba-pickled exception; an argument known only when raised shows as ``<value>``."""
     try:
         cls, args, _loc = _NamesOnly(io.BytesIO(data)).load()
     except Exception:  # noqa: BLE001 - anything numba pickled that we cannot read is shown as unknown
         return "an exception"
-    name = cls.qualname if isinstance(cls, _Name) else type(cls).__name__
-    shown = [a.qualname if isinstance(a, _Name) else str(a) for a in args] if isinstance(args, tuple) else [str(args)]
+    name = getattr(cls, "qualname", type(cls).__name__)
+    shown = [("<value>" if isinstance(a, _Opaque) else a.qualname if isinstance(a, type) and issubclass(a, _Opaque)
+              else str(a)) for a in (args if isinstance(args, tuple) else (args,))]
     return f"{name}: {', '.join(shown)}" if shown else name
 
 

@@ -1,0 +1,17 @@
+# make: export the README loop and build and run the C program that drives it.
+PYTHON ?= python
+CC ?= cc
+
+trajectory.txt: loop
+	./loop > $@
+
+loop: main.c build/loop.o
+	$(CC) -O2 -Wall -Ibuild main.c build/loop.o -lm -o $@
+
+build/loop.o build/loop.h: readme_loop.py
+	$(PYTHON) readme_loop.py build
+
+clean:
+	rm -rf build loop trajectory.txt
+
+.PHONY: clean
