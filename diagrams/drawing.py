@@ -246,7 +246,7 @@ def _graph_dot(graph: Graph, indent: str, lines: list[str], edges: list[str], al
 def to_dot(diagram) -> str:
     """The diagram as Graphviz DOT text (the module docstring says what it shows)."""
     graph = graph_of(diagram)
-    lines = [f"digraph {_quote(diagram.name)} {{", "  rankdir=LR;",
+    lines = [f"digraph {_quote(diagram.name)} {{", "  rankdir=LR;", "  graph [fontname=\"Helvetica\", fontsize=10];",
              "  node [shape=record, fontname=\"Helvetica\", fontsize=10];",
              "  edge [fontname=\"Helvetica\", fontsize=9];"]
     edges: list[str] = []
