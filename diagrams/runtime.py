@@ -39,8 +39,8 @@ _SMALL_LOG_BYTES = 16 * 2**20
 
 
 def check_finite_default() -> bool:
-    """``run(check_finite=None)`` means this: True when ``$PALPATE_CHECK_FINITE`` is 1 (the CLI sets it)."""
-    return os.environ.get("PALPATE_CHECK_FINITE", "0") == "1"
+    """``run(check_finite=None)`` means this: True unless ``$PALPATE_CHECK_FINITE`` is 0."""
+    return os.environ.get("PALPATE_CHECK_FINITE", "1") != "0"
 
 
 def available_memory() -> int | None:
@@ -64,6 +64,13 @@ def _bytes(n: float) -> str:
 
 class _NonFinite(Exception):
     """Raised inside a checked run where an output or state went NaN or infinite."""
+
+
+def _all_finite(values: np.ndarray) -> bool:
+    """Whether every entry is finite: a finite sum of squares (one BLAS call) has only finite terms; a sum
+    that overflows is looked at value by value."""
+    flat = values.ravel()
+    return math.isfinite(flat.dot(flat)) or bool(np.isfinite(flat).all())
 
 
 def check_log_every(value) -> int:
@@ -582,11 +589,13 @@ class Simulator:
 
         log, log_every: override, for this run, what ``compile`` chose to log
             (``"all"``, ``None`` for nothing, or a list of signal names).
-        check_finite: after every chunk of ticks (at most 65,536), check that every logged
-            value, output and state is finite; if not, find the first tick and block whose
-            output (or state) went NaN or infinite (from the log, or by replaying the chunk),
-            and raise :class:`SimulationError` naming them, with the results up to that tick.
-            ``None``: :func:`check_finite_default` (off, on in the ``palpate`` CLI).
+        check_finite: after every chunk of ticks (at most 65,536, about a quarter of a second),
+            check that every logged value, output and state is finite; if not, replay the
+            chunk with every output logged at every tick to find the first tick and block whose
+            output (or state) went NaN or infinite, whatever ``log_every``, and raise
+            :class:`SimulationError` naming them, with the results up to that tick. On by
+            default (``None``: :func:`check_finite_default`); ``False`` turns it off. Outputs
+            and states declared ``finite=False`` are not checked.
         A block may end the run early (``res.stopped_by``); a failure raises
         :class:`SimulationError` and Ctrl-C :class:`SimulationInterrupted`, both
         carrying the results up to that point in ``.result``. After a failure inside
@@ -604,6 +613,14 @@ class Simulator:
         every = check_log_every(every)
         columns, log_idx = self._log_columns(log_spec)
         k0 = self.k
+        if check_finite is not False and log_idx.size:
+            if self._every_signal_checked:
+                self._log_checked, self._log_all_checked = log_idx, True
+            else:
+                checked = self._signal_checked[log_idx]
+                self._log_checked, self._log_all_checked = np.flatnonzero(checked), bool(checked.all())
+        else:
+            self._log_checked, self._log_all_checked = self._no_log, True
         first = -(-k0 // every) * every
         n_rows = max(0, -(-(k0 + steps - first) // every)) if steps else 0
         if log_idx.size:
@@ -629,29 +646,40 @@ class Simulator:
 
     def _run_chunks(self, k0, steps, log_idx, rows, every, show, check=False) -> None:
         end = k0 + steps
-        advance = self._advance_checked if check else self._advance
         probe = min(steps, 2000)
         start = time.perf_counter()
-        advance(probe, log_idx, rows, every)
+        region = self._region_start() if check else None
+        self._advance(probe, log_idx, rows, every)
         if self._status[2] >= 0 or self.k >= end:
+            if check:
+                self._check_region(region, rows)
             return
         per_tick = max(time.perf_counter() - start, 1e-9) / max(probe, 1)
         remaining = end - self.k
         chunk = max(1, int(_CHUNK_S / per_tick))
-        if check:
-            chunk = min(chunk, _CHECK_CHUNK)
-        if remaining * per_tick < _PROGRESS_AFTER_S and not check:
-            advance(remaining, log_idx, rows, every)
+        if remaining * per_tick < _PROGRESS_AFTER_S:
+            if check and remaining + probe > _CHECK_CHUNK:
+                self._check_region(region, rows)
+                region = self._region_start()
+            self._advance(remaining, log_idx, rows, every)
+            if check:
+                self._check_region(region, rows)
             return
+        if check:
+            self._check_region(region, rows)
+            chunk = min(chunk, _CHECK_CHUNK)
         bar = None
-        if show and remaining * per_tick >= _PROGRESS_AFTER_S:
+        if show:
             from tqdm.auto import tqdm
 
             bar = tqdm(total=steps, initial=self.k - k0, unit="tick", unit_scale=True, mininterval=0.5, leave=False)
         try:
             while self.k < end and self._status[2] < 0:
                 before = self.k
-                advance(min(chunk, end - self.k), log_idx, rows, every)
+                region = self._region_start() if check else None
+                self._advance(min(chunk, end - self.k), log_idx, rows, every)
+                if check:
+                    self._check_region(region, rows)
                 if bar is not None:
                     bar.update(self.k - before)
         finally:
@@ -667,13 +695,17 @@ class Simulator:
     # -- finite checks --------------------------------------------------------------
 
     def _snapshot(self):
-        return self.X.copy(), self.S.copy(), self.U.copy(), self.k, self._status.copy()
+        """What a replay from here needs: state, signals (held between a slow block's ticks), tick, log row.
+
+        Not the gather scratch ``U``: every tick fills it before a kernel reads it.
+        """
+        return self.X.copy(), self.S.copy(), self.k, int(self._status[1])
 
     def _restore(self, snap) -> None:
-        X, S, U, k, status = snap
-        self.X[:], self.S[:], self.U[:] = X, S, U
+        X, S, k, row = snap
+        self.X[:], self.S[:] = X, S
         self.k = k
-        self._status[:] = status
+        self._status[0], self._status[1], self._status[2] = k, row, -1
 
     def _finite_indices(self) -> tuple[np.ndarray, np.ndarray]:
         """Where in S and X the finite check looks: every output and state not declared ``finite=False``."""
@@ -688,52 +720,75 @@ class Simulator:
                 if name not in fb.block.nonfinite_states:
                     states.extend(range(i, i + init.size))
                 i += init.size
+        self._every_signal_checked = len(signals) == self.layout.n_signals
+        self._signal_checked = np.zeros(self.layout.n_signals, dtype=bool)
+        self._signal_checked[signals] = True
+        self._every_state_checked = len(states) == self.layout.x0.size
         return np.array(signals, dtype=np.int64), np.array(states, dtype=np.int64)
 
     def _all_finite(self) -> bool:
-        return bool(np.isfinite(self.S[self._checked_signals]).all()
-                    and np.isfinite(self.X[self._checked_states]).all())
+        S = self.S if self._every_signal_checked else self.S[self._checked_signals]
+        X = self.X if self._every_state_checked else self.X[self._checked_states]
+        return _all_finite(S) and _all_finite(X)
 
-    def _advance_checked(self, n, log_idx, rows, every) -> None:
-        """``_advance``, then a finite check of the rows it logged and of every output and state.
+    def _region_start(self):
+        """What :meth:`_check_region` needs of the ticks about to run: the state before them, the log row."""
+        return self._snapshot(), int(self._status[1])
 
-        The first non-finite logged row gives the tick directly; otherwise (a value that is
-        not logged) the chunk is replayed, coarse then tick by tick, to the first tick whose
-        outputs or state are non-finite at its end. A value that is non-finite only between
-        two such checks and is not logged is not seen.
+    def _rows_finite(self, rows, row0: int, row1: int) -> bool:
+        if row1 <= row0 or not self._log_checked.size:
+            return True
+        part = rows[row0:row1] if self._log_all_checked else rows[row0:row1][:, self._log_checked]
+        return _all_finite(part)
+
+    def _check_region(self, region, rows) -> None:
+        """After ticks ran from ``region``: every logged value, output and state finite, else :class:`_NonFinite`.
+
+        Cost when all is finite: a sum over the outputs, the states and the rows logged.
+        Otherwise the ticks are replayed from the region's start with every checked output
+        logged at every tick (:meth:`_first_nonfinite_tick`), which names the first tick
+        whose outputs or state are non-finite at its end, whatever ``log_every``. A value
+        non-finite only inside the region, neither at its end nor in a logged row, is not seen.
         """
-        if n <= 0:
-            return
-        snap = self._snapshot()
-        row0 = int(self._status[1])
-        self._advance(n, log_idx, rows, every)
+        snap, row0 = region
         rows_written = int(self._status[1])
-        bad_tick = None
-        columns = np.isin(log_idx, self._checked_signals)
-        if columns.any() and rows_written > row0:
-            finite_rows = np.isfinite(rows[row0:rows_written][:, columns]).all(axis=1)
-            if not finite_rows.all():
-                first_row_tick = -(-snap[3] // every) * every
-                bad_tick = first_row_tick + every * int(np.argmin(finite_rows))
-        if bad_tick is None and self._all_finite():
+        if self._rows_finite(rows, row0, rows_written) and self._all_finite():
             return
+        end = self.k
         self._restore(snap)
-        if bad_tick is not None:
-            self._advance(bad_tick - self.k, self._no_log, self._no_rows, 1)
-            self._advance(1, self._no_log, self._no_rows, 1)
-        else:
-            stride = max(1, math.isqrt(n))
-            while True:
-                sub = self._snapshot()
-                self._advance(stride, self._no_log, self._no_rows, 1)
-                if not self._all_finite():
-                    break
-            if stride > 1:
-                self._restore(sub)
-                while self._all_finite():
-                    self._advance(1, self._no_log, self._no_rows, 1)
+        tick = self._first_nonfinite_tick(end)
         self._status[1] = rows_written
-        raise _NonFinite(self._describe_nonfinite(self.k - 1))
+        raise _NonFinite(self._describe_nonfinite(tick))
+
+    def _first_nonfinite_tick(self, end: int) -> int:
+        """From the current state, the first tick before ``end`` whose outputs or state end non-finite; the
+        simulator is left just after it (its values there, for the message)."""
+        signals = self._checked_signals
+        width = max(1, signals.size)
+        while self.k < end:
+            n = min(end - self.k, max(1, 2**21 // width), _CHECK_CHUNK)
+            sub = self._snapshot()
+            log = np.zeros((n, signals.size))
+            self._status[1] = 0
+            self._advance(n, signals, log, 1)
+            written = int(self._status[1])
+            bad_rows = ~np.isfinite(log[:written]).all(axis=1) if signals.size else np.zeros(written, bool)
+            first_signal = sub[2] + int(np.argmax(bad_rows)) if bad_rows.any() else None
+            states_bad = not self._all_finite()
+            if first_signal is None and not states_bad:
+                continue
+            self._restore(sub)
+            if first_signal is not None:
+                self._advance(first_signal - self.k, self._no_log, self._no_rows, 1)
+                if self._all_finite():
+                    self._advance(1, self._no_log, self._no_rows, 1)
+                    return self.k - 1
+                self._restore(sub)
+            while True:  # a state went non-finite before any output did: tick by tick
+                self._advance(1, self._no_log, self._no_rows, 1)
+                if not self._all_finite():
+                    return self.k - 1
+        return end - 1
 
     def _describe_nonfinite(self, tick: int) -> str:
         when = f"at tick {tick} (t = {tick * self.dt:.6g} s)"

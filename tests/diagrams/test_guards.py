@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 from numba import njit
 
-from palpate.blocks import Block, Chirp, Constant, DiscreteIntegrator, Gain, Product, Sine, Step
+from palpate.blocks import Block, Chirp, Constant, DiscreteIntegrator, Gain, Product, Sine, Step, Sum, UnitDelay
 from palpate.blocks.base import MAX_WIDTH
 from palpate.diagrams import Diagram, DiagramError, SimulationError
 from palpate.diagrams import runtime
@@ -167,14 +167,43 @@ def test_a_value_non_finite_for_one_logged_tick_is_caught():
         d.compile().run(steps=10, check_finite=True)
 
 
-def test_without_the_check_a_non_finite_value_passes_and_the_cli_default_turns_it_on(monkeypatch):
+def test_the_check_is_on_by_default_and_check_finite_false_turns_it_off(monkeypatch):
     sim = _division_by_a_step()
-    res = sim.run(steps=1500)
+    res = sim.run(steps=1500, check_finite=False)
     assert np.isinf(res["q.y"][1000:]).all()
-    monkeypatch.setenv("PALPATE_CHECK_FINITE", "1")
     sim.reset()
     with pytest.raises(SimulationError, match=r"block 'q' output 'y' went non-finite at tick 1000 "):
         sim.run(steps=1500, log=None)
+    monkeypatch.setenv("PALPATE_CHECK_FINITE", "0")
+    sim.reset()
+    assert np.isinf(sim.run(steps=1500)["q.y"][1000:]).all()
+
+
+def _geometric_blow_up():
+    """g[k] = 1e10 (1 + g[k-1]) from g[-1] = 0: g[k] > 1e10^(k+1), first infinite at k = 30 (1e310 > 1.8e308)."""
+    d = Diagram(dt=1e-3)
+    d.add("one", Constant(1.0))
+    d.add("s", Sum("++"))
+    d.add("g", Gain(1e10))
+    d.add("z", UnitDelay())
+    d.connect("one.y", "s.u1")
+    d.connect("z.y", "s.u2")
+    d.connect("s.y", "g.u")
+    d.connect("g.y", "z.u")
+    return d.compile(progress=False)
+
+
+def test_check_finite_names_the_same_tick_whatever_log_every():
+    first_infinite = next(k for k in range(400) if 10 * (k + 1) > np.log10(np.finfo(float).max))
+    sim = _geometric_blow_up()
+    for every in (1, 10, 100, 7):
+        sim.reset()
+        with pytest.raises(SimulationError, match=rf"block 'g' output 'y' went non-finite at tick {first_infinite} "):
+            sim.run(steps=5000, log_every=every)
+        assert sim.k == first_infinite + 1
+    sim.reset()
+    with pytest.raises(SimulationError, match=rf"at tick {first_infinite} "):
+        sim.run(steps=5000, log=None)
 
 
 @njit(cache=True)
