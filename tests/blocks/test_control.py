@@ -319,3 +319,105 @@ def test_blocks_in_a_slower_nested_diagram_use_its_period():
     np.testing.assert_allclose(res["slow.pid"][:, 0], np.repeat(pid_reference(e, 1.0, 20.0, 0.05, 40.0, 5 * DT)[0], 5),
                                rtol=1e-13, atol=1e-13)
     np.testing.assert_allclose(res["slow.int"][:, 0], np.repeat(2.0 * 5 * DT * np.cumsum(e), 5), rtol=1e-12, atol=1e-14)
+
+
+# -- bumpless transfer: track and reset ----------------------------------------------------
+
+
+def bumpless_reference(e, track, reset, kp, ki, kd, nf, kt, T, lower=-np.inf, upper=np.inf):
+    """The tracking/reset PID of the docstring, in plain Python, one channel."""
+    i = e_prev = d_prev = 0.0
+    g = 1.0 if np.isinf(kt) else kt * T / (1 + kt * T)
+    ys = []
+    for k, ek in enumerate(e):
+        if reset is not None and reset[k] != 0:
+            i = e_prev = d_prev = 0.0
+        d = (d_prev + kd * nf * (ek - e_prev)) / (1 + nf * T)
+        v = kp * ek + i + d
+        ys.append(min(max(v, lower), upper))
+        if track is not None:
+            i = i + ki * T * ek + g * (track[k] - v)
+        elif not ((v > upper and ek > 0) or (v < lower and ek < 0)):
+            i = i + ki * T * ek
+        e_prev, d_prev = ek, d
+    return np.array(ys)
+
+
+def test_tracking_and_reset_pid_equal_the_plain_loop():
+    from palpate.blocks.testing import run_block as run_kernels
+
+    rng = np.random.default_rng(4)
+    e, track = rng.normal(size=400), rng.normal(size=400)
+    reset = (rng.uniform(size=400) < 0.05).astype(float)
+    gains = dict(kp=2.0, ki=3.0, kd=0.1, derivative_filter=40.0)
+    block = PID(**gains, upper=1.5, lower=-1.0, track=True, kt=7.0, reset=True)
+    assert not block.has_feedthrough("track", "y") and block.has_feedthrough("reset", "y")
+    y = run_kernels(block, {"u": e[:, None], "track": track[:, None], "reset": reset[:, None]}, dt=DT).outputs["y"]
+    expected = bumpless_reference(e, track, reset, 2.0, 3.0, 0.1, 40.0, 7.0, DT, -1.0, 1.5)
+    np.testing.assert_allclose(y[:, 0], expected, rtol=1e-12, atol=1e-12)
+    only_reset = run_kernels(PID(**gains, reset=True), {"u": e[:, None], "reset": reset[:, None]}, dt=DT)
+    np.testing.assert_allclose(only_reset.outputs["y"][:, 0],
+                               bumpless_reference(e, None, reset, 2.0, 3.0, 0.1, 40.0, 0.0, DT), rtol=1e-12, atol=1e-12)
+
+
+def test_default_tracking_gain_is_astrom_hagglunds():
+    from palpate.blocks.control import default_tracking_gain
+
+    np.testing.assert_allclose(PID(kp=2.0, ki=8.0, kd=0.5, track=True).params["kt"], 1 / np.sqrt((2 / 8) * (0.5 / 2)))
+    np.testing.assert_allclose(PID(kp=2.0, ki=8.0, track=True).params["kt"], 8.0 / 2.0)
+    assert default_tracking_gain(0.0, 1.0, 0.0) == np.inf
+    with pytest.raises(ValueError, match="PID kt: the default tracking gain .* needs ki != 0"):
+        PID(kp=1.0, track=True)
+    with pytest.raises(ValueError, match="PID kt applies with track=True only"):
+        PID(kp=1.0, kt=3.0)
+    with pytest.raises(ValueError, match=r"PID kt must be >= 0"):
+        PID(kp=1.0, ki=1.0, track=True, kt=-1.0)
+    with pytest.raises(ValueError, match="PID track must be True or False"):
+        PID(track=1)
+
+
+def test_integrator_tracks_and_resets():
+    from palpate.blocks.testing import run_block as run_kernels
+
+    rng = np.random.default_rng(5)
+    u, track = rng.normal(size=200), rng.normal(size=200)
+    reset = (rng.uniform(size=200) < 0.05).astype(float)
+    block = DiscreteIntegrator(gain=2.0, method="trapezoidal", initial=0.5, track=True, kt=30.0, reset=True)
+    y = run_kernels(block, {"u": u[:, None], "track": track[:, None], "reset": reset[:, None]}, dt=DT).outputs["y"]
+    g, KT = 30.0 * DT / (1 + 30.0 * DT), 2.0 * DT
+    s, expected = 0.5, []
+    for k in range(200):
+        if reset[k]:
+            s = 0.5
+        v = s + 0.5 * KT * u[k]
+        expected.append(v)
+        s = v + g * (track[k] - v) + 0.5 * KT * u[k]
+    np.testing.assert_allclose(y[:, 0], expected, rtol=1e-12, atol=1e-12)
+    follows = run_kernels(DiscreteIntegrator(track=True), {"u": u[:, None], "track": track[:, None]}, dt=DT)
+    np.testing.assert_allclose(follows.outputs["y"][1:, 0], track[:-1] + DT * u[:-1], rtol=1e-12)   # kt = inf
+
+
+def test_a_switch_between_tracking_pids_jumps_at_most_5_percent_of_one_without():
+    from tests.test_examples import _load
+
+    example = _load("bumpless_switch")
+    jumps = {tracking: example.switch_jump(example.simulate(tracking, duration=1.2)) for tracking in (False, True)}
+    (t_without, without), (t_with, with_tracking) = jumps[False], jumps[True]
+    assert 0.9 < t_without < 1.2 and 0.9 < t_with < 1.2
+    assert without > 0.5                          # N: the idle PID's integrator had wound up
+    assert with_tracking <= 0.05 * without
+
+
+@pytest.mark.parametrize("kw, match", [
+    (dict(kd=1e200, derivative_filter=1e200), r"PID kd \* derivative_filter is not finite"),
+    (dict(kd=1e307), r"PID kd / T is not finite"),
+    (dict(ki=1e308, sample_time=100.0), r"PID ki \* T = \[inf\] is not finite"),
+])
+def test_overflowing_pid_coefficients_are_refused_naming_the_parameters(kw, match):
+    d = Diagram(dt=DT)
+    d.add("src", Playback(np.zeros((3, 1))))
+    d.add("pid", PID(**kw))
+    d.connect("src.y", "pid.u")
+    with pytest.raises(Exception, match=match) as info:
+        d.compile()
+    assert "'pid'" in str(info.value)
