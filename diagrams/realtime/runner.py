@@ -314,10 +314,10 @@ class RealTimeRunner:
                 if getattr(self.sim, "stopped_by", None) is not None:
                     report.stopped_by = self.sim.stopped_by
                     break
-                passed = (end - t0) // period    # the last deadline that has come
+                passed = (end - t0) // period    # the last deadline that has come (within the duration)
+                if max_deadlines is not None:
+                    passed = min(passed, max_deadlines - 1)
                 if passed >= i:
-                    if max_deadlines is not None:
-                        passed = min(passed, max_deadlines - 1)
                     new = passed - max(i - 1, counted)
                     if new > 0:
                         missed += new

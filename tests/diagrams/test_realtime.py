@@ -566,3 +566,12 @@ def test_palpate_serve_plant_serves_a_saved_diagram(tmp_path, reference):
         if server.poll() is None:
             server.kill()
             server.wait(10)
+
+
+def test_an_overrun_past_the_end_of_the_duration_is_no_miss():
+    fake = FakeTime()
+    sim = FakeSim(fake, lambda k: 3_500_000 if k == 4 else 100_000)
+    report = runner(fake, sim, on_overrun="raise").run(duration=0.005)  # deadlines 0-4; the last tick overruns
+    assert report.ticks == 5 and report.missed == 0
+    report = runner(fake, FakeSim(fake, lambda k: 3_500_000 if k == 3 else 100_000)).run(duration=0.005)
+    assert report.ticks == 4 and report.missed == 1  # deadline 4 dropped, 5 and 6 are past the duration
