@@ -9,6 +9,7 @@ in time.
 
 import json
 import os
+import re
 import signal
 import socket
 import struct
@@ -303,7 +304,7 @@ def test_bad_frames_get_an_error_reply_that_says_why(frame, match):
     plant = FramedPlant(plant_diagram().compile(log=[], progress=False))
     reply = plant.handle(frame, "a")
     assert reply[0] == 255
-    assert __import__("re").search(match, reply[9:].decode())
+    assert re.search(match, reply[9:].decode())
 
 
 def test_reply_after_carries_the_outputs_of_the_next_tick(reference):
@@ -528,9 +529,11 @@ def test_a_compiled_simulator_under_the_real_clock_counts_its_ticks(reference):
     report = RealTimeRunner(reference, read=lambda: inputs_at(0), pin=False, realtime=False).run(steps=20)
     assert report.ticks + report.missed >= 20 and reference.k == report.ticks == 20
     assert np.isfinite([report.lateness_p50, report.lateness_p99, report.lateness_max, report.step_p99]).all()
+    import matplotlib.pyplot as plt
+
     fig = report.plot()
     assert len(fig.axes) == 2
-    __import__("matplotlib.pyplot").pyplot.close(fig)
+    plt.close(fig)
 
 
 def test_server_arguments_are_checked():
