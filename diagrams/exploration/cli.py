@@ -318,7 +318,9 @@ def resolve_params(args, command: str, params) -> dict:
 # -- the parser ---------------------------------------------------------------------
 
 
-def _parser() -> argparse.ArgumentParser:
+def _parser(argv: list[str] | None = None) -> argparse.ArgumentParser:
+    """The parser; of the commands in :data:`COMMANDS` only the one ``argv`` names gets its options
+    (so their modules load only when used)."""
     parser = _Parser(prog="palpate", description="Block-diagram control in one compiled loop; the paper's experiments.")
     parser.add_argument("--debug", action="store_true", help="show the traceback of a failed experiment")
     parser.add_argument("--version", action="version", version=f"palpate {palpate.__version__}")
@@ -356,8 +358,12 @@ def _parser() -> argparse.ArgumentParser:
     bench.add_argument("--only", action="append", default=None, metavar="NAME",
                        help="run only this benchmark (repeatable; see --list)")
     bench.add_argument("--list", action="store_true", help="list the benchmarks and exit")
+    words = [a for a in (sys.argv[1:] if argv is None else argv) if not a.startswith("-")]
+    chosen = words[0] if words else None
     for name, command in COMMANDS.items():
-        command.options(sub.add_parser(name, help=command.help, description=command.description or command.help + "."))
+        p = sub.add_parser(name, help=command.help, description=command.description or command.help + ".")
+        if name == chosen:
+            (_imported(command.options) if isinstance(command.options, str) else command.options)(p)
     return parser
 
 
@@ -366,9 +372,10 @@ def _parser() -> argparse.ArgumentParser:
 
 @dataclass(frozen=True)
 class Command:
-    """A subcommand: its one-line help, a function adding its options to its parser, and
-    ``"module:function"`` that runs it (``function(args) -> exit code``; raise :class:`UsageError`
-    for bad arguments), imported only when the command runs so ``palpate --help`` stays fast."""
+    """A subcommand: its one-line help; what adds its options to its parser (a function, or
+    ``"module:function"`` imported only when this command is the one run); and ``"module:function"``
+    that runs it (``function(args) -> exit code``; raise :class:`UsageError` for bad arguments),
+    imported only when the command runs. So ``palpate --help`` and ``--version`` import nothing heavy."""
 
     help: str
     options: object
@@ -616,7 +623,7 @@ def main(argv: list[str] | None = None) -> int:
 
 
 def _main(argv: list[str] | None) -> int:
-    args = _parser().parse_args(argv)
+    args = _parser(argv).parse_args(argv)
     handlers = {"demo": _demo, "reproduce": _reproduce, "bench": _bench}
     handler = handlers.get(args.command, _experiment_command)
     if args.command in COMMANDS:
