@@ -98,7 +98,10 @@ def test_missing_config_file(tmp_path, capsys):
     ("[scan]\nforce = -1\n", "force in {cfg} must be in (0, 0.15] N, got -1.0"),
     ("seed = 1.5\n", "seed in {cfg} must be an integer in [0, 4294967295], got 1.5"),
     ("forse = 0.1\n", "{cfg}: unknown field 'forse' for scan (known: pattern, force, spacing_mm, a_mm, b_mm, "
-                      "friction, seed)"),
+                      "friction, seed, out; hyphens may replace underscores)"),
+    ("spacing-mm = 0\n", "spacing-mm in {cfg} must be in (0, 10] mm, got 0.0"),
+    ("spacing-mm = 1.0\nspacing_mm = 2.0\n", "{cfg}: 'spacing-mm' and 'spacing_mm' are the same field; give it once"),
+    ("out = 3\n", "out in {cfg} must be a folder name (a string), got 3"),
     ("[scn]\nforce = 0.1\n", "{cfg}: unknown table [scn] (this command reads top-level keys or [scan])"),
     ("force = \n", "--config {cfg}: not valid TOML: "),
 ])
@@ -140,7 +143,7 @@ def test_an_experiment_whose_entry_point_is_gone_exits_1(tmp_path):
 
 
 def test_a_failing_experiment_exits_1_with_one_line(monkeypatch, tmp_path, capsys):
-    from palpate.diagrams.exploration import reproduce as R
+    from palpate.diagrams.exploration import runner as R
     from palpate.diagrams.exploration.experiments import Single
 
     def explode(params, ctx):
@@ -272,3 +275,149 @@ def test_the_command_turns_the_finite_check_on_and_restores_the_environment(tmp_
     assert main(["demo", "--duration", "1", "--out", str(tmp_path)]) == 0
     assert seen == [True]
     assert "PALPATE_CHECK_FINITE" not in os.environ
+
+
+def test_config_keys_take_the_options_spellings_and_out(tmp_path):
+    import argparse
+
+    from palpate.diagrams.exploration.cli import COMMAND_PARAMS, resolve_params
+
+    cfg = tmp_path / "scan.toml"
+    cfg.write_text('spacing-mm = 1.5\na_mm = 0.5\nout = "runs/scan"\n[scan]\nb-mm = 3.0\n')
+    values = resolve_params(argparse.Namespace(config=cfg), "scan", COMMAND_PARAMS["scan"])
+    assert values["spacing_mm"] == 1.5 and values["a_mm"] == 0.5 and values["b_mm"] == 3.0
+    assert values["out"] == __import__("pathlib").Path("runs/scan")
+
+
+def test_a_config_that_never_ends_is_refused_after_one_mebibyte(capsys):
+    assert main(["scan", "--config", "/dev/zero"]) == 2
+    assert _one_line_error(capsys) == "palpate: error: --config /dev/zero: larger than 1 MiB; not a parameter file"
+
+
+# -- start-up: nothing heavy before a command needs it ---------------------------------------
+
+
+@pytest.mark.parametrize("argv", [["--version"], ["--help"], ["run", "--help"]])
+def test_version_and_help_import_no_numba_scipy_matplotlib_or_pandas(argv):
+    import subprocess
+    import sys
+
+    code = ("import sys\n"
+            "from palpate.diagrams.exploration.cli import main\n"
+            "try:\n"
+            f"    main({argv!r})\n"
+            "except SystemExit:\n"
+            "    pass\n"
+            "print(sorted(m for m in ('numba', 'scipy', 'matplotlib', 'pandas', 'numpy') if m in sys.modules))\n")
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert done.returncode == 0, done.stderr
+    assert done.stdout.strip().splitlines()[-1] == "[]"
+
+
+def test_help_lists_draw_and_run(capsys):
+    with pytest.raises(SystemExit):
+        main(["--help"])
+    out = capsys.readouterr().out
+    assert "draw" in out and "run a saved diagram" in out
+
+
+# -- palpate draw and palpate run: a saved diagram without Python -------------------------------
+
+
+def _saved_loop(tmp_path, fmt="toml"):
+    import numpy as np
+
+    from palpate.blocks import PID, MovingAverage, Sine, StateSpace, Sum
+    from palpate.diagrams import Diagram
+
+    d = Diagram(dt=1e-3, name="loop")
+    d.add("ref", Sine(amplitude=[0.01, 0.02], frequency=1.0))
+    d.add("err", Sum("+-"))
+    d.add("pid", PID(kp=200.0, ki=5000.0, kd=15.0, derivative_filter=200.0, upper=float("inf")))
+    two = np.eye(2)
+    d.add("plant", StateSpace(np.kron(two, [[0, 1], [-200, -4]]), np.kron(two, [[0], [2]]), np.kron(two, [[1, 0]]),
+                              np.zeros((2, 2)), method="zoh"))
+    d.add("filt", MovingAverage(40))
+    d.connect("ref.y", "err.u1")
+    d.connect("filt.y", "err.u2")
+    d.connect("err.y", "pid.u")
+    d.connect("pid.y", "plant.u")
+    d.connect("plant.y", "filt.u")
+    d.export_output("position", "plant.y")
+    return d, d.save(tmp_path / f"loop.{fmt}")
+
+
+def test_run_writes_what_the_same_diagram_gives_in_python(tmp_path, capsys):
+    import numpy as np
+
+    from palpate.diagrams import Diagram
+
+    d, path = _saved_loop(tmp_path)
+    out = tmp_path / "results.csv"
+    assert main(["run", str(path), "--steps", "300", "--log", "plant.y,pid.y", "--set", "pid.kp=150",
+                 "--set", "ref.amplitude=[0.02, -0.01]", "--out", str(out)]) == 0
+    assert f"wrote {out}: 300 samples of plant.y, pid.y" in capsys.readouterr().out
+    lines = out.read_text().splitlines()
+    assert lines[0] == "t,plant.y[0],plant.y[1],pid.y[0],pid.y[1]"
+    table = np.array([[float(v) for v in line.split(",")] for line in lines[1:]])
+    sim = Diagram.load(path).compile(log=["plant.y", "pid.y"])
+    sim.set_param("pid.kp", 150.0)
+    sim.set_param("ref.amplitude", np.array([0.02, -0.01]))
+    res = sim.run(steps=300, progress=False)
+    assert table[:, 0].tolist() == res.t.tolist()
+    assert table[:, 1:3].tobytes() == res["plant.y"].tobytes() and table[:, 3:].tobytes() == res["pid.y"].tobytes()
+
+    npz = tmp_path / "results.npz"
+    assert main(["run", str(path), "--duration", "0.2", "--out", str(npz)]) == 0  # logs the exported output
+    with np.load(npz) as data:
+        assert sorted(data.files) == ["position", "t"] and data["position"].shape == (200, 2)
+        plain = Diagram.load(path).compile().run(duration=0.2, progress=False)
+        assert data["position"].tobytes() == plain["position"].tobytes()
+
+
+def test_run_takes_a_parameter_file(tmp_path):
+    import numpy as np
+
+    from palpate.diagrams import Diagram
+
+    d, path = _saved_loop(tmp_path, "json")
+    tuned = d.compile()
+    tuned.set_param("pid.kd", 7.5)
+    params = tuned.save_params(tmp_path / "tuned.json")
+    out = tmp_path / "r.npz"
+    assert main(["run", str(path), "--steps", "100", "--params", str(params), "--out", str(out)]) == 0
+    with np.load(out) as data:
+        assert data["position"].tobytes() == tuned.run(steps=100, progress=False)["position"].tobytes()
+
+
+@pytest.mark.parametrize("argv, message", [
+    (["--steps", "10", "--set", "pid.kp", "--out", "r.csv"], "--set must be BLOCK.PARAM=VALUE"),
+    (["--steps", "10", "--set", "pid.kq=1", "--out", "r.csv"], "--set: block 'pid' has no parameter 'kq'"),
+    (["--steps", "10", "--set", "pid.kp=abc", "--out", "r.csv"], "--set pid.kp must be a number or a list"),
+    (["--steps", "10", "--set", "ref.amplitude=[1,2,3]", "--out", "r.csv"], "--set: "),
+    (["--steps", "0", "--out", "r.csv"], "--steps must be in [1, 1000000000000], got 0"),
+    (["--steps", "10", "--out", "r.txt"], "--out must end in .csv or .npz"),
+    (["--steps", "10", "--log", "nope.y", "--out", "r.csv"], "unknown signal 'nope.y'"),
+])
+def test_run_refuses_bad_arguments_in_one_line(tmp_path, capsys, argv, message):
+    _, path = _saved_loop(tmp_path)
+    assert main(["run", str(path)] + [str(tmp_path / a) if a.startswith("r.") else a for a in argv]) == 2
+    assert message in _one_line_error(capsys)
+    assert not (tmp_path / "r.csv").exists()
+
+
+def test_run_and_draw_refuse_a_file_that_is_not_a_diagram(tmp_path, capsys):
+    bad = tmp_path / "bad.toml"
+    bad.write_text('format = "something-else"\nversion = 1\n')
+    assert main(["run", str(bad), "--steps", "1", "--out", str(tmp_path / "r.csv")]) == 2
+    assert "not a palpate diagram" in _one_line_error(capsys)
+    assert main(["draw", str(tmp_path / "missing.json")]) == 2
+    assert "no such file" in _one_line_error(capsys)
+
+
+def test_draw_writes_the_picture(tmp_path, capsys):
+    _, path = _saved_loop(tmp_path)
+    assert main(["draw", str(path), "-o", str(tmp_path / "loop.svg"), "--engine", "matplotlib"]) == 0
+    assert "<svg" in (tmp_path / "loop.svg").read_text()
+    assert main(["draw", str(path), "--engine", "matplotlib"]) == 0  # default: beside the file
+    assert (tmp_path / "loop.svg").exists()

@@ -116,7 +116,7 @@ def run(args) -> int:
     except (DiagramError, ValueError) as exc:
         raise UsageError(f"--set: {exc}" if args.params is None else str(exc)) from None
     res = sim.run(steps=steps, duration=duration)
-    names = list(res.signals)
+    names = list(res.signals) if log == "all" else log
     write_results(out, res, names)
     print(f"wrote {out}: {len(res.t)} samples of {', '.join(names)}")
     return 0
