@@ -454,7 +454,7 @@ def _demo(args) -> int:
 
 
 def _reproduce(args) -> int:
-    from . import reproduce as R
+    from . import runner as R
     from palpate.diagrams.sweep import SweepError
 
     seed = 0 if args.seed is None else SEED.check(args.seed, "--seed")
@@ -495,7 +495,7 @@ def _reproduce(args) -> int:
 
 
 def _experiment_command(args) -> int:
-    from . import reproduce as R
+    from . import runner as R
 
     command = args.command
     params = resolve_params(args, command, COMMAND_PARAMS[command])
