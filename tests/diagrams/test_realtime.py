@@ -22,7 +22,7 @@ import time
 import numpy as np
 import pytest
 
-from palpate.blocks import Gain, MovingAverage, StateSpace
+from palpate.blocks import MovingAverage, StateSpace
 from palpate.diagrams import Diagram, DiagramError
 from palpate.diagrams.realtime import FramedPlant, OverrunError, PlantError, PlantServer, RealTimeRunner, UdpPlant
 
@@ -218,8 +218,8 @@ def plant_diagram(feedthrough: bool = False) -> Diagram:
     d.export_output("y", "osc.y")
     d.export_output("y_slow", "avg.y")
     d.export_output("drift", "drift.y")
-    if feedthrough:
-        d.add("g", Gain(3.0))
+    if feedthrough:  # a block of a kind already there, so that no new loop compiles
+        d.add("g", MovingAverage(3, rate=2))
         d.export_input("w", "g.u", width=1)
         d.export_output("z", "g.y")
     return d
