@@ -149,7 +149,10 @@ def test_stability_phase_margin_is_nan_where_unstable_and_that_interval_is_shade
     assert len(spans) == 1
     x = spans[0].get_xy()[:, 0] if isinstance(spans[0], Polygon) else [spans[0].get_x(),
                                                                         spans[0].get_x() + spans[0].get_width()]
-    assert min(x) == pytest.approx(critical / 1e3) and max(x) == pytest.approx(ks[-1] / 1e3)
+    assert min(x) == pytest.approx(ks[4] / 1e3) and max(x) == pytest.approx(ks[-1] / 1e3)  # known unstable
+    band, = _spans(pm_ax, "boundary fast")  # the boundary as the grid's bracket, not as the critical point
+    x = band.get_xy()[:, 0] if isinstance(band, Polygon) else [band.get_x(), band.get_x() + band.get_width()]
+    assert min(x) == pytest.approx(ks[3] / 1e3) and max(x) == pytest.approx(ks[4] / 1e3)
     assert not _spans(pm_ax, "unstable default")
     labels = [h.get_label() for h in _axes(fig, "gain margin").get_legend().legend_handles]
     assert any("unstable" in lab for lab in labels)

@@ -104,6 +104,7 @@ __all__ = [
     "CONTROLLERS", "force_loop", "force_loop_controller", "force_controller", "force_loop_sim", "loop_transfer",
     "plant_transfer", "pi_transfer", "closed_loop_poles",
     "StudyPoint", "study_point", "margin_sweep", "spectral_radius", "critical_stiffness", "unstable_intervals",
+    "boundary_bracket",
     "TimeResponse", "simulate",
 ]
 
@@ -416,6 +417,33 @@ def unstable_intervals(kp: float = FORCE_KP, ki: float = FORCE_KI, k_range=STIFF
     if (len(edges) % 2) == 1:
         edges.append(xs[-1])
     return [(float(np.exp(a)), float(np.exp(b))) for a, b in zip(edges[0::2], edges[1::2]) if b > a]
+
+
+def boundary_bracket(k_stable: float, k_unstable: float, kp: float = FORCE_KP, ki: float = FORCE_KI, *,
+                     rtol: float = 2e-3, **kw) -> tuple[float, float]:
+    """A stability boundary bracketed by bisection: ``(stable, unstable)`` stiffnesses (N/m), ``rtol`` apart.
+
+    ``k_stable`` and ``k_unstable`` are stiffnesses where the closed loop is stable and unstable
+    (:func:`spectral_radius` below and above 1), in either order. Bisection in log stiffness
+    (the geometric mean of the two ends) keeps one end of each sign until
+    ``max / min - 1 <= rtol``: a boundary (one of them, if several lie between) is inside the
+    returned pair, which is no point estimate. Raises ValueError when the ends are not one
+    stable and one unstable.
+    """
+    lo, hi = float(k_stable), float(k_unstable)
+    if not (np.isfinite(lo) and np.isfinite(hi) and lo > 0 and hi > 0 and lo != hi):
+        raise ValueError(f"k_stable and k_unstable must be two different positive stiffnesses in N/m, got {lo!r}, {hi!r}")
+    if not (np.isfinite(rtol) and rtol > 0):
+        raise ValueError(f"rtol must be a positive relative width, got {rtol!r}")
+    if spectral_radius(lo, kp, ki, **kw) >= 1.0 or spectral_radius(hi, kp, ki, **kw) < 1.0:
+        raise ValueError(f"k_stable = {lo:g} N/m must give a stable and k_unstable = {hi:g} N/m an unstable loop")
+    while max(lo, hi) / min(lo, hi) - 1.0 > rtol:
+        mid = float(np.sqrt(lo * hi))
+        if spectral_radius(mid, kp, ki, **kw) < 1.0:
+            lo = mid
+        else:
+            hi = mid
+    return lo, hi
 
 
 def critical_stiffness(kp: float = FORCE_KP, ki: float = FORCE_KI, k_range=STIFFNESS_RANGE,

@@ -39,6 +39,54 @@ def test_predicted_stability_boundary_agrees_with_the_nonlinear_simulation():
         assert run.growth == pytest.approx(rho**frames, rel=0.25)
 
 
+def test_a_bisected_boundary_bracket_holds_the_closed_loop_poles_change_and_brents_boundary():
+    """The pair has a stable end and an unstable end by the closed loop's own poles (setpoint to force,
+    not the loop-transfer product the bisection uses), rtol apart, around critical_stiffness."""
+    kp, ki = fl.FAST_FORCE_KP, fl.FAST_FORCE_KI
+    k_stable, k_unstable = fl.boundary_bracket(250.0, 500.0, kp, ki, rtol=0.01)
+    assert k_stable < k_unstable and k_unstable / k_stable - 1 <= 0.01
+    assert np.abs(fl.closed_loop_poles(k_stable, kp, ki).z).max() < 1.0
+    assert np.abs(fl.closed_loop_poles(k_unstable, kp, ki).z).max() > 1.0
+    k_crit = fl.critical_stiffness(kp, ki, k_range=(100.0, 1000.0), grid=3, rtol=0.001)
+    assert k_stable * (1 - 2e-3) <= k_crit <= k_unstable * (1 + 2e-3)
+    with pytest.raises(ValueError, match="must give a stable"):
+        fl.boundary_bracket(500.0, 250.0, kp, ki)
+
+
+def test_the_stability_figure_draws_a_refined_boundary_as_its_bracket():
+    from matplotlib.patches import Polygon, Rectangle
+
+    from palpate.diagrams.exploration.experiments import stability as exp
+
+    ks = np.geomspace(10.0, 5000.0, 7)
+    stable = [True, True, True, True, False, False, False]
+    assert exp.grid_brackets(ks, stable) == [(ks[3], ks[4])]
+    refined = [(300.0, 300.6)]
+    assert exp.bracketed_unstable_intervals(ks, stable, refined) == [(300.6, ks[-1])]
+    assert exp.bracketed_unstable_intervals(ks, [False, True, True, False, False, True, True],
+                                            [(ks[1], ks[0]), (ks[2], ks[3]), (ks[5], ks[4])]) == \
+        [(ks[0], ks[0]), (ks[3], ks[4])]
+    margins = [{"stiffness": float(k), "points": {
+        name: {"stiffness": float(k), "gain_margin_db": 5.0 if st or name == "default" else -3.0,
+               "phase_margin_deg": 30.0, "stable": st or name == "default"} for name in ("default", "fast")}}
+        for k, st in zip(ks, stable, strict=True)]
+    crit = {"default": {"kp": 0.05, "ki": 2.0, "critical": None, "brackets": [], "bracket_rtol": 0.002},
+            "fast": {"kp": 0.5, "ki": 10.0, "critical": 300.3, "brackets": refined, "bracket_rtol": 0.002}}
+    fig = exp.stability_margins_figure(margins, crit)
+    ax = fig.axes[0]
+    bands = [p for p in ax.patches if p.get_gid() == "boundary fast" and isinstance(p, (Polygon, Rectangle))]
+    assert len(bands) == 1
+    x = bands[0].get_xy()[:, 0] if isinstance(bands[0], Polygon) else [bands[0].get_x(),
+                                                                        bands[0].get_x() + bands[0].get_width()]
+    np.testing.assert_allclose([min(x), max(x)], [0.3, 0.3006])
+    labels = [t.get_text() for t in ax.get_legend().get_texts()]
+    assert any("between 0.3 and 0.301 N/mm (bisection to 0.2 %)" in t for t in labels), labels
+    assert not any(ln.get_xdata()[0] == 0.3003 for ln in ax.get_lines() if len(ln.get_xdata()) == 2)  # no point line
+    import matplotlib.pyplot as plt
+
+    plt.close(fig)
+
+
 def test_a_narrow_unstable_window_is_found_against_the_closed_loop_poles():
     """kp 0.19, ki 6 /s: unstable only in a window narrower than a coarse grid's spacing (issue 14)."""
     kp, ki = 0.19, 6.0

@@ -4,7 +4,8 @@ from __future__ import annotations
 
 
 from ..force_loop import (
-    FAST_FORCE_KI, FAST_FORCE_KP, FORCE_KI, FORCE_KP, FORCE_SETPOINT, STIFFNESS_RANGE, critical_stiffness, margin_sweep, simulate,
+    FAST_FORCE_KI, FAST_FORCE_KP, FORCE_KI, FORCE_KP, FORCE_SETPOINT, STIFFNESS_RANGE, boundary_bracket,
+    critical_stiffness, margin_sweep, simulate,
 )
 from ..rig import ROBOT_MASS
 
@@ -14,22 +15,76 @@ def _gains(name: str) -> tuple[float, float]:
     return (FORCE_KP, FORCE_KI) if name == "default" else (FAST_FORCE_KP, FAST_FORCE_KI)
 
 
+BRACKET_RTOL = 2e-3
+"""Relative width to which the full run bisects each stability boundary the stiffness grid brackets."""
+
+
 def stability_task(kind: str, seed: int, stiffness: float | None = None, gains: str = "default",
-                   rtol: float = 0.01, duration: float = 2.0) -> dict:
+                   rtol: float = 0.01, duration: float = 2.0, k_stable: float | None = None,
+                   k_unstable: float | None = None) -> dict:
     """One piece of the force-loop study: ``margins`` at a stiffness (N/m, both gain sets),
-    the ``critical`` stiffness of a gain set, or a nonlinear ``simulate`` run."""
+    the ``critical`` stiffness of a gain set, a ``bracket`` of a boundary refined by bisection
+    between ``k_stable`` and ``k_unstable`` to ``rtol``, or a nonlinear ``simulate`` run."""
+    if kind == "bracket":
+        kp, ki = _gains(gains)
+        pair = boundary_bracket(k_stable, k_unstable, kp, ki, rtol=rtol)
+        return {"kind": kind, "gains": gains, "bracket": [float(pair[0]), float(pair[1])], "rtol": rtol}
     if kind == "margins":
         sweep = margin_sweep([stiffness], gains=(_gains("default"), _gains("fast")))
         return {"kind": kind, "stiffness": stiffness,
                 "points": {name: vars(pts[0]) for name, pts in zip(("default", "fast"), sweep.values())}}
     if kind == "critical":
         kp, ki = _gains(gains)
-        return {"kind": kind, "gains": gains, "kp": kp, "ki": ki,
+        return {"kind": kind, "gains": gains, "kp": kp, "ki": ki, "rtol": rtol,
                 "critical": critical_stiffness(kp, ki, rtol=rtol)}
     kp, ki = _gains(gains)
     r = simulate(stiffness, kp, ki, duration=duration, seed=seed)
     return {"kind": kind, "gains": gains, "stiffness": stiffness, "t": r.t, "force": r.force,
             "growth": float(r.growth), "settled": bool(r.settled)}
+
+
+def bracket_label(low: float, high: float) -> str:
+    """``"a and b"`` with the fewest significant digits (3 or more) that tell the two ends apart."""
+    for digits in range(3, 9):
+        a, b = f"{low:.{digits}g}", f"{high:.{digits}g}"
+        if a != b:
+            break
+    return f"{a} and {b}"
+
+
+def grid_brackets(stiffness, stable) -> list[tuple[float, float]]:
+    """Every stability boundary the samples bracket: ``(stable, unstable)`` neighbours (N/m), in order.
+
+    ``stiffness`` ascending, ``stable`` a bool per sample; a change between neighbours is one bracket.
+    """
+    out = []
+    for a, b, sa, sb in zip(stiffness[:-1], stiffness[1:], stable[:-1], stable[1:]):
+        if bool(sa) != bool(sb):
+            out.append((float(a), float(b)) if sa else (float(b), float(a)))
+    return out
+
+
+def bracketed_unstable_intervals(stiffness, stable, brackets) -> list[tuple[float, float]]:
+    """The stiffness intervals (N/m) known unstable: from each bracket's unstable end to the next's, or the range's end.
+
+    ``brackets``: ``(stable, unstable)`` pairs, one per change of ``stable`` along ``stiffness``
+    (:func:`grid_brackets`, or those refined by bisection). Between the ends of a bracket the
+    boundary is somewhere: that band is neither stable nor unstable here.
+    """
+    import numpy as np
+
+    k = np.asarray(stiffness, dtype=float)
+    edges = sorted(brackets, key=lambda pair: min(pair))
+    out, start = [], (float(k[0]) if not bool(stable[0]) else None)
+    for k_stable, k_unstable in edges:
+        if k_unstable > k_stable:  # entering instability
+            start = k_unstable
+        elif start is not None:  # leaving it
+            out.append((start, k_unstable))
+            start = None
+    if start is not None:
+        out.append((start, float(k[-1])))
+    return out
 
 
 def sampled_unstable_intervals(stiffness, stable, critical=None):
@@ -71,7 +126,13 @@ def stability_margins_figure(margins: list, crit: dict):
 
     Where a gain set's closed loop is unstable its phase-margin line is NaN
     (not interpolated through), its gain margin is drawn as hollow markers
-    without a line, and the unstable interval is shaded in both panels.
+    without a line, and the interval known unstable is shaded in both panels.
+    A stability boundary is drawn as the bracket it is known to (a band between
+    a stable and an unstable stiffness, gid ``"boundary <name>"``), not as a
+    point: ``crit[name]["brackets"]`` (``(stable, unstable)`` pairs refined by
+    bisection to ``crit[name]["bracket_rtol"]``) when given, else the
+    neighbouring samples of the grid; the unstable shading starts at each
+    bracket's unstable end.
     """
     import matplotlib
 
@@ -102,8 +163,18 @@ def stability_margins_figure(margins: list, crit: dict):
         if not stable.all():
             ax1.semilogx(ks[~stable], gm[~stable], style[0], color=color, mfc="none", ls="none",
                          label=f"{who} PI, closed loop unstable (gain margin < 0 dB)")
-        kc = crit[name]["critical"]
-        for lo, hi in sampled_unstable_intervals(ks * 1e3, stable, kc):
+        brackets = crit[name].get("brackets") or grid_brackets(ks * 1e3, stable)
+        rtol = crit[name].get("bracket_rtol") if crit[name].get("brackets") else None
+        how = f"bisection to {rtol * 100:g} %" if rtol else f"bracket of the {len(ks)}-point grid"
+        for i, (k_stable, k_unstable) in enumerate(brackets):
+            a, b = sorted((k_stable, k_unstable))
+            for ax in (ax1, ax2):
+                band = ax.axvspan(a / 1e3, b / 1e3, facecolor=(0.84, 0.15, 0.16, 0.3), edgecolor="tab:red", lw=0.8,
+                                  label=(f"stability boundary of the {who} PI: between "
+                                         f"{bracket_label(a / 1e3, b / 1e3)} N/mm ({how})"
+                                         if ax is ax1 and i == 0 else None))
+                band.set_gid(f"boundary {name}")
+        for lo, hi in bracketed_unstable_intervals(ks * 1e3, stable, brackets):
             for ax in (ax1, ax2):
                 span = ax.axvspan(lo / 1e3, hi / 1e3, color=color, alpha=0.15, hatch="//", lw=0,
                                   label=(f"{who} PI unstable: {lo / 1e3:.3g} to {hi / 1e3:.3g} N/mm"
@@ -112,10 +183,6 @@ def stability_margins_figure(margins: list, crit: dict):
             ax2.text(np.sqrt(lo * hi) / 1e3, 0.5, f"{who} PI:\nclosed loop\nunstable", transform=ax2.get_xaxis_transform(),
                      ha="center", va="center", fontsize=9, color=color,
                      bbox={"facecolor": "white", "edgecolor": color, "alpha": 0.85})
-        if kc is not None:
-            for ax in (ax1, ax2):
-                ax.axvline(kc / 1e3, color="tab:red", ls=":", lw=1.2,
-                           label=f"stability boundary of the {who} PI: {kc / 1e3:.3g} N/mm" if ax is ax1 else None)
     ax1.axhline(0, color="k", lw=0.8)
     ax2.axhline(0, color="k", lw=0.8)
     ax1.set_ylabel("gain margin [dB]")
@@ -156,6 +223,21 @@ def _stability_figures(ctx: Context, margins: list, crit: dict, sims: list, setp
         ctx.figure(stability_time_figure(sims, setpoint), "stability_time_response.png")
 
 
+def _brackets_mm(crit: dict) -> list[list[float]]:
+    """A gain set's boundaries as sorted ``[low, high]`` pairs in N/mm."""
+    return [sorted([a / 1e3, b / 1e3]) for a, b in crit["brackets"]]
+
+
+def _bracket_text(crit: dict, samples: int) -> str:
+    parts = []
+    for name, who in (("default", "default"), ("fast", "faster")):
+        for lo, hi in _brackets_mm(crit[name]):
+            how = (f"bisected to {crit[name]['bracket_rtol'] * 100:g} %" if crit[name]["bracket_rtol"]
+                   else f"the {samples}-point grid's bracket")
+            parts.append(f"the {who} PI's boundary lies between {bracket_label(lo, hi)} N/mm ({how})")
+    return (" The figure draws each boundary as its bracket: " + "; ".join(parts) + ".") if parts else ""
+
+
 def _run_stability(ctx: Context) -> ExperimentResult:
     import numpy as np
     lo, hi = STIFFNESS_RANGE
@@ -164,8 +246,14 @@ def _run_stability(ctx: Context) -> ExperimentResult:
     g = [{"kind": "margins", "stiffness": float(k)} for k in ks]
     g += [{"kind": "critical", "gains": name, "rtol": rtol} for name in ("default", "fast")]
     values = ctx.sweep(stability_task, g, [ctx.seed]).values
-    margins = [v for v in values if v["kind"] == "margins"]
+    margins = sorted((v for v in values if v["kind"] == "margins"), key=lambda v: v["stiffness"])
     crit = {v["gains"]: v for v in values if v["kind"] == "critical"}
+    sampled = [m["stiffness"] for m in margins]
+    for name in ("default", "fast"):
+        crit[name]["grid_brackets"] = grid_brackets(sampled, [m["points"][name]["stable"] for m in margins])
+    refine = [] if ctx.quick else [
+        {"kind": "bracket", "gains": name, "k_stable": a, "k_unstable": b, "rtol": BRACKET_RTOL}
+        for name in ("default", "fast") for a, b in crit[name]["grid_brackets"]]
     sims_grid = []
     for name in ("default", "fast"):
         kc = crit[name]["critical"]
@@ -173,7 +261,12 @@ def _run_stability(ctx: Context) -> ExperimentResult:
             sims_grid += [{"kind": "simulate", "gains": name, "stiffness": kc * f} for f in (0.8, 1.25)]
         else:
             sims_grid.append({"kind": "simulate", "gains": name, "stiffness": float(hi)})
-    sims = ctx.sweep(stability_task, sims_grid, [ctx.seed]).values
+    second = ctx.sweep(stability_task, sims_grid + refine, [ctx.seed]).values
+    sims = [v for v in second if v["kind"] == "simulate"]
+    for name in ("default", "fast"):
+        refined = [tuple(v["bracket"]) for v in second if v["kind"] == "bracket" and v["gains"] == name]
+        crit[name]["brackets"] = refined if refine else crit[name]["grid_brackets"]
+        crit[name]["bracket_rtol"] = BRACKET_RTOL if refine else None
     _stability_figures(ctx, margins, crit, sims, FORCE_SETPOINT)
     default, fast = crit["default"], crit["fast"]
     confirm = []
@@ -194,8 +287,10 @@ def _run_stability(ctx: Context) -> ExperimentResult:
            if default["critical"] is None else
            f"With the default PI the loop loses stability at {default['critical'] / 1e3:.3g} N/mm.")
         + (f" The faster PI (kp {fast['kp']:g}, ki {fast['ki']:g}/s) loses stability at "
-           f"{fast['critical'] / 1e3:.3g} N/mm." if fast["critical"] is not None else
+           f"{fast['critical'] / 1e3:.3g} N/mm (Brent's method on the closed loop's spectral radius, to "
+           f"{fast.get('rtol', rtol) * 100:g} %)." if fast["critical"] is not None else
            " The faster PI is stable over the range too.")
+        + _bracket_text(crit, len(ks))
         + " In the time domain, " + "; ".join(confirm) + "."
     )
     try:
@@ -212,9 +307,12 @@ def _run_stability(ctx: Context) -> ExperimentResult:
         values={"stability.critical_stiffness_n_per_mm": head},
         details={"stable_up_to_n_per_mm": hi / 1e3 if head is None else head,
                  "range_n_per_mm": [lo / 1e3, hi / 1e3],
-                 "default_gains": {"kp": default["kp"], "ki": default["ki"]},
+                 "default_gains": {"kp": default["kp"], "ki": default["ki"],
+                                   "boundary_brackets_n_per_mm": _brackets_mm(default)},
                  "fast_gains": {"kp": fast["kp"], "ki": fast["ki"],
-                                "critical_stiffness_n_per_mm": None if fast["critical"] is None else fast["critical"] / 1e3},
+                                "critical_stiffness_n_per_mm": None if fast["critical"] is None else fast["critical"] / 1e3,
+                                "boundary_brackets_n_per_mm": _brackets_mm(fast)},
+                 "boundary_bracket_rtol": fast["bracket_rtol"],
                  "margins": [{"stiffness_n_per_mm": m["stiffness"] / 1e3,
                               **{f"{name}_{k}": v for name, p in m["points"].items() for k, v in p.items()
                                  if k != "stiffness"}} for m in margins],
