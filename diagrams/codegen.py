@@ -458,3 +458,36 @@ def load_loop(kinds: list[Kind], layout=None, check: bool = False, variants: lis
         loop._cache = GuardedCache(loop.py_func)
     _loaded[digest] = loop
     return loop
+
+
+def kernel_error(layout, exc: BaseException):
+    """The :class:`DiagramError` naming the block, its class and the kernel behind numba error ``exc``, or None.
+
+    Called when compiling the loop failed: each kind's kernels are compiled on their
+    own with the loop's argument types until one fails the same way.
+    """
+    from numba.core import types
+    from numba.core.errors import NumbaError
+
+    from .errors import DiagramError
+
+    if not isinstance(exc, NumbaError) or numba.config.DISABLE_JIT:
+        return None
+    array = types.Array(types.float64, 1, "C")
+    for kind in layout.kinds:
+        for role in ("output", "update"):
+            fn = getattr(kind, role)
+            if fn is None:
+                continue
+            args = (types.int64, array, array, array, array) if role == "output" else (types.int64, array, array, array)
+            try:
+                compiled_copy(fn, "call", kind.identities).compile(args)
+            except NumbaError as found:
+                fb = next(fb for fb in layout.blocks if fb.kind == kind.index)
+                others = [b.name for b in layout.blocks if b.kind == kind.index and b is not fb]
+                also = f" (also used by {', '.join(repr(n) for n in others[:5])})" if others else ""
+                qualname = getattr(getattr(fn, "py_func", fn), "__qualname__", "?")
+                text = str(found).strip()
+                return DiagramError(f"block {fb.name!r} ({type(fb.block).__name__}){also}: its {role} kernel "
+                                    f"{qualname} does not compile with numba:\n{text}")
+    return None

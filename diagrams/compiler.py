@@ -202,6 +202,47 @@ class Layout:
     nested_inputs: dict[str, list[tuple[str, str]]] = field(default_factory=dict)
 
 
+# -- memory -----------------------------------------------------------------------
+
+STATE_MEMORY_FRACTION = 0.5
+"""A block's state and parameters may take at most this fraction of the memory available at compile."""
+
+
+def available_memory() -> int | None:
+    """Bytes of memory available now (Linux: MemAvailable), or None where it cannot be read."""
+    try:
+        with open("/proc/meminfo", encoding="ascii") as fh:
+            for line in fh:
+                if line.startswith("MemAvailable:"):
+                    return int(line.split()[1]) * 1024
+    except (OSError, ValueError, IndexError):
+        pass
+    try:
+        return os.sysconf("SC_AVPHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")
+    except (ValueError, OSError, AttributeError):
+        return None
+
+
+def format_bytes(n: float) -> str:
+    return f"{n / 2**30:.1f} GiB" if n >= 2**30 else f"{n / 2**20:.1f} MiB"
+
+
+def _check_memory(name: str, block: Block, free: list) -> None:
+    """Refuse a block whose state and parameters exceed :data:`STATE_MEMORY_FRACTION` of the available memory.
+
+    ``free`` holds the available memory, read once per compile (and only for a block over 16 MiB).
+    """
+    need = sum(int(v.nbytes) for v in block.states.values()) + sum(int(v.nbytes) for v in block.params.values())
+    if need <= 16 * 2**20:
+        return
+    if not free:
+        free.append(available_memory())
+    if free[0] is not None and need > STATE_MEMORY_FRACTION * free[0]:
+        raise DiagramError(
+            f"block {name!r} ({type(block).__name__}): its state and parameters take {format_bytes(need)}, more "
+            f"than {STATE_MEMORY_FRACTION:.0%} of the {format_bytes(free[0])} of memory available; make it smaller")
+
+
 # -- flattening -------------------------------------------------------------------
 
 
@@ -242,7 +283,8 @@ def working_copy(block: Block) -> Block:
 
 
 def _flatten(diagram: Diagram, prefix: str, dt_here: float, multiple: int, base_dt: float,
-             out: list[FlatBlock], aliases: dict[str, tuple[str, str]], nested_in: dict | None = None):
+             out: list[FlatBlock], aliases: dict[str, tuple[str, str]], nested_in: dict | None = None,
+             memory: list | None = None):
     """Append this diagram's blocks to ``out`` and the exported outputs of nested
     diagrams to ``aliases``; return its (drivers, exported inputs, exported outputs)."""
     drivers: dict[tuple[str, str], tuple[str, str]] = {}
@@ -254,7 +296,7 @@ def _flatten(diagram: Diagram, prefix: str, dt_here: float, multiple: int, base_
             child_dt = dt_here if block.dt is None else block.dt
             m = _ratio(child_dt, dt_here, f"nested diagram {flat_name!r}")
             sub_drivers, sub_in, sub_out = _flatten(block, flat_name + ".", child_dt, multiple * m, base_dt, out, aliases,
-                                                    nested_in)
+                                                    nested_in, memory)
             if nested_in is not None:
                 nested_in.update({f"{flat_name}.{k}": v[0] for k, v in sub_in.items()})
             aliases.update({f"{flat_name}.{k}": v for k, v in sub_out.items()})
@@ -267,6 +309,11 @@ def _flatten(diagram: Diagram, prefix: str, dt_here: float, multiple: int, base_
             offset = block.offset
         else:
             rate, offset = block.rate * multiple, block.offset * multiple
+        for what, value in (("rate", rate), ("offset", offset)):
+            if value >= 2**31:
+                raise DiagramError(f"block {flat_name!r} ({type(block).__name__}): {what} {value} base ticks is more "
+                                   f"than the schedule table holds (at most {2**31 - 1})")
+        _check_memory(flat_name, block, [] if memory is None else memory)
         out.append(FlatBlock(flat_name, working_copy(block), rate, offset))
 
     def source(ref: PortRef) -> tuple[str, str]:
@@ -296,7 +343,8 @@ def flatten(diagram: Diagram) -> Flattened:
     blocks: list[FlatBlock] = []
     aliases: dict[str, tuple[str, str]] = {}
     nested_in: dict[str, list[tuple[str, str]]] = {}
-    drivers, exported_in, exported_out = _flatten(diagram, "", diagram.dt, 1, diagram.dt, blocks, aliases, nested_in)
+    drivers, exported_in, exported_out = _flatten(diagram, "", diagram.dt, 1, diagram.dt, blocks, aliases, nested_in,
+                                                  [])
     return Flattened(blocks, drivers, aliases, exported_in, exported_out, nested_in)
 
 
@@ -345,6 +393,27 @@ def _resolve_widths(blocks: list[FlatBlock], drivers) -> None:
                 raise DiagramError(
                     f"width mismatch: {src[0]}.{src[1]} has width {w_src} but {fb.name}.{name} expects width {port.width}"
                 )
+    _resolve_units(blocks, drivers)
+
+
+def _resolve_units(blocks: list[FlatBlock], drivers) -> None:
+    """Give outputs that declare no unit the one their block infers from its inputs' (``Block.infer_output_units``)."""
+    by_name = {fb.name: fb for fb in blocks}
+    changed = True
+    while changed:
+        changed = False
+        for fb in blocks:
+            if all(p.unit is not None for p in fb.block.outputs.values()):
+                continue
+            units = {}
+            for name in fb.block.inputs:
+                src = drivers.get((fb.name, name))
+                units[name] = None if src is None else by_name[src[0]].block.outputs[src[1]].unit
+            for name, unit in fb.block.infer_output_units(units).items():
+                port = fb.block.outputs[name]
+                if port.unit is None and unit is not None:
+                    port.unit = unit
+                    changed = True
 
 
 # -- loops and order ------------------------------------------------------------
@@ -525,7 +594,11 @@ def build_layout(diagram: Diagram) -> Layout:
                     f"its targets {', '.join(f'{b}.{p}' for b, p in targets)} do not fix one"
                 )
             width = declared.pop()
-        blocks.append(FlatBlock(name, Constant(np.zeros(width)), 1, 0))
+        try:
+            source = Constant(np.zeros(width))
+        except (ValueError, TypeError, MemoryError) as exc:
+            raise DiagramError(f"exported input {name!r} of width {width}: {exc}") from None
+        blocks.append(FlatBlock(name, source, 1, 0))
         for target in targets:
             drivers[target] = (name, "y")
         exported_inputs[name] = name
@@ -542,6 +615,7 @@ def build_layout(diagram: Diagram) -> Layout:
         _check_kernels(fb)
 
     _resolve_widths(blocks, drivers)
+    free: list = []
     for fb in blocks:
         fb.block._base_dt = diagram.dt
         fb.block._effective_rate = fb.rate
@@ -549,6 +623,7 @@ def build_layout(diagram: Diagram) -> Layout:
             fb.block.configure(diagram.dt)
         except (ValueError, TypeError) as exc:
             raise DiagramError(f"block {fb.name!r} ({type(fb.block).__name__}): {exc}") from exc
+        _check_memory(fb.name, fb.block, free)
     _check_algebraic_loops(blocks, drivers)
     blocks = _output_order(blocks, drivers)
     kinds = _assign_kinds(blocks)
@@ -607,8 +682,10 @@ def build_layout(diagram: Diagram) -> Layout:
         for i, fb in enumerate(blocks)
     ]
     variants = assign_variants(rows, kinds)
-    if max((max(r) for r in rows), default=0) >= 2**31:
-        raise DiagramError("the diagram is too large for the schedule table (an offset passes 2**31)")
+    for fb, r in zip(blocks, rows):
+        if max(r) >= 2**31:
+            raise DiagramError(f"block {fb.name!r} ({type(fb.block).__name__}): the diagram is too large for the "
+                               f"schedule table (an offset into its arrays passes 2**31 - 1 = {2**31 - 1})")
     sched = np.ascontiguousarray(np.array(rows, dtype=np.int32).reshape(len(rows), N_COLUMNS))
     late = np.array([i for i, r in enumerate(rows) if r[MODE] == UPDATE_LATE], dtype=np.int64)
 

@@ -10,7 +10,8 @@ from __future__ import annotations
 import numbers
 from dataclasses import dataclass
 
-from palpate.blocks.base import Block
+from palpate.blocks import checks
+from palpate.blocks.base import MAX_WIDTH, Block
 
 from .compiler import build_layout
 from .errors import DiagramError
@@ -102,8 +103,25 @@ class Diagram:
                 )
         if isinstance(block, Block) and not block.outputs and not block.inputs:
             raise DiagramError(f"block {name!r} ({type(block).__name__}) declares no ports")
+        if isinstance(block, Diagram) and (block is self or block._contains(self)):
+            where = "itself" if block is self else f"a diagram that contains it ({block.name!r})"
+            raise DiagramError(f"diagram {self.name!r} cannot hold {where} as {name!r}: a diagram nests only "
+                               "diagrams it does not contain")
         self.blocks[name] = block
         return BlockHandle(self, name, block)
+
+    def _contains(self, other: "Diagram") -> bool:
+        """Whether ``other`` is nested in this diagram, at any depth."""
+        seen, todo = set(), [self]
+        while todo:
+            here = todo.pop()
+            for child in here.blocks.values():
+                if isinstance(child, Diagram) and id(child) not in seen:
+                    if child is other:
+                        return True
+                    seen.add(id(child))
+                    todo.append(child)
+        return False
 
     def connect(self, source, *destinations) -> None:
         """Connect the output ``source`` to each input in ``destinations``."""
@@ -127,6 +145,11 @@ class Diagram:
         or ``sim.step(name=value)``; ``width`` is needed only when every target inherits.
         """
         self._check_export_name(name)
+        if width is not None:
+            try:
+                width = checks.integer(f"exported input {name!r}: width", width, 1, MAX_WIDTH)
+            except ValueError as exc:
+                raise DiagramError(str(exc)) from None
         if not targets:
             raise DiagramError(f"exported input {name!r} needs at least one target input port")
         refs = []

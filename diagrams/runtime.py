@@ -20,8 +20,8 @@ import numpy as np
 from palpate.blocks import checks
 from palpate.blocks.base import as_float_array, check_finite_values
 
-from .codegen import drop_cache_entry, is_cache_error, load_loop, stack_fits
-from .compiler import Layout
+from .codegen import drop_cache_entry, is_cache_error, kernel_error, load_loop, stack_fits
+from .compiler import Layout, available_memory, format_bytes as _bytes
 from .errors import DiagramError, SimulationError, SimulationInterrupted
 from .results import Results
 
@@ -41,25 +41,6 @@ _SMALL_LOG_BYTES = 16 * 2**20
 def check_finite_default() -> bool:
     """``run(check_finite=None)`` means this: True unless ``$PALPATE_CHECK_FINITE`` is 0."""
     return os.environ.get("PALPATE_CHECK_FINITE", "1") != "0"
-
-
-def available_memory() -> int | None:
-    """Bytes of memory available now (Linux: MemAvailable), or None where it cannot be read."""
-    try:
-        with open("/proc/meminfo", encoding="ascii") as fh:
-            for line in fh:
-                if line.startswith("MemAvailable:"):
-                    return int(line.split()[1]) * 1024
-    except (OSError, ValueError, IndexError):
-        pass
-    try:
-        return os.sysconf("SC_AVPHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")
-    except (ValueError, OSError, AttributeError):
-        return None
-
-
-def _bytes(n: float) -> str:
-    return f"{n / 2**30:.1f} GiB" if n >= 2**30 else f"{n / 2**20:.1f} MiB"
 
 
 class _NonFinite(Exception):
@@ -222,6 +203,9 @@ class Simulator:
             self._call(0, 0, self._no_log, self._no_rows, 1)  # compiles, or loads from the disk cache
         except Exception as exc:
             if not is_cache_error(exc):
+                named = kernel_error(layout, exc)
+                if named is not None:
+                    raise named from None
                 raise
             drop_cache_entry(self._loop, exc)
             self._loop = load_loop(layout.kinds, layout if specialize else None, self.checked, layout.variants)

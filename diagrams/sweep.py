@@ -244,6 +244,21 @@ class LocalProcesses(InProcess):
             pool.shutdown(wait=True)
 
 
+def _retire_failed_client(exc: BaseException, client_type) -> None:
+    """Mark the half-built ``distributed.Client`` of a failed connection closed, so that its ``__del__`` (at
+    garbage collection or exit) does not try to close it against the unreachable scheduler and print a traceback."""
+    tb = exc.__traceback__
+    while tb is not None:
+        client = tb.tb_frame.f_locals.get("self")
+        if isinstance(client, client_type) and getattr(client, "status", None) != "closed":
+            try:
+                client._loop_runner.stop()
+            except Exception:  # noqa: BLE001 - best effort: the client never connected
+                pass
+            client.status = "closed"
+        tb = tb.tb_next
+
+
 class DaskCluster(InProcess):
     """An existing ``dask.distributed`` cluster: a scheduler address or a ``distributed.Client``."""
 
@@ -261,6 +276,7 @@ class DaskCluster(InProcess):
             try:
                 self.client, self._own = Client(address, timeout=f"{timeout}s", set_as_default=False), True
             except Exception as exc:  # noqa: BLE001 - OSError, TimeoutError, ValueError by transport
+                _retire_failed_client(exc, Client)
                 raise SweepError(f"cannot connect to the Dask scheduler at {address}: "
                                  f"{type(exc).__name__}: {exc}".rstrip(": ")) from None
         self.name = f"dask ({self.client.scheduler.address})"

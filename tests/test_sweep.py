@@ -185,3 +185,22 @@ def test_backend_choices_and_bad_addresses():
         LocalProcesses(0)
     with pytest.raises(ValueError, match="on_error"):
         run_sweep(failing_study, grid(x=[1]), on_error="ignore")
+
+
+def test_an_unreachable_scheduler_gives_its_message_and_no_traceback_at_exit():
+    import subprocess
+    import sys
+
+    pytest.importorskip("distributed")
+    # an unknown host, and an address where connections hang (no route): both leave a half-built Client
+    script = ("from palpate.diagrams.sweep import DaskCluster, SweepError\n"
+              "for address in ('tcp://nonexistent.invalid:8786', 'tcp://10.255.255.1:8786'):\n"
+              "    try:\n"
+              "        DaskCluster(address, timeout=1.0)\n"
+              "    except SweepError as exc:\n"
+              "        print(exc)\n")
+    done = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=120)
+    assert done.returncode == 0, done.stderr
+    assert "cannot connect to the Dask scheduler at tcp://nonexistent.invalid:8786" in done.stdout
+    assert "cannot connect to the Dask scheduler at tcp://10.255.255.1:8786" in done.stdout
+    assert "Traceback" not in done.stderr and "Client.__del__" not in done.stderr, done.stderr
