@@ -55,6 +55,7 @@ from __future__ import annotations
 import io
 import keyword
 import math
+import os
 import pickle
 import re
 import struct
@@ -1007,3 +1008,85 @@ def export_c(sim_or_diagram, directory, name: str = "loop", target: str = "host"
     write_atomically(export.object_path, lambda fh: fh.write(obj))
     write_text_atomically(export.header_path, _header(export, sim, description))
     return export
+
+
+# -- the command line: palpate export FILE_OR_MODULE:FUNCTION -o DIR -----------------------------------------
+
+
+def load_source(spec: str):
+    """The Diagram (or Simulator) that ``spec`` names: a saved diagram ``FILE.toml``/``FILE.json``
+    (:meth:`Diagram.load`), or ``MODULE:FUNCTION`` / ``path/to/file.py:FUNCTION`` called with no arguments.
+
+    Raises ValueError naming what could not be found or what the function returned.
+    """
+    import importlib
+    import importlib.util
+    import sys
+
+    from .diagram import Diagram
+    from .runtime import Simulator
+
+    where, colon, function = str(spec).rpartition(":")
+    if not colon or not function.isidentifier():
+        path = Path(spec)
+        if path.suffix.lower() not in (".toml", ".json"):
+            raise ValueError(f"export source must be FILE.toml, FILE.json or MODULE:FUNCTION, got {spec!r}")
+        if not path.is_file():
+            raise ValueError(f"export source {spec!r}: no such file")
+        return Diagram.load(path)
+    if where.endswith(".py") or "/" in where or "\\" in where:
+        path = Path(where)
+        if not path.is_file():
+            raise ValueError(f"export source {spec!r}: no such file {where!r}")
+        name = "palpate_export_" + re.sub(r"\W", "_", path.resolve().stem)
+        module_spec = importlib.util.spec_from_file_location(name, path)
+        module = importlib.util.module_from_spec(module_spec)
+        sys.modules[name] = module  # numba's disk cache finds the kernels of a registered module
+        module_spec.loader.exec_module(module)
+    else:
+        if "" not in sys.path and os.getcwd() not in sys.path:
+            sys.path.insert(0, os.getcwd())  # as ``python -m`` does: modules of the current folder
+        try:
+            module = importlib.import_module(where)
+        except ImportError as exc:
+            raise ValueError(f"export source {spec!r}: cannot import {where!r} ({exc})") from exc
+    make = getattr(module, function, None)
+    if not callable(make):
+        raise ValueError(f"export source {spec!r}: {where!r} has no function {function!r}")
+    made = make()
+    if not isinstance(made, (Diagram, Simulator)):
+        raise ValueError(f"export source {spec!r}: {function}() must return a Diagram or a compiled Simulator, "
+                         f"got {type(made).__name__}")
+    return made
+
+
+def command_options(p) -> None:
+    """The options of ``palpate export``."""
+    p.add_argument("source", metavar="FILE_OR_MODULE:FUNCTION",
+                   help="a saved diagram (.toml or .json), or MODULE:FUNCTION or path/file.py:FUNCTION returning one")
+    p.add_argument("-o", "--out", type=Path, required=True, metavar="DIR", help="where NAME.o and NAME.h go")
+    p.add_argument("--name", default="loop", help="the C prefix of every symbol (default loop: loop_step, ...)")
+    p.add_argument("--target", choices=TARGETS, default="host",
+                   help="host: this CPU (default); generic: any x86-64 CPU")
+    p.add_argument("--specialize", action="store_true",
+                   help="compile the loop specialized to this diagram's layout (compile(specialize=True))")
+
+
+def command(args) -> int:
+    """Run ``palpate export``: exit 0, 2 for a source or name that does not work (one line on stderr)."""
+    import sys
+
+    from .diagram import Diagram
+
+    try:
+        _check_name(args.name)
+        made = load_source(args.source)
+    except ValueError as exc:
+        print(f"palpate: error: {exc}", file=sys.stderr)
+        return 2
+    if isinstance(made, Diagram):
+        made = made.compile(log=None, progress=False, specialize=args.specialize)
+    export = export_c(made, args.out, name=args.name, target=args.target)
+    print(f"wrote {export.object_path} and {export.header_path}: {export.n_inputs} inputs, "
+          f"{export.n_outputs} outputs, dt {export.dt!r} s; build with: cc main.c {export.object_path} -lm")
+    return 0

@@ -421,6 +421,9 @@ COMMANDS["serve-plant"] = Command(
     "serve a saved diagram's exported ports over UDP (frames of palpate.diagrams.realtime.frames)",
     lambda p: _imported("palpate.diagrams.exploration.serve_plant:options")(p),
     "palpate.diagrams.exploration.serve_plant:main")
+COMMANDS["export"] = Command(
+    "export a diagram as a C object file and header (palpate.diagrams.export)",
+    lambda p: _imported("palpate.diagrams.export:command_options")(p), "palpate.diagrams.export:command")
 
 
 # -- commands ---------------------------------------------------------------------

@@ -463,3 +463,19 @@ def test_the_target_is_host_or_generic(readme, tmp_path):
         export_c(readme[0], tmp_path, target="arm64")
     with pytest.raises(ValueError, match="Diagram or a compiled Simulator"):
         export_c("loop.py", tmp_path)
+
+
+def test_palpate_export_takes_a_saved_diagram_or_a_function(cc, readme, tmp_path, capsys):
+    from palpate.diagrams.exploration.cli import main
+
+    saved = tmp_path / "readme.toml"
+    load_example().diagram().save(saved)
+    assert main(["export", str(saved), "-o", str(tmp_path / "saved")]) == 0
+    assert main(["export", f"{EXAMPLE / 'readme_loop.py'}:diagram", "-o", str(tmp_path / "fn"), "--name", "fn"]) == 0
+    assert (tmp_path / "fn" / "fn.o").is_file() and "FN_N_OUTPUTS 2" in (tmp_path / "fn" / "fn.h").read_text()
+    assert main(["export", "no_such_module_here:diagram", "-o", str(tmp_path / "x")]) == 2
+    assert main(["export", str(saved), "-o", str(tmp_path / "x"), "--name", "9lives"]) == 2
+    assert "C identifier" in capsys.readouterr().err
+    exe = build(cc, tmp_path / "loop", [EXAMPLE / "main.c", tmp_path / "saved" / "loop.o"], [tmp_path / "saved"])
+    printed = np.loadtxt(subprocess.run([str(exe)], capture_output=True, text=True, check=True).stdout.splitlines())
+    assert same_bits(printed[:, 1:], run_python(readme[0], W1_TICKS)), "the saved diagram runs the README loop"
