@@ -43,7 +43,8 @@ with inputs ``p``, ``v``, ``f_sensed`` and output ``f``), so the signals are nam
 Linearization: the diagram is multirate (robot, tissue, sensor and 40-tap
 average at 5 kHz; controller and 30-tap average at 1 kHz; the decimation in
 between), so it is linearized lifted to the 1 kHz control period
-(``linearize(..., period=1e-3)``), which is exact at the controller's ports; the
+(``linearize(..., period=1e-3)``, also what ``linearize`` takes without ``period=``: the
+slowest rate on the path), which is exact at the controller's ports; the
 loop transfer is cut at the PI's input (``loop_break="rig.ctrl.pi.u"``); the rig's
 position filter, on no path of the loop, is left out. The operating
 point is the contact equilibrium: the probe at rest at depth ``f_d / k``, with
@@ -74,6 +75,12 @@ Results (``examples/frequency_response.py``; robot 0.5 kg, tissue damping
   0.8 and 1.25 times that stiffness, the force error's envelope shrinks to 0.51
   and grows to 2.1 times in 1.5 s, where the linearization's dominant pole
   predicts 0.51 and 2.24.
+
+Boundaries are located two ways: :func:`critical_stiffness` (Brent's method on the
+spectral radius, to ``rtol``) gives a value; :func:`boundary_bracket` bisects between a
+stable and an unstable stiffness and gives the pair that holds the boundary, which is what
+the stability study's figure draws (the grid's neighbouring samples in the quick run,
+bisected to 0.2 % in the full run), never a point.
 """
 
 from __future__ import annotations
