@@ -139,8 +139,10 @@ def model_state_space(field: str, sys):
     if kind == "control":
         import control
 
-        ss = sys if isinstance(sys, control.StateSpace) else control.ss(sys)
-        mats = (ss.A, ss.B, ss.C, ss.D)
+        if isinstance(sys, control.StateSpace):
+            mats = (sys.A, sys.B, sys.C, sys.D)
+        else:
+            mats = _realize_entries(control, sys)
     else:
         ss = sys.to_ss()
         mats = (ss.A, ss.B, ss.C, ss.D)
@@ -148,6 +150,35 @@ def model_state_space(field: str, sys):
     if A.size == 0:
         raise ValueError(f"{field}: the model has no states (a pure gain); use Gain")
     return A, B, C, D, _model_dt(sys, kind)
+
+
+def _realize_entries(control, tf):
+    """A state space of a python-control transfer function, entry by entry (no slycot needed for MIMO).
+
+    Each entry ``G[i][j]`` is realized on its own (``control.ss`` of a SISO function);
+    the states are stacked, entry ``(i, j)`` reads input ``j`` and adds to output ``i``.
+    Exact, not minimal (a pole shared by entries appears once per entry).
+    """
+    from scipy.linalg import block_diag
+
+    p, m = tf.noutputs, tf.ninputs
+    As, Bs, Cs = [], [], []
+    D = np.zeros((p, m))
+    for i in range(p):
+        for j in range(m):
+            entry = control.ss(control.tf(tf.num[i][j], tf.den[i][j], tf.dt))
+            n = entry.nstates
+            As.append(np.asarray(entry.A, dtype=np.float64).reshape(n, n))
+            B = np.zeros((n, m))
+            B[:, j] = np.asarray(entry.B, dtype=np.float64).reshape(n)
+            C = np.zeros((p, n))
+            C[i, :] = np.asarray(entry.C, dtype=np.float64).reshape(n)
+            Bs.append(B)
+            Cs.append(C)
+            D[i, j] = float(np.asarray(entry.D).reshape(-1)[0])
+    n_total = sum(A.shape[0] for A in As)
+    A = block_diag(*As) if n_total else np.zeros((0, 0))
+    return A, np.vstack(Bs) if n_total else np.zeros((0, m)), np.hstack(Cs) if n_total else np.zeros((p, 0)), D
 
 
 def model_transfer_function(field: str, sys):
@@ -235,6 +266,15 @@ def _no_extra(owner: str, **given) -> None:
         if value is not None:
             raise ValueError(f"{owner}: with a model as the first argument {name} comes from the model; "
                              f"leave it out, got {name}={value!r}")
+
+
+def _check_discretized(owner: str, method: str, T: float, fields: str, *coefficients: np.ndarray) -> None:
+    """ValueError naming the parameters when a discretization's coefficients are not all finite."""
+    if all(np.isfinite(c).all() for c in coefficients):
+        return
+    raise ValueError(f"{owner} {fields}: the {method} discretization at the block's period T = {T:g} s has "
+                     "coefficients that are not finite (overflow: the model's time constants are far shorter "
+                     "than T, or it grows too fast); use a shorter period (rate=, sample_time=) or rescale the model")
 
 
 def _initial_state(owner: str, x0, n: int) -> np.ndarray:
@@ -469,7 +509,9 @@ class StateSpace(_StateSpaceBlock):
                 "StateSpace: the new matrices give direct feedthrough (nonzero discrete D), but the block was "
                 "built without it; make a new block"
             )
-        Ad, Bd, Cd, Dd = discretize(A, B, C, D, T, self.method, prewarp)
+        with np.errstate(over="ignore", invalid="ignore"):
+            Ad, Bd, Cd, Dd = discretize(A, B, C, D, T, self.method, prewarp)
+        _check_discretized("StateSpace", self.method, T, "A, B, C, D", Ad, Bd, Cd, Dd)
         if not self._has_feedthrough:
             Dd = np.zeros_like(Dd)     # D = 0 and every C A^k B = 0: the exact Dd is 0, drop rounding residue
         return Ad, Bd, Cd, Dd
@@ -691,6 +733,8 @@ def _bilinear_tf(b: np.ndarray, a: np.ndarray, c: float):
 def _zoh_tf(b: np.ndarray, a: np.ndarray, T: float):
     A, B, C, D = _companion(b, a)
     Ad, Bd, Cd, Dd = discretize(A, B, C, D, T, "zoh")
+    if not (np.isfinite(Ad).all() and np.isfinite(Bd).all()):
+        return np.full(a.size, np.inf), np.full(a.size, np.inf)     # refused by the caller, naming num, den
     den = np.poly(Ad) if A.size else np.ones(1)
     num = (np.poly(Ad - Bd @ Cd) if A.size else np.ones(1)) + (Dd[0, 0] - 1.0) * den
     num = np.real(num)
@@ -741,10 +785,13 @@ class TransferFunction(_TransferFunctionBlock):
         prewarp = float(values["prewarp"])
         if prewarp < 0 or (prewarp > 0 and self.method != "bilinear"):
             raise ValueError(f"TransferFunction prewarp must be 0 (none) or a positive frequency in Hz for bilinear, got {prewarp!r}")
-        if self.method == "zoh":
-            return _zoh_tf(b, a, T)
-        Tw = _warped_period("TransferFunction", T, prewarp)
-        return _bilinear_tf(b, a, 2.0 / Tw)
+        with np.errstate(over="ignore", invalid="ignore"):
+            if self.method == "zoh":
+                num, den = _zoh_tf(b, a, T)
+            else:
+                num, den = _bilinear_tf(b, a, 2.0 / _warped_period("TransferFunction", T, prewarp))
+        _check_discretized("TransferFunction", self.method, T, "num, den", num, den)
+        return num, den
 
     def pack_params(self, values, dt):
         return self._pack(*self._coefficients(values, self.period(dt)))

@@ -346,3 +346,90 @@ def test_state_space_in_a_slower_nested_diagram_is_discretized_at_its_period():
     assert sim.block("slow.plant").lti()[4] == pytest.approx(4 * DT)
     with pytest.raises(ValueError, match="period"):
         d.blocks["slow"].blocks["plant"].lti()      # the user's block is left as it was built
+
+
+# -- models from python-control and scipy ---------------------------------------------------
+
+
+def _kernel_run(block, u, dt=DT):
+    from palpate.blocks.testing import run_block as run_kernels
+
+    return run_kernels(block, {"u": u}, dt=dt).outputs["y"]
+
+
+def test_blocks_built_from_models_run_the_raw_matrix_trajectory_bit_for_bit():
+    rng = np.random.default_rng(7)
+    u2 = rng.normal(size=(200, 2))
+    u1 = u2[:, :1]
+    A = random_stable(rng, 3)
+    B, C, D = rng.normal(size=(3, 2)), rng.normal(size=(2, 3)), rng.normal(size=(2, 2))
+    raw = _kernel_run(DiscreteStateSpace(A, B, C, D), u2)
+    for model in (ct.ss(A, B, C, D, DT), scipy.signal.dlti(A, B, C, D, dt=DT)):
+        np.testing.assert_array_equal(_kernel_run(DiscreteStateSpace(model), u2), raw)
+    Ac, Bc, Cc = np.array([[0.0, 1.0], [-4.0, -0.4]]), np.array([[0.0], [1.0]]), np.array([[1.0, 0.0]])
+    raw_c = _kernel_run(StateSpace(Ac, Bc, Cc, method="zoh"), u1)
+    for model in (ct.ss(Ac, Bc, Cc, 0), scipy.signal.lti(Ac, Bc, Cc, 0)):
+        np.testing.assert_array_equal(_kernel_run(StateSpace(model, method="zoh"), u1), raw_c)
+    # a discrete TF in powers of z: (z + 0.5) / (z^2 - 1.2 z + 0.5) = (z^-1 + 0.5 z^-2) / (1 - 1.2 z^-1 + 0.5 z^-2)
+    raw_tf = _kernel_run(DiscreteTransferFunction([0.0, 1.0, 0.5], [1.0, -1.2, 0.5]), u1)
+    for model in (ct.tf([1.0, 0.5], [1.0, -1.2, 0.5], DT), scipy.signal.dlti([1.0, 0.5], [1.0, -1.2, 0.5], dt=DT)):
+        np.testing.assert_array_equal(_kernel_run(DiscreteTransferFunction(model), u1), raw_tf)
+    np.testing.assert_allclose(raw_tf[:, 0], scipy.signal.dlsim(([1.0, 0.5], [1.0, -1.2, 0.5], DT), u1[:, 0])[1][:, 0],
+                               rtol=1e-12, atol=1e-12)
+    raw_ctf = _kernel_run(TransferFunction([2.0, 1.0], [1.0, 3.0, 2.0]), u1)
+    for model in (ct.tf([2.0, 1.0], [1.0, 3.0, 2.0]), scipy.signal.lti([2.0, 1.0], [1.0, 3.0, 2.0])):
+        np.testing.assert_array_equal(_kernel_run(TransferFunction(model), u1), raw_ctf)
+
+
+def test_a_mimo_transfer_function_goes_to_the_state_space_blocks_only():
+    G = ct.tf([[[1.0], [2.0]], [[1.0, 0.0], [1.0]]], [[[1.0, -0.5], [1.0, -0.2]], [[1.0, -0.3], [1.0, 0.1]]], DT)
+    block = DiscreteStateSpace(G)
+    u = np.random.default_rng(8).normal(size=(100, 2))
+    y = np.zeros((100, 2))
+    for i in range(2):
+        for j in range(2):
+            num, den = G.num[i][j], G.den[i][j]
+            num = np.concatenate([np.zeros(len(den) - len(num)), num])       # powers of z to z^-1
+            y[:, i] += scipy.signal.lfilter(num, den, u[:, j])
+    np.testing.assert_allclose(_kernel_run(block, u), y, rtol=1e-10, atol=1e-12)
+    with pytest.raises(ValueError, match="DiscreteTransferFunction sys: a transfer-function block is SISO .* "
+                                         "give a MIMO model to DiscreteStateSpace or StateSpace"):
+        DiscreteTransferFunction(G)
+
+
+def test_a_models_period_must_be_the_blocks_and_kinds_must_match():
+    d = Diagram(dt=0.005)
+    d.add("src", Playback(np.zeros((4, 1))))
+    d.add("g", DiscreteTransferFunction(ct.tf([1.0], [1.0, -0.5], DT)))
+    d.connect("src.y", "g.u")
+    with pytest.raises(DiagramError, match=r"'g'.*model dt must equal the block's period 0.005 s, got dt=0.01"):
+        d.compile()
+    ok = Diagram(dt=0.005)
+    ok.add("src", Playback(np.zeros((4, 1))))
+    ok.add("g", DiscreteTransferFunction(ct.tf([1.0], [1.0, -0.5], DT), rate=2))
+    ok.connect("src.y", "g.u")
+    ok.compile()
+    with pytest.raises(ValueError, match="DiscreteStateSpace sys is a continuous-time model; give it to StateSpace"):
+        DiscreteStateSpace(ct.ss([[-1.0]], [[1.0]], [[1.0]], 0))
+    with pytest.raises(ValueError, match="TransferFunction sys is a discrete-time model"):
+        TransferFunction(ct.tf([1.0], [1.0, -0.5], DT))
+    with pytest.raises(ValueError, match="improper"):
+        DiscreteTransferFunction(ct.tf([1.0, 0.0, 0.0], [1.0, -0.5], DT))
+    with pytest.raises(ValueError, match="with a model as the first argument B comes from the model"):
+        DiscreteStateSpace(ct.ss([[0.5]], [[1.0]], [[1.0]], 0, DT), B=[[1.0]])
+    with pytest.raises(ValueError, match="DiscreteStateSpace needs A, B and C"):
+        DiscreteStateSpace([[0.5]])
+
+
+@pytest.mark.parametrize("block", [
+    lambda: StateSpace([[1e3]], [[1.0]], [[1.0]], method="zoh"),
+    lambda: TransferFunction([1.0], [1.0, -1e3], method="zoh"),
+])
+def test_discretizations_that_overflow_are_refused_naming_the_parameters(block):
+    d = Diagram(dt=1.0)
+    d.add("src", Playback(np.zeros((3, 1))))
+    d.add("plant", block())
+    d.connect("src.y", "plant.u")
+    with pytest.raises(DiagramError, match=r"'plant'.*(A, B, C, D|num, den): the zoh discretization at the block's "
+                                           r"period T = 1 s has coefficients that are not finite"):
+        d.compile()
