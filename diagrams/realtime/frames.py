@@ -40,7 +40,9 @@ Sequence numbers: a client numbers its requests 1, 2, 3, ... and waits for the r
 same number, dropping any other (a duplicate or a late reply to an earlier try). The plant
 answers a repeat of the last request it ran from its cache without running it again (the
 request was retried because its reply was lost), and drops a request older than that (a
-datagram reordered behind its retry). A request from a new client address starts a new count.
+datagram reordered behind its retry). A request from a new client address starts a new count:
+the plant serves one client at a time (two clients stepping it in turn would each see the
+other's ticks, and a retry could run twice).
 """
 
 from __future__ import annotations
