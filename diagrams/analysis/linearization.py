@@ -42,8 +42,12 @@ sampling of its measurements at the period's ticks. A model built at the fast
 rate with the controller's transfer function (as if it ran every base tick)
 leaves that hold out; the hold delays by about half a period, so such a model
 shows about ``180 * f * T`` degrees more phase at ``f`` Hz for a period of ``T`` s
-(0.36 deg at 1 Hz for T = 1 ms): the phase margin differs by that at the gain
-crossover, the gain margin by the magnitude change that moves the phase crossover.
+(0.36 deg at 1 Hz for T = 1 ms), plus whatever the controller's discretization at
+the other rate changes (README, "A cascade, one loop at a time": 0.6 and 2.2 deg of
+phase margin, 1.2 and 14 dB of gain margin for its motor cascade). The phase margin
+differs by that phase at the gain crossover; the gain margin by the magnitude change
+where the phase crossover moves, which can be large when it moves towards the slow
+rate's Nyquist frequency.
 For a break at a port of a fast block, the lifted loop sees only the period's
 first tick (inputs held, outputs sampled): it is the loop of a controller that
 would act once a period, not the fast loop; break at the slow side.
