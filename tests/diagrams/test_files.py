@@ -79,8 +79,8 @@ def _stateful():
     return StateMachine(machine(), sample_time=2e-3)
 
 
-def _blocks():
-    """Name -> (a block away from its defaults, widths of the sources its inputs get where they inherit)."""
+def _factories() -> dict:
+    """Name -> a function making that block with arguments away from its defaults."""
     import palpate.blocks as B
     import palpate.blocks.paper as P
     from palpate.blocks.paper.scan_estimation import IndentationCorrection, NormalRegressor
@@ -88,56 +88,60 @@ def _blocks():
 
     A = [[0.9, 0.1], [0.0, 0.8]]
     return {
-        "Constant": B.Constant([1.5, -2.0]),
-        "Step": B.Step(time=0.004, final=[2.0, 3.0], initial=-1.0),
-        "Sine": B.Sine(amplitude=0.3, frequency=7.0, phase=0.2, offset=0.1, sample_time=2e-3),
-        "Chirp": B.Chirp(amplitude=0.5, f0=1.0, f1=20.0, duration=0.05, phase=0.1, offset=-0.2),
-        "Playback": B.Playback(np.arange(12.0).reshape(6, 2) / 7.0, at_end="hold"),
-        "Gain": B.Gain([[1.0, 2.0], [0.5, -1.0]]),
-        "Sum": B.Sum("+-+", width=None),
-        "Product": B.Product(ops="*/"),
-        "Saturation": B.Saturation(lower=-0.05, upper=INF),
-        "Mux": B.Mux([1, 2]),
-        "Demux": B.Demux([2, 1]),
-        "Selector": B.Selector([2, 0], input_width=None),
-        "UnitDelay": B.UnitDelay(initial=0.25, width=None),
-        "FirstOrderLowPass": B.FirstOrderLowPass(30.0, initial=0.2),
-        "MovingAverage": B.MovingAverage(7, rate=2, offset=1),
-        "Decimate": B.Decimate(3, mode="sample", offset=1, initial=0.5, width=None),
-        "DiscreteStateSpace": B.DiscreteStateSpace(A, [[0.0], [1.0]], [[1.0, 0.0]], [[0.1]], x0=[0.1, 0.0]),
-        "StateSpace": B.StateSpace([[0.0, 1.0], [-200.0, -4.0]], [[0.0], [2.0]], [[1.0, 0.0]], 0.0, method="bilinear",
+        "Constant": lambda: B.Constant([1.5, -2.0]),
+        "Step": lambda: B.Step(time=0.004, final=[2.0, 3.0], initial=-1.0),
+        "Sine": lambda: B.Sine(amplitude=0.3, frequency=7.0, phase=0.2, offset=0.1, sample_time=2e-3),
+        "Chirp": lambda: B.Chirp(amplitude=0.5, f0=1.0, f1=20.0, duration=0.05, phase=0.1, offset=-0.2),
+        "Playback": lambda: B.Playback(np.arange(12.0).reshape(6, 2) / 7.0, at_end="hold"),
+        "Gain": lambda: B.Gain([[1.0, 2.0], [0.5, -1.0]]),
+        "Sum": lambda: B.Sum("+-+", width=None),
+        "Product": lambda: B.Product(ops="*/"),
+        "Saturation": lambda: B.Saturation(lower=-0.05, upper=INF),
+        "Mux": lambda: B.Mux([1, 2]),
+        "Demux": lambda: B.Demux([2, 1]),
+        "Selector": lambda: B.Selector([2, 0], input_width=None),
+        "UnitDelay": lambda: B.UnitDelay(initial=0.25, width=None),
+        "FirstOrderLowPass": lambda: B.FirstOrderLowPass(30.0, initial=0.2),
+        "MovingAverage": lambda: B.MovingAverage(7, rate=2, offset=1),
+        "Decimate": lambda: B.Decimate(3, mode="sample", offset=1, initial=0.5, width=None),
+        "DiscreteStateSpace": lambda: B.DiscreteStateSpace(A, [[0.0], [1.0]], [[1.0, 0.0]], [[0.1]], x0=[0.1, 0.0]),
+        "StateSpace": lambda: B.StateSpace([[0.0, 1.0], [-200.0, -4.0]], [[0.0], [2.0]], [[1.0, 0.0]], 0.0, method="bilinear",
                                    prewarp=5.0),
-        "DiscreteTransferFunction": B.DiscreteTransferFunction([0.1, 0.2], [1.0, -0.5], width=None),
-        "TransferFunction": B.TransferFunction([1.0], [0.01, 1.0], method="zoh"),
-        "PID": B.PID(kp=2.0, ki=3.0, kd=0.1, derivative_filter=50.0, lower=-INF, upper=0.2, width=None),
-        "DiscreteIntegrator": B.DiscreteIntegrator(gain=2.0, method="trapezoidal", initial=0.1, lower=-1.0,
+        "DiscreteTransferFunction": lambda: B.DiscreteTransferFunction([0.1, 0.2], [1.0, -0.5], width=None),
+        "TransferFunction": lambda: B.TransferFunction([1.0], [0.01, 1.0], method="zoh"),
+        "PID": lambda: B.PID(kp=2.0, ki=3.0, kd=0.1, derivative_filter=50.0, lower=-INF, upper=0.2, width=None),
+        "DiscreteIntegrator": lambda: B.DiscreteIntegrator(gain=2.0, method="trapezoidal", initial=0.1, lower=-1.0,
                                                    upper=INF),
-        "ComputedTorque": B.ComputedTorque(0.5, [100.0, 120.0, 140.0], 20.0, viscous=0.3, coulomb=0.01,
+        "ComputedTorque": lambda: B.ComputedTorque(0.5, [100.0, 120.0, 140.0], 20.0, viscous=0.3, coulomb=0.01,
                                            coulomb_velocity="measured"),
-        "RLS": B.RLS(2, initial_covariance=100.0, initial_estimate=[0.5, -0.5], forgetting=0.99,
+        "RLS": lambda: B.RLS(2, initial_covariance=100.0, initial_estimate=[0.5, -0.5], forgetting=0.99,
                      covariance_cap=None),
-        "ODE": B.ODE(oscillator, [0.01, 0.0], inputs=1, params={"k": 400.0, "c": 3.0}, substeps=2, method="heun"),
-        "StateMachine": _stateful(),
-        "LeastConstraint": P.LeastConstraint(plane_normal=(0.0, 0.6, 0.8), anisotropy_max=0.7),
-        "ForceCorrector": P.ForceCorrector(plane_normal=None, shrink=0.4),
-        "CleftMonitor": P.CleftMonitor(1e-3, 0.05, max_nodes=50, window=4, remedy=False),
-        "TargetRamp": P.TargetRamp([0.001, 0.002, 0.0]),
-        "ImpedanceEstimator": P.ImpedanceEstimator(2e-3, force_noise_std=0.02, forgetting=0.999,
+        "ODE": lambda: B.ODE(oscillator, [0.01, 0.0], inputs=1, params={"k": 400.0, "c": 3.0}, substeps=2, method="heun"),
+        "StateMachine": lambda: _stateful(),
+        "LeastConstraint": lambda: P.LeastConstraint(plane_normal=(0.0, 0.6, 0.8), anisotropy_max=0.7),
+        "ForceCorrector": lambda: P.ForceCorrector(plane_normal=None, shrink=0.4),
+        "CleftMonitor": lambda: P.CleftMonitor(1e-3, 0.05, max_nodes=50, window=4, remedy=False),
+        "TargetRamp": lambda: P.TargetRamp([0.001, 0.002, 0.0]),
+        "ImpedanceEstimator": lambda: P.ImpedanceEstimator(2e-3, force_noise_std=0.02, forgetting=0.999,
                                                    covariance_cap=None, with_reset=True, initial_bias=[0.0, 0.0, 0.01]),
-        "HybridForceMotion": P.HybridForceMotion(0.5, 100.0, 20.0, normal=(0.0, 0.0, 1.0), force=0.05,
+        "HybridForceMotion": lambda: P.HybridForceMotion(0.5, 100.0, 20.0, normal=(0.0, 0.0, 1.0), force=0.05,
                                                  force_kp=0.5, initial_mode=1, sample_time=1e-3),
-        "ImpedanceModel": P.ImpedanceModel([[300.0, 0, 0], [0, 300.0, 0], [0, 0, 500.0]], B=2.0, M=1e-3,
+        "ImpedanceModel": lambda: P.ImpedanceModel([[300.0, 0, 0], [0, 300.0, 0], [0, 0, 500.0]], B=2.0, M=1e-3,
                                            initial_position=[0.0, 0.0, -1e-3]),
-        "RasterPath": P.RasterPath((0.0, 0.004, 0.0, 0.004), spacing=0.001, speed=0.01, gated=False, stop=False),
-        "CycloidPath": P.CycloidPath((0.0, 0.004, 0.0, 0.004), spacing=0.001, speed=0.01, a=2e-4, b=1e-3,
+        "RasterPath": lambda: P.RasterPath((0.0, 0.004, 0.0, 0.004), spacing=0.001, speed=0.01, gated=False, stop=False),
+        "CycloidPath": lambda: P.CycloidPath((0.0, 0.004, 0.0, 0.004), spacing=0.001, speed=0.01, a=2e-4, b=1e-3,
                                      origin=(0.0, 0.0, 0.001), stop=False),
-        "NormalRegressor": NormalRegressor((0.0, 0.0, 1.0), 20.0, gate_force=0.01, settle=0.002, sample_time=1e-3),
-        "IndentationCorrection": IndentationCorrection((0.0, 0.0, 1.0), 0.995, 0.01, min_stiffness=2.0,
+        "NormalRegressor": lambda: NormalRegressor((0.0, 0.0, 1.0), 20.0, gate_force=0.01, settle=0.002, sample_time=1e-3),
+        "IndentationCorrection": lambda: IndentationCorrection((0.0, 0.0, 1.0), 0.995, 0.01, min_stiffness=2.0,
                                                        sample_time=1e-3),
-        "CartesianRobot": CartesianRobot(0.4, viscous=1.0, coulomb=0.02, force_limit=INF, x0=[0.0, 0.0, 0.002]),
-        "ForceSensor": ForceSensor(noise_std=0.01, resolution=1 / 160, bias=[0.001, 0.0, -0.002], seed=7),
-        "Tissue": _tissue(),
+        "CartesianRobot": lambda: CartesianRobot(0.4, viscous=1.0, coulomb=0.02, force_limit=INF, x0=[0.0, 0.0, 0.002]),
+        "ForceSensor": lambda: ForceSensor(noise_std=0.01, resolution=1 / 160, bias=[0.001, 0.0, -0.002], seed=7),
+        "Tissue": lambda: _tissue(),
     }
+
+
+def _blocks() -> dict:
+    return {name: make() for name, make in _factories().items()}
 
 
 SERIALISABLE = (
@@ -165,38 +169,33 @@ def _inputs(block) -> dict:
     return out
 
 
-def _all_blocks_diagram() -> Diagram:
-    """Every block of :func:`_blocks` in one diagram, each input exported."""
-    d = Diagram(dt=DT, name="every_block")
-    for name, block in _blocks().items():
-        d.add(name, block)
+def _diagram_of(blocks: dict, name: str) -> Diagram:
+    """``blocks`` in one diagram, each input exported."""
+    d = Diagram(dt=DT, name=name)
+    for block_name, block in blocks.items():
+        d.add(block_name, block)
         for port, p in block.inputs.items():
-            d.export_input(f"{name}_{port}", f"{name}.{port}", width=_width(block, p))
+            d.export_input(f"{block_name}_{port}", f"{block_name}.{port}", width=_width(block, p))
     return d
 
 
-@pytest.fixture(scope="module")
-def saved(tmp_path_factory):
-    """The every-block diagram as built and as loaded from its TOML and its JSON file."""
-    folder = tmp_path_factory.mktemp("files")
-    original = _all_blocks_diagram()
-    return original, {fmt: Diagram.load(original.save(folder / f"every.{fmt}")) for fmt in ("toml", "json")}
-
-
 @pytest.mark.parametrize("name", SERIALISABLE)
-def test_every_block_comes_back_bit_for_bit_from_toml_and_json(saved, name):
+def test_every_block_comes_back_bit_for_bit_from_toml_and_json(tmp_path, name):
     """Each block, as loaded from either file, packs the same parameters and runs the same trajectory."""
     from palpate.blocks.testing import run_block
 
-    original, loaded = saved
-    block = original.blocks[name]
+    block = _factories()[name]()
+    original = _diagram_of({name: block}, name)
     inputs = _inputs(block)
     want = run_block(block, inputs, steps=STEPS, dt=DT, jit=False)
     for fmt in ("toml", "json"):
-        again = loaded[fmt].blocks[name]
+        loaded = Diagram.load(original.save(tmp_path / f"{name}.{fmt}"))
+        assert loaded.to_dict() == original.to_dict()
+        again = loaded.blocks[name]
         assert type(again) is type(block)
         got = run_block(again, inputs, steps=STEPS, dt=DT, jit=False)
-        assert got.params.tobytes() == want.params.tobytes(), fmt
+        serial = -1 if name == "ODE" else None  # an ODE's last kernel parameter numbers its instance (for messages)
+        assert got.params[:serial].tobytes() == want.params[:serial].tobytes(), fmt
         for kind in ("outputs", "states"):
             for key, value in getattr(want, kind).items():
                 assert getattr(got, kind)[key].tobytes() == value.tobytes(), (fmt, kind, key)
@@ -229,17 +228,17 @@ def _readme_loop() -> Diagram:
     return d
 
 
-def test_the_table_builds_every_listed_block():
-    assert tuple(_blocks()) == SERIALISABLE
+def test_the_table_makes_every_listed_block():
+    assert tuple(_factories()) == SERIALISABLE
 
 
-def test_the_saved_data_reads_back_the_same(saved):
-    original, loaded = saved
+def test_a_diagram_of_every_block_reads_back_the_same(tmp_path):
+    original = _diagram_of(_blocks(), "every_block")
     data = original.to_dict()
     assert data["format"] == FORMAT and data["version"] == VERSION == 1
     assert list(data) == ["format", "version", "name", "dt", "blocks", "connections", "inputs", "outputs"]
     for fmt in ("toml", "json"):
-        assert loaded[fmt].to_dict() == data
+        assert Diagram.load(original.save(tmp_path / f"every.{fmt}")).to_dict() == data
 
 
 def test_values_neither_format_holds_are_tagged(tmp_path):
@@ -435,3 +434,41 @@ def test_unknown_parameters_and_wrong_widths_are_refused_naming_them(tmp_path):
     with pytest.raises(DiagramError, match=r"pid.ki"):
         sim.load_params(path)
     assert sim.get_param("pid.kp") == 200.0  # rolled back
+
+
+# -- the README says what is tested here ---------------------------------------------------------
+
+
+def _readme() -> str:
+    from pathlib import Path
+
+    return (Path(__file__).resolve().parents[2] / "README.md").read_text(encoding="utf-8")
+
+
+def test_the_readme_lists_the_blocks_that_serialise():
+    import re
+
+    section = _readme().split("<!-- serialisable:start -->")[1].split("<!-- serialisable:end -->")[0]
+    assert tuple(re.findall(r"`(\w+)`", section)) == SERIALISABLE
+
+
+def test_the_readme_example_saves_loads_draws_and_tunes(tmp_path, monkeypatch):
+    import re
+    import runpy
+
+    import matplotlib
+
+    matplotlib.use("Agg")
+    code = re.search(r"<!-- tested: seeing-and-saving -->\n```python\n(.*?)\n```", _readme(), re.S).group(1)
+    monkeypatch.chdir(tmp_path)
+    script = tmp_path / "readme_seeing_and_saving.py"
+    script.write_text(code + "\n", encoding="utf-8")
+    ns = runpy.run_path(str(script), run_name=script.stem)
+    assert "<svg" in (tmp_path / "speed_loop.svg").read_text()
+    saved = tomllib.loads((tmp_path / "speed_loop.toml").read_text())
+    assert saved["blocks"]["pid"] == {"class": "palpate.blocks.control:PID",
+                                      "args": {"kp": 4.0, "ki": 20.0, "upper": 10.0}}
+    assert json.loads((tmp_path / "tuned.json").read_text())["pid.kp"] == [6.0]
+    plain = ns["d"].compile()
+    plain.set_param("pid.kp", 6.0)
+    assert ns["res"]["motor.y"].tobytes() == plain.run(duration=1.0, progress=False)["motor.y"].tobytes()
