@@ -15,3 +15,9 @@ clean:
 	rm -rf build loop trajectory.txt
 
 .PHONY: clean
+
+# make udp: the second example, a controller in C against the rig served over UDP (udp_plant.py)
+udp:
+	$(PYTHON) udp_plant.py
+
+.PHONY: udp
