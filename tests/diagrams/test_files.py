@@ -31,6 +31,12 @@ def oscillator(t, x, u, p, dx):
     dx[1] = -p[0] * x[0] - p[1] * x[1] + u[0]
 
 
+@njit(cache=True)
+def weighted_sum(u1, u2):
+    """A Function block's fn, saved by name."""
+    return 2.0 * u1[0] - u2[1], u1[1] * u2[0]
+
+
 def wall_friction(x, y):
     """A cleft's friction along its curve, saved by name."""
     return 0.1 + 0.05 * np.tanh(100.0 * x)
@@ -118,6 +124,19 @@ def _factories() -> dict:
                      covariance_cap=None),
         "ODE": lambda: B.ODE(oscillator, [0.01, 0.0], inputs=1, params={"k": 400.0, "c": 3.0}, substeps=2, method="heun"),
         "StateMachine": lambda: _stateful(),
+        "Delay": lambda: B.Delay(3, initial=[0.5, -0.5], width=None),
+        "Function": lambda: B.Function(weighted_sum, inputs=[2, 2], outputs=2, feedthrough=False, label="mix"),
+        "KalmanFilter": lambda: B.KalmanFilter([[1.0, DT], [0.0, 1.0]], [[0.0], [DT]], [[1.0, 0.0]], np.diag([1e-6, 1e-4]),
+                                               [[1e-4]], x0=[0.02, 0.0], P0=np.eye(2)),
+        "WhiteNoise": lambda: B.WhiteNoise([0.1, 0.2], seed=11, mean=[0.0, 1.0], unit="N"),
+        "BandLimitedNoise": lambda: B.BandLimitedNoise(1e-3, seed=5, width=3),
+        "DeadZone": lambda: B.DeadZone(-0.025, 0.025, width=None),
+        "Quantizer": lambda: B.Quantizer(0.005),
+        "RateLimiter": lambda: B.RateLimiter(5.0, -INF, initial=0.01),
+        "Relay": lambda: B.Relay(0.03, 0.015, on_value=2.0, off_value=-1.0),
+        "Switch": lambda: B.Switch(2, width=None),
+        "LookupTable": lambda: B.LookupTable([0.0, 0.01, 0.03, 0.1], [0.0, 1.0, -1.0, 2.0], extrapolate="linear"),
+        "LookupTable2D": lambda: B.LookupTable2D([0.0, 0.02, 0.05], [0.0, 0.05], [[0.0, 1.0], [2.0, 3.0], [4.0, 5.0]]),
         "LeastConstraint": lambda: P.LeastConstraint(plane_normal=(0.0, 0.6, 0.8), anisotropy_max=0.7),
         "ForceCorrector": lambda: P.ForceCorrector(plane_normal=None, shrink=0.4),
         "CleftMonitor": lambda: P.CleftMonitor(1e-3, 0.05, max_nodes=50, window=4, remedy=False),
@@ -148,7 +167,8 @@ SERIALISABLE = (
     "Constant", "Step", "Sine", "Chirp", "Playback", "Gain", "Sum", "Product", "Saturation", "Mux", "Demux", "Selector",
     "UnitDelay", "FirstOrderLowPass", "MovingAverage", "Decimate", "DiscreteStateSpace", "StateSpace",
     "DiscreteTransferFunction", "TransferFunction", "PID", "DiscreteIntegrator", "ComputedTorque", "RLS", "ODE",
-    "StateMachine", "LeastConstraint", "ForceCorrector", "CleftMonitor", "TargetRamp", "ImpedanceEstimator",
+    "StateMachine", "Delay", "Function", "KalmanFilter", "WhiteNoise", "BandLimitedNoise", "DeadZone", "Quantizer",
+    "RateLimiter", "Relay", "Switch", "LookupTable", "LookupTable2D", "LeastConstraint", "ForceCorrector", "CleftMonitor", "TargetRamp", "ImpedanceEstimator",
     "HybridForceMotion", "ImpedanceModel", "RasterPath", "CycloidPath", "NormalRegressor", "IndentationCorrection",
     "CartesianRobot", "ForceSensor", "Tissue",
 )
