@@ -75,17 +75,16 @@ def _check_limits(owner: str, lower: np.ndarray, upper: np.ndarray, w: int) -> N
 
 _PID_CHANNEL = Fields("PID coefficients (one row of w per field)", ("kp", 1), ("ki_T", 1), ("kd_Nf", 1),
                       ("a", 1), ("inverse", 1), ("lower", 1), ("upper", 1))
-_C_KP, _C_KIT, _C_KDNF, _C_A, _C_INV, _C_LO, _C_HI = _PID_CHANNEL.offset(
-    "kp", "ki_T", "kd_Nf", "a", "inverse", "lower", "upper")
+_C = _PID_CHANNEL.at
 _PID_STATE = Fields("PID state (one row of w per field)", ("i", 1), ("e_prev", 1), ("d_prev", 1))
-_S_I, _S_E, _S_D = _PID_STATE.offset("i", "e_prev", "d_prev")
+_S = _PID_STATE.at
 _S_ROWS = _PID_STATE.size
 
 _BUMPLESS_HEADER = Fields("bumpless PID header", ("has_track", 1), ("has_reset", 1))
-_B_TRACK, _B_RESET = _BUMPLESS_HEADER.offset("has_track", "has_reset")
+_B = _BUMPLESS_HEADER.at
 _BUMPLESS_CHANNEL = Fields("bumpless PID coefficients (one row of w per field)", *(
     (name, 1) for name in _PID_CHANNEL.names), ("tracking", 1))
-_BC_TRACK = _BUMPLESS_CHANNEL.offset("tracking")
+_BC = _BUMPLESS_CHANNEL.at
 _BH = _BUMPLESS_HEADER.size
 
 
@@ -94,10 +93,10 @@ def _pid_output(k, x, u, p, y):
     w = y.size
     for c in range(w):
         e = u[c]
-        d = (p[_C_A * w + c] * x[_S_D * w + c] + p[_C_KDNF * w + c] * (e - x[_S_E * w + c])) * p[_C_INV * w + c]
-        v = p[_C_KP * w + c] * e + x[_S_I * w + c] + d
-        lo = p[_C_LO * w + c]
-        hi = p[_C_HI * w + c]
+        d = (p[_C.a * w + c] * x[_S.d_prev * w + c] + p[_C.kd_Nf * w + c] * (e - x[_S.e_prev * w + c])) * p[_C.inverse * w + c]
+        v = p[_C.kp * w + c] * e + x[_S.i * w + c] + d
+        lo = p[_C.lower * w + c]
+        hi = p[_C.upper * w + c]
         if v > hi:
             v = hi
         elif v < lo:
@@ -110,30 +109,30 @@ def _pid_update(k, x, u, p):
     w = x.size // _S_ROWS
     for c in range(w):
         e = u[c]
-        d = (p[_C_A * w + c] * x[_S_D * w + c] + p[_C_KDNF * w + c] * (e - x[_S_E * w + c])) * p[_C_INV * w + c]
-        v = p[_C_KP * w + c] * e + x[_S_I * w + c] + d
-        blocked = (v > p[_C_HI * w + c] and e > 0.0) or (v < p[_C_LO * w + c] and e < 0.0)
+        d = (p[_C.a * w + c] * x[_S.d_prev * w + c] + p[_C.kd_Nf * w + c] * (e - x[_S.e_prev * w + c])) * p[_C.inverse * w + c]
+        v = p[_C.kp * w + c] * e + x[_S.i * w + c] + d
+        blocked = (v > p[_C.upper * w + c] and e > 0.0) or (v < p[_C.lower * w + c] and e < 0.0)
         if not blocked:
-            x[_S_I * w + c] = x[_S_I * w + c] + p[_C_KIT * w + c] * e
-        x[_S_E * w + c] = e
-        x[_S_D * w + c] = d
+            x[_S.i * w + c] = x[_S.i * w + c] + p[_C.ki_T * w + c] * e
+        x[_S.e_prev * w + c] = e
+        x[_S.d_prev * w + c] = d
 
 
 @njit(cache=True)
 def _bumpless_output(k, x, u, p, y):
     w = y.size
-    has_track = p[_B_TRACK] != 0.0
+    has_track = p[_B.has_track] != 0.0
     at_reset = w + w if has_track else w
-    reset = p[_B_RESET] != 0.0 and u[at_reset] != 0.0
+    reset = p[_B.has_reset] != 0.0 and u[at_reset] != 0.0
     for c in range(w):
-        i = 0.0 if reset else x[_S_I * w + c]
-        ep = 0.0 if reset else x[_S_E * w + c]
-        dp = 0.0 if reset else x[_S_D * w + c]
+        i = 0.0 if reset else x[_S.i * w + c]
+        ep = 0.0 if reset else x[_S.e_prev * w + c]
+        dp = 0.0 if reset else x[_S.d_prev * w + c]
         e = u[c]
-        d = (p[_BH + _C_A * w + c] * dp + p[_BH + _C_KDNF * w + c] * (e - ep)) * p[_BH + _C_INV * w + c]
-        v = p[_BH + _C_KP * w + c] * e + i + d
-        lo = p[_BH + _C_LO * w + c]
-        hi = p[_BH + _C_HI * w + c]
+        d = (p[_BH + _C.a * w + c] * dp + p[_BH + _C.kd_Nf * w + c] * (e - ep)) * p[_BH + _C.inverse * w + c]
+        v = p[_BH + _C.kp * w + c] * e + i + d
+        lo = p[_BH + _C.lower * w + c]
+        hi = p[_BH + _C.upper * w + c]
         if v > hi:
             v = hi
         elif v < lo:
@@ -144,23 +143,23 @@ def _bumpless_output(k, x, u, p, y):
 @njit(cache=True)
 def _bumpless_update(k, x, u, p):
     w = x.size // _S_ROWS
-    has_track = p[_B_TRACK] != 0.0
+    has_track = p[_B.has_track] != 0.0
     at_reset = w + w if has_track else w
-    reset = p[_B_RESET] != 0.0 and u[at_reset] != 0.0
+    reset = p[_B.has_reset] != 0.0 and u[at_reset] != 0.0
     for c in range(w):
-        i = 0.0 if reset else x[_S_I * w + c]
-        ep = 0.0 if reset else x[_S_E * w + c]
-        dp = 0.0 if reset else x[_S_D * w + c]
+        i = 0.0 if reset else x[_S.i * w + c]
+        ep = 0.0 if reset else x[_S.e_prev * w + c]
+        dp = 0.0 if reset else x[_S.d_prev * w + c]
         e = u[c]
-        d = (p[_BH + _C_A * w + c] * dp + p[_BH + _C_KDNF * w + c] * (e - ep)) * p[_BH + _C_INV * w + c]
-        v = p[_BH + _C_KP * w + c] * e + i + d
+        d = (p[_BH + _C.a * w + c] * dp + p[_BH + _C.kd_Nf * w + c] * (e - ep)) * p[_BH + _C.inverse * w + c]
+        v = p[_BH + _C.kp * w + c] * e + i + d
         if has_track:
-            i = i + p[_BH + _C_KIT * w + c] * e + p[_BH + _BC_TRACK * w + c] * (u[w + c] - v)
-        elif not ((v > p[_BH + _C_HI * w + c] and e > 0.0) or (v < p[_BH + _C_LO * w + c] and e < 0.0)):
-            i = i + p[_BH + _C_KIT * w + c] * e
-        x[_S_I * w + c] = i
-        x[_S_E * w + c] = e
-        x[_S_D * w + c] = d
+            i = i + p[_BH + _C.ki_T * w + c] * e + p[_BH + _BC.tracking * w + c] * (u[w + c] - v)
+        elif not ((v > p[_BH + _C.upper * w + c] and e > 0.0) or (v < p[_BH + _C.lower * w + c] and e < 0.0)):
+            i = i + p[_BH + _C.ki_T * w + c] * e
+        x[_S.i * w + c] = i
+        x[_S.e_prev * w + c] = e
+        x[_S.d_prev * w + c] = d
 
 
 def _tracking_coefficient(kt: np.ndarray, T: float) -> np.ndarray:
@@ -406,26 +405,25 @@ def _kt(owner: str, value) -> np.ndarray:
 # s <- y + c_upd u (+ g (track - y) with track).
 
 _INTEGRATOR_HEADER = Fields("DiscreteIntegrator header", ("feedthrough", 1), ("has_track", 1), ("has_reset", 1))
-_I_FT, _I_TRACK, _I_RESET = _INTEGRATOR_HEADER.offset("feedthrough", "has_track", "has_reset")
+_IHD = _INTEGRATOR_HEADER.at
 _IH = _INTEGRATOR_HEADER.size
 _INTEGRATOR_CHANNEL = Fields("DiscreteIntegrator coefficients (one row of w per field)", ("c_out", 1),
                              ("c_upd", 1), ("lower", 1), ("upper", 1), ("tracking", 1), ("initial", 1))
-_I_COUT, _I_CUPD, _I_LO, _I_HI, _I_G, _I_INIT = _INTEGRATOR_CHANNEL.offset(
-    "c_out", "c_upd", "lower", "upper", "tracking", "initial")
+_IC = _INTEGRATOR_CHANNEL.at
 
 
 @njit(cache=True)
 def _integrator_output(k, x, u, p, y):
     w = y.size
-    ft = p[_I_FT] != 0.0
-    at_reset = w + w if p[_I_TRACK] != 0.0 else w
-    reset = p[_I_RESET] != 0.0 and u[at_reset] != 0.0
+    ft = p[_IHD.feedthrough] != 0.0
+    at_reset = w + w if p[_IHD.has_track] != 0.0 else w
+    reset = p[_IHD.has_reset] != 0.0 and u[at_reset] != 0.0
     for c in range(w):
-        v = p[_IH + _I_INIT * w + c] if reset else x[c]
+        v = p[_IH + _IC.initial * w + c] if reset else x[c]
         if ft:
-            v = v + p[_IH + _I_COUT * w + c] * u[c]
-        lo = p[_IH + _I_LO * w + c]
-        hi = p[_IH + _I_HI * w + c]
+            v = v + p[_IH + _IC.c_out * w + c] * u[c]
+        lo = p[_IH + _IC.lower * w + c]
+        hi = p[_IH + _IC.upper * w + c]
         if v > hi:
             v = hi
         elif v < lo:
@@ -436,21 +434,21 @@ def _integrator_output(k, x, u, p, y):
 @njit(cache=True)
 def _integrator_update(k, x, u, p):
     w = x.size
-    has_track = p[_I_TRACK] != 0.0
+    has_track = p[_IHD.has_track] != 0.0
     at_reset = w + w if has_track else w
-    reset = p[_I_RESET] != 0.0 and u[at_reset] != 0.0
+    reset = p[_IHD.has_reset] != 0.0 and u[at_reset] != 0.0
     for c in range(w):
-        s = p[_IH + _I_INIT * w + c] if reset else x[c]
-        v = s + p[_IH + _I_COUT * w + c] * u[c]
-        lo = p[_IH + _I_LO * w + c]
-        hi = p[_IH + _I_HI * w + c]
+        s = p[_IH + _IC.initial * w + c] if reset else x[c]
+        v = s + p[_IH + _IC.c_out * w + c] * u[c]
+        lo = p[_IH + _IC.lower * w + c]
+        hi = p[_IH + _IC.upper * w + c]
         if v > hi:
             v = hi
         elif v < lo:
             v = lo
         if has_track:
-            v = v + p[_IH + _I_G * w + c] * (u[w + c] - v)
-        x[c] = v + p[_IH + _I_CUPD * w + c] * u[c]
+            v = v + p[_IH + _IC.tracking * w + c] * (u[w + c] - v)
+        x[c] = v + p[_IH + _IC.c_upd * w + c] * u[c]
 
 
 class DiscreteIntegrator(Block):

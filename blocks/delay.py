@@ -16,36 +16,36 @@ MAX_DELAY = 2**24
 """The longest delay in samples (times the width: the ring buffer's entries, at most 128 MiB per channel)."""
 
 _PARAMS = Fields("Delay parameters", ("n", 1))
-_P_N = _PARAMS.offset("n")
+_P = _PARAMS.at
 _STATE = Fields("Delay state", ("index", 1), ("buffer", None))
-_X_INDEX, _X_BUFFER = _STATE.offset("index", "buffer")
+_X = _STATE.at
 
 
 @njit(cache=True)
 def _delay_output(k, x, u, p, y):
-    n = int(p[_P_N])
+    n = int(p[_P.n])
     w = y.size
     if n == 0:
         for c in range(w):
             y[c] = u[c]
         return
-    at = _X_BUFFER + int(x[_X_INDEX]) * w
+    at = _X.buffer + int(x[_X.index]) * w
     for c in range(w):
         y[c] = x[at + c]
 
 
 @njit(cache=True)
 def _delay_update(k, x, u, p):
-    n = int(p[_P_N])
+    n = int(p[_P.n])
     if n == 0:
         return
     w = u.size
-    i = int(x[_X_INDEX])
-    at = _X_BUFFER + i * w
+    i = int(x[_X.index])
+    at = _X.buffer + i * w
     for c in range(w):
         x[at + c] = u[c]
     i += 1
-    x[_X_INDEX] = 0.0 if i == n else float(i)
+    x[_X.index] = 0.0 if i == n else float(i)
 
 
 class Delay(Block):

@@ -39,23 +39,22 @@ SEED_LIMIT = 2**53
 """Seeds are integers in ``[0, 2**53)`` (exact in the float64 parameter array)."""
 
 _HEADER = Fields("noise parameter header", ("seed", 1), ("width", 1))
-_P_SEED, _P_WIDTH = _HEADER.offset("seed", "width")
 _PARAMS = Fields("noise parameters", ("header", _HEADER), ("std", None), ("mean", None))
-_P_STD = _PARAMS.offset("std")
+_P = _PARAMS.at
 _STATE = Fields("noise state", ("count", 1))
-_X_COUNT = _STATE.offset("count")
+_X = _STATE.at
 
 
 @njit(cache=True)
 def _noise_output(k, x, u, p, y):
     w = y.size
-    z = np.uint64(int(p[_P_SEED])) + np.uint64(0x9E3779B97F4A7C15)
+    z = np.uint64(int(p[_P.header.seed])) + np.uint64(0x9E3779B97F4A7C15)
     z = (z ^ (z >> np.uint64(30))) * np.uint64(0xBF58476D1CE4E5B9)
     z = (z ^ (z >> np.uint64(27))) * np.uint64(0x94D049BB133111EB)
     key = z ^ (z >> np.uint64(31))
     pairs = (w + 1) // 2
-    mean0 = _P_STD + w
-    base = np.uint64(int(x[_X_COUNT])) * np.uint64(pairs)
+    mean0 = _P.std + w
+    base = np.uint64(int(x[_X.count])) * np.uint64(pairs)
     for j in range(pairs):
         c = (base + np.uint64(j)) * np.uint64(2) + np.uint64(1)
         z = key + c * np.uint64(0x9E3779B97F4A7C15)
@@ -70,14 +69,14 @@ def _noise_output(k, x, u, p, y):
         u2 = np.float64(z >> np.uint64(11)) * 1.1102230246251565e-16
         r = np.sqrt(-2.0 * np.log(u1))
         i = 2 * j
-        y[i] = p[mean0 + i] + p[_P_STD + i] * (r * np.cos(2.0 * np.pi * u2))
+        y[i] = p[mean0 + i] + p[_P.std + i] * (r * np.cos(2.0 * np.pi * u2))
         if i + 1 < w:
-            y[i + 1] = p[mean0 + i + 1] + p[_P_STD + i + 1] * (r * np.sin(2.0 * np.pi * u2))
+            y[i + 1] = p[mean0 + i + 1] + p[_P.std + i + 1] * (r * np.sin(2.0 * np.pi * u2))
 
 
 @njit(cache=True)
 def _noise_update(k, x, u, p):
-    x[_X_COUNT] += 1.0
+    x[_X.count] += 1.0
 
 
 def _splitmix(z: np.ndarray) -> np.ndarray:

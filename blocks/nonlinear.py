@@ -59,23 +59,23 @@ class _ElementWise(Block):
 # -- rate limiter ------------------------------------------------------------------------------
 
 _RATE_CHANNEL = Fields("RateLimiter coefficients (one row of w per field)", ("rise", 1), ("fall", 1))
-_R_RISE, _R_FALL = _RATE_CHANNEL.offset("rise", "fall")
+_R = _RATE_CHANNEL.at
 _RATE_STATE = Fields("RateLimiter state", ("started", 1), ("y_prev", None))
-_R_STARTED, _R_Y = _RATE_STATE.offset("started", "y_prev")
+_RX = _RATE_STATE.at
 
 
 @njit(cache=True)
 def _rate_output(k, x, u, p, y):
     w = y.size
-    started = x[_R_STARTED] != 0.0
+    started = x[_RX.started] != 0.0
     for c in range(w):
         if not started:
             y[c] = u[c]
             continue
-        prev = x[_R_Y + c]
+        prev = x[_RX.y_prev + c]
         step = u[c] - prev
-        hi = p[_R_RISE * w + c]
-        lo = p[_R_FALL * w + c]
+        hi = p[_R.rise * w + c]
+        lo = p[_R.fall * w + c]
         if step > hi:
             step = hi
         elif step < lo:
@@ -86,21 +86,21 @@ def _rate_output(k, x, u, p, y):
 @njit(cache=True)
 def _rate_update(k, x, u, p):
     w = u.size
-    started = x[_R_STARTED] != 0.0
+    started = x[_RX.started] != 0.0
     for c in range(w):
         if not started:
-            x[_R_Y + c] = u[c]
+            x[_RX.y_prev + c] = u[c]
             continue
-        prev = x[_R_Y + c]
+        prev = x[_RX.y_prev + c]
         step = u[c] - prev
-        hi = p[_R_RISE * w + c]
-        lo = p[_R_FALL * w + c]
+        hi = p[_R.rise * w + c]
+        lo = p[_R.fall * w + c]
         if step > hi:
             step = hi
         elif step < lo:
             step = lo
-        x[_R_Y + c] = prev + step
-    x[_R_STARTED] = 1.0
+        x[_RX.y_prev + c] = prev + step
+    x[_RX.started] = 1.0
 
 
 class RateLimiter(_ElementWise):
@@ -150,7 +150,7 @@ class RateLimiter(_ElementWise):
 # -- dead zone ---------------------------------------------------------------------------------
 
 _DEAD_CHANNEL = Fields("DeadZone coefficients (one row of w per field)", ("lower", 1), ("upper", 1))
-_D_LO, _D_HI = _DEAD_CHANNEL.offset("lower", "upper")
+_D = _DEAD_CHANNEL.at
 
 
 @njit(cache=True)
@@ -158,8 +158,8 @@ def _dead_output(k, x, u, p, y):
     w = y.size
     for c in range(w):
         v = u[c]
-        hi = p[_D_HI * w + c]
-        lo = p[_D_LO * w + c]
+        hi = p[_D.upper * w + c]
+        lo = p[_D.lower * w + c]
         if v > hi:
             y[c] = v - hi
         elif v < lo:
@@ -202,14 +202,14 @@ def _ordered(owner: str, lo, hi, lo_name: str, hi_name: str) -> None:
 # -- quantizer ---------------------------------------------------------------------------------
 
 _QUANT_CHANNEL = Fields("Quantizer coefficients (one row of w per field)", ("step", 1))
-_Q_STEP = _QUANT_CHANNEL.offset("step")
+_Q = _QUANT_CHANNEL.at
 
 
 @njit(cache=True)
 def _quant_output(k, x, u, p, y):
     w = y.size
     for c in range(w):
-        q = p[_Q_STEP * w + c]
+        q = p[_Q.step * w + c]
         y[c] = q * np.rint(u[c] / q)
 
 
@@ -238,7 +238,7 @@ def _step(step: np.ndarray) -> np.ndarray:
 
 _RELAY_CHANNEL = Fields("Relay coefficients (one row of w per field)", ("on", 1), ("off", 1), ("on_value", 1),
                         ("off_value", 1))
-_L_ON, _L_OFF, _L_VON, _L_VOFF = _RELAY_CHANNEL.offset("on", "off", "on_value", "off_value")
+_L = _RELAY_CHANNEL.at
 
 
 @njit(cache=True)
@@ -246,20 +246,20 @@ def _relay_output(k, x, u, p, y):
     w = y.size
     for c in range(w):
         s = x[c] != 0.0
-        if u[c] >= p[_L_ON * w + c]:
+        if u[c] >= p[_L.on * w + c]:
             s = True
-        elif u[c] <= p[_L_OFF * w + c]:
+        elif u[c] <= p[_L.off * w + c]:
             s = False
-        y[c] = p[_L_VON * w + c] if s else p[_L_VOFF * w + c]
+        y[c] = p[_L.on_value * w + c] if s else p[_L.off_value * w + c]
 
 
 @njit(cache=True)
 def _relay_update(k, x, u, p):
     w = u.size
     for c in range(w):
-        if u[c] >= p[_L_ON * w + c]:
+        if u[c] >= p[_L.on * w + c]:
             x[c] = 1.0
-        elif u[c] <= p[_L_OFF * w + c]:
+        elif u[c] <= p[_L.off * w + c]:
             x[c] = 0.0
 
 

@@ -15,13 +15,13 @@ MAX_INPUTS = 64
 """The most data inputs a :class:`Switch` takes."""
 
 _PARAMS = Fields("Switch parameters", ("n_inputs", 1))
-_P_N = _PARAMS.offset("n_inputs")
+_P = _PARAMS.at
 
 
 @njit(cache=True)
 def _switch_output(k, x, u, p, y):
     w = y.size
-    n = int(p[_P_N])
+    n = int(p[_P.n_inputs])
     s = u[n * w]
     if not s == s:
         for c in range(w):

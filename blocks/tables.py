@@ -14,14 +14,12 @@ __all__ = ["LookupTable", "LookupTable2D"]
 EXTRAPOLATIONS = ("clamp", "linear")
 
 _HEADER_1D = Fields("LookupTable header", ("n", 1), ("linear", 1))
-_T_N, _T_LINEAR = _HEADER_1D.offset("n", "linear")
 _PARAMS_1D = Fields("LookupTable parameters", ("header", _HEADER_1D), ("x", None), ("y", None))
-_T_X = _PARAMS_1D.offset("x")
+_T = _PARAMS_1D.at
 
 _HEADER_2D = Fields("LookupTable2D header", ("nx", 1), ("ny", 1))
-_G_NX, _G_NY = _HEADER_2D.offset("nx", "ny")
 _PARAMS_2D = Fields("LookupTable2D parameters", ("header", _HEADER_2D), ("x", None), ("y", None), ("z", None))
-_G_X = _PARAMS_2D.offset("x")
+_G = _PARAMS_2D.at
 
 
 @njit(cache=True)
@@ -40,10 +38,10 @@ def _segment(p, at, n, v):
 
 @njit(cache=True)
 def _table_output(k, x, u, p, y):
-    n = int(p[_T_N])
-    linear = p[_T_LINEAR] != 0.0
-    xs = _T_X
-    ys = _T_X + n
+    n = int(p[_T.header.n])
+    linear = p[_T.header.linear] != 0.0
+    xs = _T.x
+    ys = _T.x + n
     for c in range(y.size):
         v = u[c]
         if not v == v:
@@ -124,9 +122,9 @@ class LookupTable(Block):
 
 @njit(cache=True)
 def _table2d_output(k, x, u, p, y):
-    nx = int(p[_G_NX])
-    ny = int(p[_G_NY])
-    xs = _G_X
+    nx = int(p[_G.header.nx])
+    ny = int(p[_G.header.ny])
+    xs = _G.x
     ys = xs + nx
     zs = ys + ny
     a = u[0]
