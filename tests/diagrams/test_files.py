@@ -140,6 +140,8 @@ def _factories() -> dict:
         "LeastConstraint": lambda: P.LeastConstraint(plane_normal=(0.0, 0.6, 0.8), anisotropy_max=0.7),
         "ForceCorrector": lambda: P.ForceCorrector(plane_normal=None, shrink=0.4),
         "CleftMonitor": lambda: P.CleftMonitor(1e-3, 0.05, max_nodes=50, window=4, remedy=False),
+        "StickSlipFriction": lambda: P.StickSlipFriction(300.0, 0.3, mu_outside=0.1, region=(-0.01, 0.0, -0.01, 0.01),
+                                                         normal=(0.0, 0.0, 1.0)),
         "TargetRamp": lambda: P.TargetRamp([0.001, 0.002, 0.0]),
         "ImpedanceEstimator": lambda: P.ImpedanceEstimator(2e-3, force_noise_std=0.02, forgetting=0.999,
                                                    covariance_cap=None, with_reset=True, initial_bias=[0.0, 0.0, 0.01]),
@@ -168,7 +170,7 @@ SERIALISABLE = (
     "UnitDelay", "FirstOrderLowPass", "MovingAverage", "Decimate", "DiscreteStateSpace", "StateSpace",
     "DiscreteTransferFunction", "TransferFunction", "PID", "DiscreteIntegrator", "ComputedTorque", "RLS", "ODE",
     "StateMachine", "Delay", "Function", "KalmanFilter", "WhiteNoise", "BandLimitedNoise", "DeadZone", "Quantizer",
-    "RateLimiter", "Relay", "Switch", "LookupTable", "LookupTable2D", "LeastConstraint", "ForceCorrector", "CleftMonitor", "TargetRamp", "ImpedanceEstimator",
+    "RateLimiter", "Relay", "Switch", "LookupTable", "LookupTable2D", "LeastConstraint", "ForceCorrector", "CleftMonitor", "StickSlipFriction", "TargetRamp", "ImpedanceEstimator",
     "HybridForceMotion", "ImpedanceModel", "RasterPath", "CycloidPath", "NormalRegressor", "IndentationCorrection",
     "CartesianRobot", "ForceSensor", "Tissue",
 )
@@ -492,3 +494,11 @@ def test_the_readme_example_saves_loads_draws_and_tunes(tmp_path, monkeypatch):
     plain = ns["d"].compile()
     plain.set_param("pid.kp", 6.0)
     assert ns["res"]["motor.y"].tobytes() == plain.run(duration=1.0, progress=False)["motor.y"].tobytes()
+
+
+def test_every_catalogued_block_is_in_the_round_trip():
+    """A new block joins :func:`_factories` (arguments away from its defaults) and the README's list."""
+    from palpate.diagrams.catalogue import public_blocks
+
+    missing = sorted(cls.__name__ for _, cls in public_blocks() if cls.__name__ not in SERIALISABLE)
+    assert not missing, f"add these to _factories and SERIALISABLE in {__file__} and to the README's list: {missing}"
