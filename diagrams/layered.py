@@ -233,9 +233,6 @@ def _draw_edge(ax, e, boxes, dy, lanes, level) -> None:
 
 def layered_figure(graph: Graph):
     """A matplotlib Figure of ``graph`` laid out by the rules of the module docstring."""
-    import matplotlib
-
-    matplotlib.use(matplotlib.get_backend())  # leave the user's backend alone
     import matplotlib.pyplot as plt
 
     level = _layout(graph)
