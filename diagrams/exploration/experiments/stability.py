@@ -1,4 +1,14 @@
-"""The force loop's stability against the environment's stiffness (margins, critical stiffness, time runs)."""
+"""The force loop's stability against the environment's stiffness (margins, critical stiffness, time runs).
+
+Summary section ``stability``: the headline ``critical_stiffness_n_per_mm`` (default gains,
+Brent's method; null when stable over the range) and, beside it, ``stable_up_to_n_per_mm``,
+``range_n_per_mm``, ``default_gains`` and ``fast_gains`` (kp, ki; the fast set's
+``critical_stiffness_n_per_mm``; each set's ``boundary_brackets_n_per_mm``, a list of
+``[low, high]`` N/mm pairs that hold a stability boundary), ``boundary_bracket_rtol``
+(the relative width the full run bisects those brackets to, null in the quick run, whose
+brackets are the stiffness grid's neighbouring samples), ``margins`` (per stiffness) and
+``time_domain`` (the nonlinear runs).
+"""
 
 from __future__ import annotations
 
