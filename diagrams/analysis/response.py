@@ -203,8 +203,8 @@ class Margins:
         """
         from .loop_charts import mark_margins, new_figure
 
-        for fixed in ("dB", "Hz", "display_margins"):
-            if fixed in kw:
+        for fixed, wanted in (("dB", True), ("Hz", True), ("display_margins", False)):
+            if fixed in kw and bool(kw.pop(fixed)) != wanted:
                 raise DiagramError(f"Margins.plot draws dB over Hz with its own margin marks; drop {fixed}=")
         omega = None if frequency_hz is None else 2.0 * np.pi * np.asarray(frequency_hz, dtype=np.float64)
         new_figure(kw)

@@ -62,9 +62,9 @@ class ClosedLoopResponse:
         frequency_hz: the frequencies to draw (default: the search grid). Keywords go to
         ``control.bode_plot`` (``dB``, ``Hz`` and ``plot_phase`` are fixed). Returns its ``ControlPlot``.
         """
-        for fixed in ("dB", "Hz", "plot_phase"):
-            if fixed in kw:
-                raise DiagramError(f"ClosedLoopResponse.plot draws dB over Hz; drop {fixed}=")
+        for fixed, wanted in (("dB", True), ("Hz", True), ("plot_phase", False)):
+            if fixed in kw and bool(kw.pop(fixed)) != wanted:
+                raise DiagramError(f"ClosedLoopResponse.plot draws the magnitude in dB over Hz; drop {fixed}=")
         omega = self.omega if frequency_hz is None else 2.0 * np.pi * np.asarray(frequency_hz, dtype=np.float64)
         from .loop_charts import new_figure
 

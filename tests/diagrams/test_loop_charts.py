@@ -90,3 +90,14 @@ def test_nichols_and_nyquist_plots_of_a_loop_transfer():
     assert m.nyquist_plot().axes[0, 0].figure is not ax2.figure
     assert nichols(m).axes[0, 0].get_ylabel() == "Magnitude [dB]"
     assert poles(nested_loop(), "ctrl.ref.y", "plant.y").plot() is not None
+
+
+def test_plots_refuse_to_change_their_units():
+    from palpate.diagrams import DiagramError
+
+    m = margins(nested_loop(), loop_break=POINT)
+    assert m.plot(dB=True, Hz=True) is not None  # what it draws anyway
+    with pytest.raises(DiagramError, match="dB over Hz"):
+        m.plot(dB=False)
+    with pytest.raises(DiagramError, match="dB over Hz"):
+        sensitivity(nested_loop(), POINT).plot(Hz=False)
