@@ -45,6 +45,7 @@ from numba import njit
 from scipy.linalg import expm
 
 from .base import Block, StateSpaceLTI, as_float_array
+from .layout import Fields
 from .filters import lti_period, require_period
 
 __all__ = ["DiscreteStateSpace", "DiscreteTransferFunction", "StateSpace", "TransferFunction", "model_state_space",
@@ -348,8 +349,13 @@ def discretize(A, B, C, D, T: float, method: str = "bilinear", prewarp_hz: float
 
 
 # -- state-space kernels --------------------------------------------------------------
-# p = [feedthrough, A (n*n), B (n*m), C (q*n), D (q*m)], row-major;
-# x = [state (n), scratch (n)]; n = x.size // 2, m = u.size, q = y.size.
+# n = x.size // 2 (the state and its scratch), m = u.size, q = y.size; the matrices are
+# row-major and each starts where the previous one ends (_SS_PARAMS).
+
+_SS_PARAMS = Fields("state-space kernel parameters", ("feedthrough", 1), ("A", ("n", "n")), ("B", ("n", "m")),
+                    ("C", ("q", "n")), ("D", ("q", "m")))
+_SS_STATE = Fields("state-space state", ("x", "n"), ("scratch", "n"))
+_SSP = _SS_PARAMS.at
 
 
 @njit(cache=True)
@@ -357,14 +363,14 @@ def _ss_output(k, x, u, p, y):
     n = x.size // 2
     m = u.size
     q = y.size
-    c0 = 1 + n * n + n * m
+    c0 = _SSP.A + n * n + n * m
     d0 = c0 + q * n
     for i in range(q):
         acc = 0.0
         for j in range(n):
             acc += p[c0 + i * n + j] * x[j]
         y[i] = acc
-    if p[0] != 0.0:
+    if p[_SSP.feedthrough] != 0.0:
         for i in range(q):
             acc = y[i]
             for j in range(m):
@@ -376,11 +382,11 @@ def _ss_output(k, x, u, p, y):
 def _ss_update(k, x, u, p):
     n = x.size // 2
     m = u.size
-    b0 = 1 + n * n
+    b0 = _SSP.A + n * n
     for i in range(n):
         acc = 0.0
         for j in range(n):
-            acc += p[1 + i * n + j] * x[j]
+            acc += p[_SSP.A + i * n + j] * x[j]
         for j in range(m):
             acc += p[b0 + i * m + j] * u[j]
         x[n + i] = acc
@@ -398,8 +404,7 @@ class _StateSpaceBlock(Block):
         self._has_feedthrough = bool(feedthrough)
         self.declare_input("u", m)
         self.declare_output("y", q)
-        self.declare_state("x", x0)
-        self.declare_state("scratch", np.zeros(n))
+        _SS_STATE.resolve(n=n).declare_states(self, x=x0, scratch=np.zeros(n))
         if not feedthrough:
             self.declare_no_feedthrough()
 
@@ -409,8 +414,9 @@ class _StateSpaceBlock(Block):
                 f"{type(self).__name__} D became nonzero, but the block was built without direct feedthrough "
                 "(its D was zero); make a new block"
             )
-        flag = 1.0 if self._has_feedthrough else 0.0
-        return np.concatenate([[flag], Ad.ravel(), Bd.ravel(), Cd.ravel(), Dd.ravel()]).astype(np.float64)
+        (n, m), q = Bd.shape, Cd.shape[0]
+        return _SS_PARAMS.resolve(n=n, m=m, q=q).pack(feedthrough=1.0 if self._has_feedthrough else 0.0,
+                                                      A=Ad, B=Bd, C=Cd, D=Dd)
 
     def discrete(self, dt: float | None = None):
         """The discrete ``(A, B, C, D)`` the kernel runs; ``dt`` is the diagram's base period."""
@@ -528,36 +534,40 @@ class StateSpace(_StateSpaceBlock):
 
 
 # -- transfer functions: direct form II transposed ----------------------------------------
-# p = [L, feedthrough, b0 .. bL, a1 .. aL] (normalized so a0 = 1);
-# x = z of each channel, channel-major: x[c * L + i], i = 0 .. L-1.
+# The filter of order L is normalized so a0 = 1 (taps = L + 1 values of b, then a1 .. aL); the state is z of
+# each channel, channel-major: channel c's delays at c * L .. c * L + L - 1.
+
+_TF_PARAMS = Fields("DF2T kernel parameters", ("order", 1), ("feedthrough", 1), ("b", "taps"), ("a", "L"))
+_TFP = _TF_PARAMS.at
 
 
 @njit(cache=True)
 def _df2t_output(k, x, u, p, y):
-    L = int(p[0])
+    L = int(p[_TFP.order])
     w = y.size
-    b0 = p[2]
+    b0 = p[_TFP.b]
     for c in range(w):
         acc = x[c * L] if L > 0 else 0.0
-        if p[1] != 0.0:
+        if p[_TFP.feedthrough] != 0.0:
             acc = b0 * u[c] + acc
         y[c] = acc
 
 
 @njit(cache=True)
 def _df2t_update(k, x, u, p):
-    L = int(p[0])
+    L = int(p[_TFP.order])
     if L == 0:
         return
     w = u.size
-    a0 = 3 + L
+    b = _TFP.b
+    a0 = b + L + 1
     for c in range(w):
         xc = u[c]
         base = c * L
-        yc = p[2] * xc + x[base]
+        yc = p[b] * xc + x[base]
         for i in range(L - 1):
-            x[base + i] = x[base + i + 1] + xc * p[3 + i] - yc * p[a0 + i]
-        x[base + L - 1] = xc * p[2 + L] - yc * p[a0 + L - 1]
+            x[base + i] = x[base + i + 1] + xc * p[b + 1 + i] - yc * p[a0 + i]
+        x[base + L - 1] = xc * p[b + L] - yc * p[a0 + L - 1]
 
 
 def _df2t_lti(b: np.ndarray, a: np.ndarray, w: int, T):
@@ -599,7 +609,8 @@ class _TransferFunctionBlock(Block):
                 "was built without it; make a new block"
             )
         L = b.size - 1
-        return np.concatenate([[float(L), 1.0 if self._has_feedthrough else 0.0], b, a[1:]]).astype(np.float64)
+        return _TF_PARAMS.resolve(taps=L + 1, L=L).pack(order=float(L), feedthrough=1.0 if self._has_feedthrough
+                                                        else 0.0, b=b, a=a[1:])
 
     def coefficients(self, dt: float | None = None):
         """The normalized ``(b, a)`` in powers of ``z^-1`` (``a[0] = 1``, equal lengths) the kernel runs."""
