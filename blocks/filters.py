@@ -19,7 +19,9 @@ import numbers
 import numpy as np
 from numba import njit
 
+from . import checks
 from .base import Block, StateSpaceLTI, as_float_array
+from .layout import Fields
 
 __all__ = ["UnitDelay", "FirstOrderLowPass", "MovingAverage", "Decimate"]
 
@@ -68,16 +70,20 @@ def _known_width(block: Block, port: str = "y") -> int:
 # -- unit delay -------------------------------------------------------------------------
 
 
+_DELAY_STATE = Fields("UnitDelay state", ("x", "w"))
+_DELAY_X = _DELAY_STATE.at
+
+
 @njit(cache=True)
 def _state_output(k, x, u, p, y):
     for i in range(y.size):
-        y[i] = x[i]
+        y[i] = x[_DELAY_X.x + i]
 
 
 @njit(cache=True)
 def _store_input_update(k, x, u, p):
-    for i in range(x.size):
-        x[i] = u[i]
+    for i in range(u.size):
+        x[_DELAY_X.x + i] = u[i]
 
 
 class UnitDelay(Block):
@@ -102,14 +108,14 @@ class UnitDelay(Block):
         self._initial = init
         self.declare_input("u", width)
         self.declare_output("y", width)
-        self.declare_state("x", np.broadcast_to(init, width or 1).copy())
+        _DELAY_STATE.declare_states(self, dims={"w": width or 1}, x=np.broadcast_to(init, width or 1).copy())
         self.declare_no_feedthrough()
 
     def configure(self, dt):
         w = self.output_width("y")
         if self._initial.size not in (1, w):
             raise ValueError(f"UnitDelay initial has {self._initial.size} entries; expected 1 or width={w}")
-        self.declare_state("x", np.broadcast_to(self._initial, w).copy())
+        _DELAY_STATE.declare_states(self, dims={"w": w}, x=np.broadcast_to(self._initial, w).copy())
 
     def lti(self, dt: float | None = None):
         """``x[k+1] = u[k]``, ``y[k] = x[k]``: ``(0, I, I, 0, T)``."""
@@ -120,18 +126,24 @@ class UnitDelay(Block):
 # -- first-order low-pass ------------------------------------------------------------
 
 
+_LP_PARAMS = Fields("FirstOrderLowPass kernel parameters", ("alpha", 1))
+_LP_STATE = Fields("FirstOrderLowPass state", ("x", "w"))
+_LP = _LP_PARAMS.at
+_LP_X = _LP_STATE.at
+
+
 @njit(cache=True)
 def _lowpass_output(k, x, u, p, y):
-    a = p[0]
+    a = p[_LP.alpha]
     for i in range(y.size):
-        y[i] = x[i] + a * (u[i] - x[i])
+        y[i] = x[_LP_X.x + i] + a * (u[i] - x[_LP_X.x + i])
 
 
 @njit(cache=True)
 def _lowpass_update(k, x, u, p):
-    a = p[0]
-    for i in range(x.size):
-        x[i] = x[i] + a * (u[i] - x[i])
+    a = p[_LP.alpha]
+    for i in range(u.size):
+        x[_LP_X.x + i] = x[_LP_X.x + i] + a * (u[i] - x[_LP_X.x + i])
 
 
 class FirstOrderLowPass(Block):
@@ -160,13 +172,13 @@ class FirstOrderLowPass(Block):
         w = self.output_width("y")
         if self._initial.size not in (1, w):
             raise ValueError(f"FirstOrderLowPass initial has {self._initial.size} entries; expected 1 or {w}")
-        self.declare_state("x", np.broadcast_to(self._initial, w).copy())
+        _LP_STATE.declare_states(self, dims={"w": w}, x=np.broadcast_to(self._initial, w).copy())
 
     def pack_params(self, values, dt):
         cutoff = float(values["cutoff"])
         if not np.isfinite(cutoff) or cutoff <= 0:
             raise ValueError(f"FirstOrderLowPass cutoff must be a positive frequency in Hz, got {cutoff!r}")
-        return np.array([1.0 - np.exp(-2.0 * np.pi * cutoff * self.period(dt))])
+        return _LP_PARAMS.pack(alpha=1.0 - np.exp(-2.0 * np.pi * cutoff * self.period(dt)))
 
     def alpha(self, dt: float) -> float:
         """The smoothing factor for a diagram of base period ``dt``."""
@@ -182,35 +194,48 @@ class FirstOrderLowPass(Block):
 
 
 # -- moving average ----------------------------------------------------------------------
-# p = [n, 1 / n]; x = [ring (n w), running sum (w), ring position].
+
+MAX_TAPS = 2**24
+"""The longest MovingAverage (its history holds this many values per channel: 128 MiB of float64)."""
+
+_MA_HISTORY = Fields("MovingAverage history", ("ring", ("n", "w")), ("sum", "w"), ("position", 1))
+"""The ring of the last n inputs (row j: the input of w channels), their running sum, the ring's next row."""
+_MA_STATE = Fields("MovingAverage state", ("history", _MA_HISTORY))
+_MA_PARAMS = Fields("MovingAverage kernel parameters", ("n", 1), ("inv_n", 1), ("history", _MA_HISTORY.header()))
+_MA = _MA_PARAMS.at
+_MA_X = _MA_STATE.at
 
 
 @njit(cache=True)
 def _moving_average_output(k, x, u, p, y):
-    n = int(p[0])
     w = y.size
-    pos = int(x[n * w + w])
+    ring = _MA_X.history.ring
+    total = _MA_X.history.start + int(p[_MA.history.sum])
+    pos = int(x[_MA_X.history.start + int(p[_MA.history.position])])
     for i in range(w):
-        y[i] = (x[n * w + i] - x[pos * w + i] + u[i]) * p[1]
+        y[i] = (x[total + i] - x[ring + pos * w + i] + u[i]) * p[_MA.inv_n]
 
 
 @njit(cache=True)
 def _moving_average_update(k, x, u, p):
-    n = int(p[0])
+    n = int(p[_MA.n])
     w = u.size
-    pos = int(x[n * w + w])
+    ring = _MA_X.history.ring
+    total = _MA_X.history.start + int(p[_MA.history.sum])
+    at = _MA_X.history.start + int(p[_MA.history.position])
+    pos = int(x[at])
     for i in range(w):
-        x[n * w + i] += u[i] - x[pos * w + i]
-        x[pos * w + i] = u[i]
+        x[total + i] += u[i] - x[ring + pos * w + i]
+        x[ring + pos * w + i] = u[i]
     pos += 1
     if pos == n:
         pos = 0
         for i in range(w):
             acc = 0.0
             for j in range(n):
-                acc += x[j * w + i]
-            x[n * w + i] = acc
-    x[n * w + w] = pos
+                acc += x[ring + j * w + i]
+            x[total + i] = acc
+    x[at] = pos
 
 
 class MovingAverage(Block):
@@ -231,22 +256,21 @@ class MovingAverage(Block):
 
     def __init__(self, n: int, **kw):
         super().__init__(**kw)
-        if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 1:
-            raise ValueError(f"MovingAverage n must be a positive integer number of taps, got {n!r}")
-        self.n = int(n)
+        self.n = checks.count("MovingAverage n", n, 1, MAX_TAPS)
         self.declare_param("n", float(n))
         self.declare_input("u")
         self.declare_output("y")
 
     def configure(self, dt):
         w = self.output_width("y")
-        self.declare_state("history", np.zeros(self.n * w + w + 1))
+        _MA_STATE.declare_states(self, dims={"n": self.n, "w": w}, history=0.0)
 
     def pack_params(self, values, dt):
         if int(values["n"]) != self.n:
             raise ValueError(f"MovingAverage n cannot change from {self.n} to {values['n']}: it sizes the "
                              "state; make a new block instead")
-        return np.array([float(self.n), 1.0 / self.n])
+        w = self.output_width("y")
+        return _MA_PARAMS.pack(n=float(self.n), inv_n=1.0 / self.n, history=_MA_HISTORY.bases(n=self.n, w=w))
 
     def lti(self, dt: float | None = None):
         w, n = _known_width(self), self.n
@@ -265,42 +289,50 @@ class MovingAverage(Block):
 # -- decimation ------------------------------------------------------------------------
 
 
+_DEC_STATE = Fields("Decimate state", ("phase", 1), ("sum", "w"), ("held", "w"))
+_DEC_PARAMS = Fields("Decimate kernel parameters", ("factor", 1), ("sample", 1), ("x", _DEC_STATE.header()))
+_DEC = _DEC_PARAMS.at
+_DEC_X = _DEC_STATE.at
+
+
 @njit(cache=True)
 def _decimate_output(k, x, u, p, y):
     w = y.size
-    if x[0] == 0.0:
-        if p[1] != 0.0:
+    if x[_DEC_X.phase] == 0.0:
+        if p[_DEC.sample] != 0.0:
             for i in range(w):
                 y[i] = u[i]
         else:
-            f = p[0]
+            f = p[_DEC.factor]
             for i in range(w):
-                y[i] = (x[1 + i] + u[i]) / f
+                y[i] = (x[_DEC_X.sum + i] + u[i]) / f
     else:
+        held = int(p[_DEC.x.held])
         for i in range(w):
-            y[i] = x[1 + w + i]
+            y[i] = x[held + i]
 
 
 @njit(cache=True)
 def _decimate_update(k, x, u, p):
     w = u.size
-    f = p[0]
-    if x[0] == 0.0:
-        if p[1] != 0.0:
+    f = p[_DEC.factor]
+    held = int(p[_DEC.x.held])
+    if x[_DEC_X.phase] == 0.0:
+        if p[_DEC.sample] != 0.0:
             for i in range(w):
-                x[1 + w + i] = u[i]
+                x[held + i] = u[i]
         else:
             for i in range(w):
-                x[1 + w + i] = (x[1 + i] + u[i]) / f
+                x[held + i] = (x[_DEC_X.sum + i] + u[i]) / f
         for i in range(w):
-            x[1 + i] = 0.0
+            x[_DEC_X.sum + i] = 0.0
     else:
         for i in range(w):
-            x[1 + i] += u[i]
-    c = x[0] + 1.0
+            x[_DEC_X.sum + i] += u[i]
+    c = x[_DEC_X.phase] + 1.0
     if c >= f:
         c = 0.0
-    x[0] = c
+    x[_DEC_X.phase] = c
 
 
 class Decimate(Block):
@@ -363,11 +395,11 @@ class Decimate(Block):
         w = self.output_width("y")
         if self._initial.size not in (1, w):
             raise ValueError(f"Decimate initial has {self._initial.size} entries; expected 1 or width={w}")
-        self.declare_state("phase", [float((self.factor - self.phase) % self.factor)])
-        self.declare_state("sum", np.zeros(w))
-        self.declare_state("held", np.broadcast_to(self._initial, w).copy())
+        _DEC_STATE.declare_states(self, dims={"w": w}, phase=float((self.factor - self.phase) % self.factor),
+                                  sum=0.0, held=np.broadcast_to(self._initial, w).copy())
 
     def pack_params(self, values, dt):
         if float(values["factor"]) != self.factor:
             raise ValueError("Decimate factor is fixed once the block is built; make a new block instead")
-        return np.array([float(self.factor), 1.0 if self.mode == "sample" else 0.0])
+        return _DEC_PARAMS.pack(factor=float(self.factor), sample=1.0 if self.mode == "sample" else 0.0,
+                                x=_DEC_STATE.bases(w=self.output_width("y")))

@@ -57,7 +57,7 @@ from ``p``::
     PARAMS.pack(n=n, inv_n=1 / n, x=STATE.bases(n=n, w=w))   # in pack_params
     s = int(p[_P.x.sum])                                       # in the kernel: x[s + c] is channel c
 
-The declaring helpers take the same counts (``counts={"n": n, "w": w}``).
+The declaring helpers take the same counts as ``dims={"n": n, "w": w}``.
 """
 
 from __future__ import annotations
@@ -260,16 +260,16 @@ class Fields:
 
     # -- declarations and their check ---------------------------------------------
 
-    def check(self, block, kind: str, *, counts: dict | None = None, **variable: int) -> None:
+    def check(self, block, kind: str, *, dims: dict | None = None, **variable: int) -> None:
         """ValueError unless ``block`` declared exactly these fields (names, order, sizes) as ``kind``.
 
         kind: ``"state"``, ``"output"``, ``"input"`` or ``"param"`` (declared parameters, for
         blocks whose kernel sees them concatenated). ``variable``: sizes of variable fields to
-        check too (others are accepted at any size). ``counts``: check count-sized fields at
+        check too (others are accepted at any size). ``dims``: check count-sized fields at
         those counts (without, they are accepted at any size).
         """
-        if counts:
-            return self.resolve(**{n: c for n, c in counts.items() if n in self.counts}).check(block, kind, **variable)
+        if dims:
+            return self.resolve(**{n: c for n, c in dims.items() if n in self.counts}).check(block, kind, **variable)
         if kind not in _KINDS:
             raise ValueError(f"Fields.check: kind must be one of {_KINDS}, got {kind!r}")
         who = type(block).__name__
@@ -301,15 +301,15 @@ class Fields:
             raise ValueError(f"{who}: {kind} {extra[0]!r} is declared but not in the kernel layout ({self.owner}); "
                              f"layout: {list(self._names)}")
 
-    def declare_states(self, block, *, nonfinite=(), counts: dict | None = None, **initial) -> None:
+    def declare_states(self, block, *, nonfinite=(), dims: dict | None = None, **initial) -> None:
         """Declare every field as a state of ``block``, in layout order, then :meth:`check` them.
 
         ``initial``: the initial value of each field (a scalar fills a fixed-size field);
-        ``nonfinite``: names of states declared ``finite=False``; ``counts``: the sizes of
+        ``nonfinite``: names of states declared ``finite=False``; ``dims``: the sizes of
         count-sized fields (:meth:`resolve`).
         """
-        if counts or self.counts:
-            return self.resolve(**(counts or {})).declare_states(block, nonfinite=nonfinite, **initial)
+        if dims or self.counts:
+            return self.resolve(**(dims or {})).declare_states(block, nonfinite=nonfinite, **initial)
         missing = [n for n in self._names if n not in initial]
         unknown = [n for n in initial if n not in self._names]
         who = type(block).__name__
@@ -327,16 +327,16 @@ class Fields:
             block.declare_state(name, value, finite=name not in nonfinite)
         self.check(block, "state")
 
-    def declare_outputs(self, block, *, sizes=None, units=None, nonfinite=(), counts: dict | None = None) -> None:
+    def declare_outputs(self, block, *, sizes=None, units=None, nonfinite=(), dims: dict | None = None) -> None:
         """Declare every field as an output port of ``block`` (its size the width), in layout order.
 
         ``sizes``: ``{name: width}`` of variable fields (a variable field not given is
         inherited, width None); ``units``: ``{name: unit}``; ``nonfinite``: names declared
-        ``finite=False``; ``counts``: sizes of count-sized fields (a field sized by a count
+        ``finite=False``; ``dims``: sizes of count-sized fields (a field sized by a count
         not given, such as ``"w"``, is inherited).
         """
         if self.counts:
-            return self._partial(counts).declare_outputs(block, sizes=sizes, units=units, nonfinite=nonfinite)
+            return self._partial(dims).declare_outputs(block, sizes=sizes, units=units, nonfinite=nonfinite)
         sizes = dict(sizes or {})
         units = dict(units or {})
         who = type(block).__name__
@@ -349,13 +349,13 @@ class Fields:
             block.declare_output(name, width, units.get(name), finite=name not in nonfinite)
         self.check(block, "output", **{n: w for n, w in sizes.items() if w is not None})
 
-    def declare_inputs(self, block, *, units=None, counts: dict | None = None) -> None:
+    def declare_inputs(self, block, *, units=None, dims: dict | None = None) -> None:
         """Declare every field as an input port of ``block`` (its size the width, ``None`` inherited), in order.
 
-        ``counts``: sizes of count-sized fields; one not given (such as ``"w"``) is inherited.
+        ``dims``: sizes of count-sized fields; one not given (such as ``"w"``) is inherited.
         """
         if self.counts:
-            return self._partial(counts).declare_inputs(block, units=units)
+            return self._partial(dims).declare_inputs(block, units=units)
         units = dict(units or {})
         for name in units:
             if name not in self._names:
@@ -365,9 +365,9 @@ class Fields:
             block.declare_input(name, _width(size), units.get(name))
         self.check(block, "input")
 
-    def _partial(self, counts: dict | None) -> Fields:
+    def _partial(self, dims: dict | None) -> Fields:
         """The layout with the given counts resolved and fields of other counts variable (None)."""
-        counts = dict(counts or {})
+        counts = dict(dims or {})
         pairs = []
         for name, size in zip(self._names, self._sizes):
             if isinstance(size, tuple):
@@ -380,13 +380,13 @@ class Fields:
 
     # -- packing and reading --------------------------------------------------------
 
-    def pack(self, *, counts: dict | None = None, **values) -> np.ndarray:
+    def pack(self, *, dims: dict | None = None, **values) -> np.ndarray:
         """The flat float64 array of every field's value in layout order; sizes are checked by name.
 
-        ``counts``: sizes of count-sized fields (without, they take any size).
+        ``dims``: sizes of count-sized fields (without, they take any size).
         """
-        if counts or self.counts:
-            return self._partial(counts).pack(**values)
+        if dims or self.counts:
+            return self._partial(dims).pack(**values)
         missing = [n for n in self._names if n not in values]
         unknown = [n for n in values if n not in self._names]
         if missing:
@@ -402,10 +402,10 @@ class Fields:
             parts.append(arr)
         return np.concatenate(parts) if parts else np.zeros(0)
 
-    def split(self, array, *, counts: dict | None = None, **variable: int) -> dict[str, np.ndarray]:
+    def split(self, array, *, dims: dict | None = None, **variable: int) -> dict[str, np.ndarray]:
         """``{field: view}`` of a flat array laid out like this (variable sizes given by name)."""
-        if counts or self.counts:
-            return self.resolve(**(counts or {})).split(array, **variable)
+        if dims or self.counts:
+            return self.resolve(**(dims or {})).split(array, **variable)
         arr = np.asarray(array).ravel()
         out, at = {}, 0
         for name, size in zip(self._names, self._sizes):

@@ -264,3 +264,14 @@ def test_decimate_is_not_lti_and_keeps_its_factor():
 def test_decimate_bad_inputs_name_the_field(kwargs, field):
     with pytest.raises(ValueError, match=field):
         Decimate(**kwargs)
+
+
+def test_a_moving_average_too_long_for_memory_is_refused_naming_the_block():
+    from palpate.blocks.filters import MAX_TAPS
+
+    with pytest.raises(ValueError, match=rf"MovingAverage n must be an integer from 1 to {MAX_TAPS}, "
+                                         r"got 1099511627776"):
+        MovingAverage(2**40)
+    with pytest.raises(ValueError, match=r"MovingAverage n must be an integer from 1 to .*, got True"):
+        MovingAverage(True)
+    assert MovingAverage(np.int64(3)).n == 3

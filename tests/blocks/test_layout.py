@@ -201,11 +201,11 @@ class PerChannel(Block):
         super().__init__()
         self.n = n
         self.declare_input("u", w)
-        self.OUT.declare_outputs(self, counts={"w": w} if w else None)
+        self.OUT.declare_outputs(self, dims={"w": w} if w else None)
 
     def configure(self, dt):
         w = self.output_width("y")
-        self.STATE.declare_states(self, counts={"n": self.n, "w": w}, ring=0.0, sum=np.arange(w, dtype=float))
+        self.STATE.declare_states(self, dims={"n": self.n, "w": w}, ring=0.0, sum=np.arange(w, dtype=float))
 
 
 def test_declaring_count_sized_fields():
@@ -214,9 +214,9 @@ def test_declaring_count_sized_fields():
     b.outputs["y"].width = 3
     b.configure(1e-3)
     assert [(n, v.size) for n, v in b.states.items()] == [("ring", 12), ("sum", 3)]
-    PerChannel.STATE.check(b, "state", counts={"n": 4, "w": 3})
+    PerChannel.STATE.check(b, "state", dims={"n": 4, "w": 3})
     with pytest.raises(ValueError, match="state 'ring' has 12 values but the kernel layout .* gives it 15"):
-        PerChannel.STATE.check(b, "state", counts={"n": 5, "w": 3})
+        PerChannel.STATE.check(b, "state", dims={"n": 5, "w": 3})
     assert PerChannel(2, w=5).outputs["y"].width == 5
 
 
@@ -252,6 +252,7 @@ KERNEL_MODULES = sorted({*ROOT.glob("blocks/**/*.py"), *ROOT.glob("plants/**/*.p
 NOT_OFFSETS = {
     ("blocks/checks.py", "MAX_WIDTH"): "the widest port allowed, a limit",
     ("blocks/checks.py", "_SHOWN"): "how many values a message prints",
+    ("blocks/filters.py", "MAX_TAPS"): "the longest moving average, a limit",
     ("blocks/delay.py", "MAX_DELAY"): "a limit on the delay",
     ("blocks/function.py", "MAX_INPUT_PORTS"): "a limit on input ports",
     ("blocks/switch.py", "MAX_INPUTS"): "a limit on inputs",
@@ -306,10 +307,9 @@ LAYOUT_COMMENT = re.compile(r"^\s*#\s*[xupy]\s*=\s*\[", re.MULTILINE)
 # findings reported by test_pending_files_are_still_pending, not failed. Remove a file once converted.
 PENDING: set[str] = {
     # other engineers' files, being converted now
-    "blocks/control.py", "blocks/lti.py", "blocks/supervisory/kernel.py", "blocks/delay.py", "blocks/kalman.py",
-    "blocks/noise.py", "blocks/nonlinear.py", "blocks/switch.py", "blocks/tables.py",
+    "blocks/supervisory/kernel.py", "blocks/kalman.py",
     # being converted in this change, file by file
-    "blocks/computed_torque.py", "blocks/estimation.py", "blocks/filters.py", "blocks/ode.py", "blocks/sources.py",
+    "blocks/computed_torque.py", "blocks/estimation.py", "blocks/ode.py", "blocks/sources.py",
     "blocks/paper/cleft_following.py", "blocks/paper/estimation.py", "blocks/paper/hybrid.py",
     "blocks/paper/impedance.py", "blocks/paper/paths.py", "blocks/paper/scan_estimation.py",
     "plants/cleft.py", "plants/contact.py", "plants/fields.py", "plants/robot.py", "plants/sensor.py",

@@ -18,6 +18,13 @@ from palpate.blocks import (
     DiscreteTransferFunction, FirstOrderLowPass, Gain, MovingAverage, Mux, Playback, Product, Saturation, Selector,
     Sine, StateMachine, StateSpace, Step, Sum, TransferFunction, UnitDelay,
 )
+from palpate.blocks.delay import Delay
+from palpate.blocks.function import Function
+from palpate.blocks.kalman import KalmanFilter
+from palpate.blocks.noise import BandLimitedNoise, WhiteNoise
+from palpate.blocks.nonlinear import DeadZone, Quantizer, RateLimiter, Relay
+from palpate.blocks.switch import Switch
+from palpate.blocks.tables import LookupTable, LookupTable2D
 from palpate.blocks.paper import (
     CleftMonitor, CycloidPath, ForceCorrector, HybridForceMotion, ImpedanceEstimator, ImpedanceModel, LeastConstraint,
     RasterPath, TargetRamp,
@@ -50,6 +57,11 @@ def _machine():
 def _oscillator(t, x, u, p, dx):
     dx[0] = x[1]
     dx[1] = -p[0] * x[0] - 0.3 * x[1] + u[0]
+
+
+@njit(cache=True)
+def _norm_and_sum(u):
+    return np.sqrt(u[0] * u[0] + u[1] * u[1]), u[0] + u[1]
 
 
 def _tissue():
@@ -116,6 +128,19 @@ FACTORIES = {
         1.0, viscous=2.0, coulomb=0.1), {}),
     "ForceSensor": (lambda: ForceSensor(rate=2), {}),
     "Tissue": (_tissue, {"p": (1 * MM, -0.5 * MM), "v": (0.01, 0.0)}),
+    "Delay": (lambda: Delay(3), {}),
+    "Function": (lambda: Function(_norm_and_sum, inputs=2, outputs=2), {}),
+    "KalmanFilter": (lambda: KalmanFilter([[1.0, 1e-3], [0.0, 1.0]], [[0.0], [1e-3]], [[1.0, 0.0]], 1e-4 * np.eye(2),
+                                          [[1e-2]]), {}),
+    "WhiteNoise": (lambda: WhiteNoise(0.1, seed=1, width=2), {}),
+    "BandLimitedNoise": (lambda: BandLimitedNoise(0.01, seed=2, width=2), {}),
+    "RateLimiter": (lambda: RateLimiter(100.0, -50.0), {}),
+    "DeadZone": (lambda: DeadZone(-0.2, 0.3), {}),
+    "Quantizer": (lambda: Quantizer(0.1), {}),
+    "Relay": (lambda: Relay(0.5, -0.5), {}),
+    "Switch": (lambda: Switch(2), {"select": (1.0, 1.0)}),
+    "LookupTable": (lambda: LookupTable([-1.0, 0.0, 2.0], [1.0, 0.0, 4.0]), {}),
+    "LookupTable2D": (lambda: LookupTable2D([-1.0, 0.0, 1.0], [-2.0, 2.0], [[0.0, 1.0], [2.0, 3.0], [4.0, 6.0]]), {}),
 }
 
 
