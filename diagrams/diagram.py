@@ -248,7 +248,7 @@ class Diagram:
         """The diagram that :meth:`to_dict` gave."""
         from .files import diagram_from_dict
 
-        return diagram_from_dict(data)
+        return diagram_from_dict(data, cls=cls)
 
     def save(self, path):
         """Write the diagram to ``path``, TOML or JSON by its extension (``.toml``, ``.json``)."""
@@ -261,7 +261,7 @@ class Diagram:
         """The diagram saved in ``path`` (``.toml`` or ``.json``)."""
         from .files import load_diagram
 
-        return load_diagram(path)
+        return load_diagram(path, cls=cls)
 
     def __repr__(self) -> str:
         return f"Diagram(dt={self.dt}, blocks={list(self.blocks)})"

@@ -23,47 +23,15 @@ from __future__ import annotations
 
 import shutil
 import subprocess
-from dataclasses import dataclass, field
 from pathlib import Path
 
 from .errors import DiagramError
+from .layered import FEEDBACK_COLOUR, Edge, Graph, Node, layered_figure
 
-__all__ = ["to_dot", "draw", "graph_of"]
-
-_FEEDBACK_COLOUR = "#b22222"
-
-
-# -- the graph: what both pictures show ---------------------------------------------------
+__all__ = ["to_dot", "draw", "graph_of", "Graph", "Node", "Edge"]
 
 
-@dataclass
-class Node:
-    """One box of a picture: a block, a nested diagram, or an exported port."""
-
-    id: str                       # unique over the whole picture: "ctrl/pid", "ctrl/input:u"
-    name: str
-    kind: str                     # "block", "diagram", "input", "output"
-    title: list[str]
-    inputs: list[str] = field(default_factory=list)
-    outputs: list[str] = field(default_factory=list)
-    child: "Graph | None" = None
-
-
-@dataclass
-class Edge:
-    source: tuple[str, str]       # (node id, output port)
-    target: tuple[str, str]       # (node id, input port)
-    width: str
-    feedback: bool = False
-
-
-@dataclass
-class Graph:
-    """One diagram's nodes and edges; a nested diagram is a node with a child graph."""
-
-    name: str
-    nodes: list[Node]
-    edges: list[Edge]
+# -- the graph: what both pictures show (Node, Edge, Graph in :mod:`.layered`) ------------------
 
 
 def _period_text(seconds) -> str:
@@ -91,14 +59,14 @@ def graph_of(diagram) -> Graph:
 
 
 def _graph(diagram, path: str, flat: str, dt, layout) -> Graph:
-    from .diagram import Diagram
+    from palpate.blocks.base import Block
 
     nodes: dict[str, Node] = {}
     for name, (targets, width) in diagram.exported_inputs.items():
         nodes[f"input:{name}"] = Node(f"{path}input:{name}", name, "input", [name], outputs=["y"])
     for name, block in diagram.blocks.items():
         nid = f"{path}{name}"
-        if isinstance(block, Diagram):
+        if not isinstance(block, Block):  # a nested diagram
             here = dt if block.dt is None else block.dt
             child = _graph(block, f"{nid}/", f"{flat}{name}.", here, layout)
             period = _period_text(here) + (" inherited" if block.dt is None and here is not None else "")
@@ -118,7 +86,7 @@ def _graph(diagram, path: str, flat: str, dt, layout) -> Graph:
 
     def width_into(block_name: str, port: str, deep_flat: str, deep_diagram):
         block = deep_diagram.blocks[block_name]
-        if isinstance(block, Diagram):
+        if not isinstance(block, Block):
             targets, width = block.exported_inputs[port]
             if width is not None:
                 return str(width)
@@ -130,7 +98,7 @@ def _graph(diagram, path: str, flat: str, dt, layout) -> Graph:
 
     def width_out_of(block_name: str, port: str, deep_flat: str, deep_diagram):
         block = deep_diagram.blocks[block_name]
-        if isinstance(block, Diagram):
+        if not isinstance(block, Block):
             src = block.exported_outputs[port]
             return width_out_of(src.block, src.port, f"{deep_flat}{block_name}.", block)
         if layout is not None and f"{deep_flat}{block_name}" in layout.by_name:
@@ -236,7 +204,7 @@ def _graph_dot(graph: Graph, indent: str, lines: list[str], edges: list[str], al
     for e in graph.edges:
         attrs = [f"label={_quote(e.width)}"]
         if e.feedback:
-            attrs += ["style=dashed", f"color={_quote(_FEEDBACK_COLOUR)}", f"fontcolor={_quote(_FEEDBACK_COLOUR)}",
+            attrs += ["style=dashed", f"color={_quote(FEEDBACK_COLOUR)}", f"fontcolor={_quote(FEEDBACK_COLOUR)}",
                       "constraint=false"]
         src = _endpoint(all_nodes, e.source[0], e.source[1], incoming=False)
         dst = _endpoint(all_nodes, e.target[0], e.target[1], incoming=True)
@@ -298,8 +266,6 @@ def draw(diagram, path=None, *, engine: str = "auto"):
             write_atomically(path, lambda fh: fh.write(data))
             return path
         return _figure_of_png(data)
-    from .layered import layered_figure
-
     fig = layered_figure(graph_of(diagram))
     if path is None:
         return fig

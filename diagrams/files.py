@@ -163,7 +163,7 @@ def encode(value, where: str):
     if isinstance(value, Machine):
         from .machine_text import machine_to_dict
 
-        return {"machine": machine_to_dict(value, where)}
+        return {"machine": encode(machine_to_dict(value), where)}
     args = recorded_arguments(value)
     if args is None and dataclasses.is_dataclass(value) and not isinstance(value, type):
         args = {f.name: getattr(value, f.name) for f in dataclasses.fields(value) if f.init}
@@ -208,7 +208,7 @@ def decode(data, where: str):
         if tag == "machine":
             from .machine_text import machine_from_dict
 
-            return machine_from_dict(data["machine"], where)
+            return machine_from_dict(decode(data["machine"], where), where)
         if tag == "dict":
             return {k: decode(v, f"{where}[{k!r}]") for k, v in data["dict"].items()}
     return {k: decode(v, f"{where}[{k!r}]") for k, v in data.items()}
@@ -236,11 +236,10 @@ def _decode_array(data, where):
 
 def _block_entry(name: str, block, prefix: str) -> dict:
     from palpate.blocks.arguments import recorded_arguments
-
-    from .diagram import Diagram
+    from palpate.blocks.base import Block
 
     where = f"block {prefix}{name!r}"
-    if isinstance(block, Diagram):
+    if not isinstance(block, Block):  # a nested diagram
         return {"diagram": _diagram_body(block, f"{prefix}{name}.")}
     args = recorded_arguments(block)
     cls = type(block)
@@ -320,18 +319,16 @@ def _expect(data, kind, where):
     return data
 
 
-def _build(data: dict, where: str):
-    from .diagram import Diagram
-
+def _build(data: dict, where: str, cls):
     unknown = sorted(set(data) - set(_TOP_KEYS))
     if unknown:
         raise DiagramError(f"{where}: unknown keys {unknown}; a diagram has {', '.join(_TOP_KEYS)}")
-    d = Diagram(dt=decode(data.get("dt", {"none": True}), f"{where}: dt"), name=data.get("name", "diagram"))
+    d = cls(dt=decode(data.get("dt", {"none": True}), f"{where}: dt"), name=data.get("name", "diagram"))
     for name, entry in _expect(data.get("blocks", {}), dict, f"{where}: blocks").items():
         _expect(entry, dict, f"{where}: block {name!r}")
         if "diagram" in entry:
             d.add(name, _build(_expect(entry["diagram"], dict, f"{where}: block {name!r} diagram"),
-                               f"{where}: block {name!r}"))
+                               f"{where}: block {name!r}", cls))
         elif "class" in entry:
             d.add(name, _make_block(entry, f"{where}: block {name!r}"))
         else:
@@ -349,8 +346,9 @@ def _build(data: dict, where: str):
     return d
 
 
-def diagram_from_dict(data: dict, where: str = "diagram"):
-    """The :class:`~palpate.diagrams.Diagram` that :func:`diagram_to_dict` described."""
+def diagram_from_dict(data: dict, where: str = "diagram", *, cls):
+    """The diagram (of class ``cls``, :class:`~palpate.diagrams.Diagram`) that :func:`diagram_to_dict`
+    described; ``Diagram.from_dict(data)`` calls this."""
     _expect(data, dict, where)
     if data.get("format") != FORMAT:
         raise DiagramError(f"{where}: not a palpate diagram (format must be {FORMAT!r}, got {data.get('format')!r})")
@@ -360,7 +358,7 @@ def diagram_from_dict(data: dict, where: str = "diagram"):
     if version > VERSION:
         raise DiagramError(f"{where}: written in diagram format version {version} by a newer palpate; this palpate "
                            f"reads version {VERSION} and older: upgrade palpate to load it")
-    return _build(data, where)
+    return _build(data, where, cls)
 
 
 def _format_of(path: Path) -> str:
@@ -414,9 +412,9 @@ def read_data(path, *, what: str = "diagram", fmt: str | None = None) -> dict:
     return data
 
 
-def load_diagram(path):
-    """The diagram saved in ``path`` by :func:`save_diagram`."""
-    return diagram_from_dict(read_data(path), str(path))
+def load_diagram(path, *, cls):
+    """The diagram (of class ``cls``) saved in ``path`` by :func:`save_diagram`; ``Diagram.load(path)`` calls this."""
+    return diagram_from_dict(read_data(path), str(path), cls=cls)
 
 
 # -- parameters on their own ----------------------------------------------------------

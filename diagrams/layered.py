@@ -1,4 +1,5 @@
-"""The matplotlib drawing of a diagram's graph (:func:`palpate.diagrams.drawing.graph_of`), needing no Graphviz.
+"""The graph of a picture (:class:`Node`, :class:`Edge`, :class:`Graph`; made by
+:func:`palpate.diagrams.drawing.graph_of`) and its matplotlib drawing, which needs no Graphviz.
 
 Layout, per diagram level (a nested diagram is laid out first and drawn as a box
 holding its own drawing):
@@ -21,7 +22,39 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
-from .drawing import _FEEDBACK_COLOUR, Graph, Node
+FEEDBACK_COLOUR = "#b22222"
+"""The colour of feedback edges, in both pictures."""
+
+
+@dataclass
+class Node:
+    """One box of a picture: a block, a nested diagram, or an exported port."""
+
+    id: str                       # unique over the whole picture: "ctrl/pid", "ctrl/input:u"
+    name: str
+    kind: str                     # "block", "diagram", "input", "output"
+    title: list[str]
+    inputs: list[str] = field(default_factory=list)
+    outputs: list[str] = field(default_factory=list)
+    child: "Graph | None" = None
+
+
+@dataclass
+class Edge:
+    source: tuple[str, str]       # (node id, output port)
+    target: tuple[str, str]       # (node id, input port)
+    width: str
+    feedback: bool = False
+
+
+@dataclass
+class Graph:
+    """One diagram's nodes and edges; a nested diagram is a node with a child graph."""
+
+    name: str
+    nodes: list[Node]
+    edges: list[Edge]
+
 
 CHAR = 0.075          # width of a character of 8-point text, in
 LINE = 0.17           # height of a line of text, in
@@ -206,7 +239,7 @@ def _draw_edge(ax, e, boxes, dy, lanes, level) -> None:
         out, back = x0 + 0.18, x1 - 0.18
         verts = [(x0, y0), (out, y0), (out, lane), (back, lane), (back, y1), (x1, y1)]
         codes = [MplPath.MOVETO] + [MplPath.LINETO] * 5
-        style = dict(color=_FEEDBACK_COLOUR, linestyle=(0, (4, 2)))
+        style = dict(color=FEEDBACK_COLOUR, linestyle=(0, (4, 2)))
         label_at = ((out + back) / 2, lane)
     else:
         points = [(x0, y0)]

@@ -88,17 +88,14 @@ def _atom_text(atom, columns) -> str:
     return f"norm([{', '.join(expr_rows(atom.expr, columns))}]) {atom.op} {threshold}"
 
 
-def machine_to_dict(m, where: str = "machine") -> dict:
-    """The machine as data: its constructor's values, transitions, per-mode and default outputs."""
-    from .files import encode
-
+def machine_to_dict(m) -> dict:
+    """The machine as data: its constructor's values (arrays as numpy arrays, for the file's encoder),
+    transitions, per-mode and default outputs."""
     columns = _columns(m)
     return {
         "modes": list(m.modes), "initial": m.initial,
         "inputs": dict(m.inputs), "outputs": dict(m.outputs), "registers": dict(m.registers),
-        "register_initial": {k: encode(v, f"{where} register_initial {k!r}") for k, v in m.register_initial.items()},
-        "params": {k: encode(v, f"{where} param {k!r}") for k, v in m.params.items()},
-        "frequencies": encode(m.frequencies, f"{where} frequencies"),
+        "register_initial": dict(m.register_initial), "params": dict(m.params), "frequencies": m.frequencies,
         "terminal": list(m.terminal),
         "transitions": [{"name": name, "from": list(srcs), "to": dst,
                          "when": [[_atom_text(a, columns) for a in clause] for clause in cond.clauses],
@@ -199,19 +196,16 @@ class _Reader:
 
 
 def machine_from_dict(data: dict, where: str = "machine"):
-    """The :class:`~palpate.blocks.supervisory.Machine` that :func:`machine_to_dict` described."""
+    """The :class:`~palpate.blocks.supervisory.Machine` that :func:`machine_to_dict` described (arrays decoded)."""
     from palpate.blocks.supervisory import Condition, Machine
-
-    from .files import decode
 
     if not isinstance(data, dict):
         raise DiagramError(f"{where}: a machine is a table, got {data!r}")
     try:
         m = Machine(modes=data["modes"], initial=data.get("initial"), inputs=data.get("inputs"),
                     outputs=data.get("outputs"), registers=data.get("registers"),
-                    register_initial=decode(data.get("register_initial", {}), f"{where} register_initial"),
-                    params=decode(data.get("params", {}), f"{where} params"),
-                    frequencies=decode(data.get("frequencies", []), f"{where} frequencies"),
+                    register_initial=data.get("register_initial", {}), params=data.get("params", {}),
+                    frequencies=data.get("frequencies", ()),
                     terminal=data.get("terminal", ()))
     except KeyError as exc:
         raise DiagramError(f"{where}: a machine needs {exc.args[0]!r}") from None
