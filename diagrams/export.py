@@ -38,22 +38,27 @@ width, -2 for a parameter of a block whose packing runs Python (set it before
 export), -3 for a value ``sim.set_param`` refuses (NaN; an infinity where the
 parameter is declared finite).
 
-The object needs only libc (malloc, free, memcpy, memset, strcmp, snprintf)
-and libm: no libpython, no numba runtime. Kernels are checked for that: one
-that calls into the numba runtime or numba's helper library (array allocation,
-dynamic exception messages, ``np.linalg``, ``np.random``) or the Python C API is
-refused with a :class:`~palpate.diagrams.DiagramError` naming the block and the
-symbols it uses. The one runtime symbol the optimized loop still names, the
-destructor call inside numba's reference-count decrement, is provided as a
-local no-op: every array the loop sees is a borrowed view with no reference
-count. Every global symbol the object defines starts with ``name_``; the rest is
-local, so several exported diagrams link into one program.
+The object needs only libc (malloc, free, memcpy, memset, strcmp, snprintf,
+abort) and libm: no libpython, no numba runtime. What the optimized loop still
+names of numba's runtime is defined in the object, locally: array allocation
+and its destructor call (``NRT_MemInfo_alloc_aligned``, ``NRT_MemInfo_call_dtor``
+over malloc and free, with NRT's MemInfo layout; the loop's own arrays are
+borrowed views with no reference count), ``NRT_Allocate``/``NRT_Free`` (a
+dynamic exception's arguments), and ``numba_attempt_nocopy_reshape`` (a
+reshape of a slice), ported step for step and compiled by numba. The Python
+C API functions that only numba's boxing of a dynamic exception's arguments
+names (a function only a Python caller runs) are defined to abort. Anything
+else a kernel needs (``np.linalg``, ``np.random``, ``print``, lists) is refused
+with a :class:`~palpate.diagrams.DiagramError` naming the blocks and the
+symbols they use; each kind's kernels are compiled on their own to tell which
+block uses what, and which can raise which exception. Every global symbol the
+object defines starts with ``name_``; the rest is local, so several exported
+diagrams link into one program.
 """
 
 from __future__ import annotations
 
 import io
-import keyword
 import math
 import os
 import pickle
@@ -67,7 +72,6 @@ import numpy as np
 from palpate.blocks.base import Block
 from palpate.blocks.checks import one_of
 
-from .compiler import kernels_of
 from .errors import DiagramError
 from .io import write_atomically, write_text_atomically
 
@@ -96,7 +100,7 @@ bool true false alignas alignof static_assert thread_local nullptr typeof conste
 _C_IDENTIFIER = re.compile(r"[A-Za-z_][A-Za-z0-9_]*\Z")
 
 # the state struct, in bytes: k, failed flag, the loop's status (4 x int64), the message, then X, P, S, U
-_K, _FAILED, _STATUS, _MESSAGE = 0, 8, 16, 48
+_FAILED, _STATUS, _MESSAGE = 8, 16, 48  # k, the tick to run next, at 0
 _ARRAYS = _MESSAGE + MESSAGE_BYTES
 
 
@@ -111,13 +115,19 @@ class CPort:
 
 @dataclass(frozen=True)
 class CParam:
-    """A parameter ``"block.param"``: its offset in the packed parameter array, its width, whether C can set it."""
+    """A parameter ``"block.param"`` (``width`` declared values) and where it lives in the packed array ``P``.
+
+    settable: its block packs by concatenation, so the parameter is ``P[offset:offset + width]`` and
+    ``name_set_param`` writes it; otherwise ``offset`` is where its block's packed values start,
+    ``packed`` how many there are, and the packing (a discretization, reciprocals) runs in Python.
+    """
 
     name: str
     offset: int
     width: int
     settable: bool
     finite: bool
+    packed: int = 0
 
 
 @dataclass(frozen=True)
@@ -621,8 +631,8 @@ def _params(sim) -> list[CParam]:
         identity = type(fb.block).pack_params is Block.pack_params
         offset = fb.p.start
         for name, value in sim._values[fb.name].items():
-            params.append(CParam(f"{fb.name}.{name}", offset, int(value.size), identity,
-                                 name in fb.block.finite_params))
+            params.append(CParam(f"{fb.name}.{name}", offset if identity else fb.p.start, int(value.size), identity,
+                                 name in fb.block.finite_params, 0 if identity else fb.p.stop - fb.p.start))
             offset += int(value.size)
         if identity and offset != fb.p.stop:
             raise DiagramError(f"export_c: block {fb.name!r} packs {fb.p.stop - fb.p.start} parameter values but "
@@ -654,26 +664,40 @@ def _comment(text: str) -> str:
     return text.replace("*/", "* /")
 
 
+def _stack_note(sim) -> list[str]:
+    """A header line on the stack a specialized loop's working copies take (``codegen.generate_specialized_source``)."""
+    from .codegen import STACK_PARAM_MAX
+
+    if not getattr(sim, "_stacked", False):
+        return []
+    lay = sim.layout
+    values = lay.x0.size + lay.n_signals + lay.n_gather_scratch + sum(
+        fb.p.stop - fb.p.start for fb in lay.blocks if 0 < fb.p.stop - fb.p.start <= STACK_PARAM_MAX)
+    return [f" * A step keeps working copies of the state and signals on the stack: about {8 * values} bytes",
+            " *   (compiled with specialize=True)."]
+
+
 def _header(export: CExport, sim, description: str) -> str:
     n, upper = export.name, export.name.upper()
     lay = sim.layout
     rows_in = [f" *   in[{p.offset}..{p.offset + p.width})  {_comment(p.name)}  (width {p.width})" for p in export.inputs]
     rows_out = [f" *   out[{p.offset}..{p.offset + p.width})  {_comment(p.name)}  (width {p.width})"
                 for p in export.outputs]
-    rows_par = [f" *   {_comment(p.name):<40} width {p.width:<5} offset {p.offset:<6} "
-                f"{'settable' + (' (finite)' if p.finite else '') if p.settable else 'packed by Python: returns -2'}"
-                for p in export.params]
+    rows_par = [f" *   {_comment(p.name):<40} width {p.width:<5} " + (
+        f"offset {p.offset:<6} settable{' (finite)' if p.finite else ''}" if p.settable else
+        f"packed by Python with its block into P[{p.offset}..{p.offset + p.packed}): returns -2")
+        for p in export.params]
     guard = f"{upper}_H"
     return "\n".join([
         f"/* {n}.h: {_comment(description)}, exported by palpate.diagrams.export.export_c.",
         f" * {len(lay.blocks)} blocks, base period {export.dt!r} s; compiled for {export.target} ({export.cpu}),",
         " * position-independent; link with the C math library: cc main.c " + f"{n}.o -lm",
         " *",
-        f" * Inputs ({upper}_N_INPUTS doubles, in this order; name_step reads them all every tick):",
+        f" * Inputs ({upper}_N_INPUTS doubles, in this order; {n}_step reads them all every tick):",
         *(rows_in or [" *   (none: pass NULL)"]),
         f" * Outputs ({upper}_N_OUTPUTS doubles, written by every successful or stopping step):",
         *(rows_out or [" *   (none: pass NULL)"]),
-        " * Parameters (\"block.param\" for name_set_param; offset into the packed parameter array, width in doubles):",
+        f" * Parameters (\"block.param\" for {n}_set_param; width in doubles, offset into the packed parameter array P):",
         *(rows_par or [" *   (none)"]),
         " *",
         f" * {n}_step: 0 one tick done; 1 done, and a block asked to stop ({n}_last_error names it; stepping may",
@@ -682,6 +706,7 @@ def _header(export: CExport, sim, description: str) -> str:
         f" * {n}_set_param: 0 set; -1 unknown name, or n is not its width; -2 packed by Python (set it before",
         " *   export); -3 a value set_param refuses (NaN; an infinity where the parameter must be finite).",
         f" * {n}_reset: tick 0 and the initial state; parameters keep their values. One state per thread.",
+        *_stack_note(sim),
         " */",
         f"#ifndef {guard}",
         f"#define {guard}",

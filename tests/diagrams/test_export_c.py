@@ -297,9 +297,12 @@ def test_the_header_documents_ports_and_every_parameter_as_laid_out(multirate):
     for block in sim.layout.blocks:
         offset = block.p.start
         for param, value in block.block.params.items():
-            line = re.search(rf"^ \*\s+{re.escape(block.name)}\.{param}\s+width (\d+)\s+offset (\d+)", text, re.M)
-            assert line, f"{block.name}.{param} missing from the header"
-            assert (int(line.group(1)), int(line.group(2))) == (value.size, offset)
+            line = re.search(rf"^ \*\s+{re.escape(block.name)}\.{param}\s+width (\d+)\s+(.*)$", text, re.M)
+            assert line and int(line.group(1)) == value.size, f"{block.name}.{param} missing from the header"
+            if type(block.block).__name__ in ("Sine", "FirstOrderLowPass", "Decimate"):  # they pack in Python
+                assert f"packed by Python with its block into P[{block.p.start}..{block.p.stop})" in line.group(2)
+            else:
+                assert line.group(2).startswith(f"offset {offset} "), line.group(0)
             offset += value.size
 
 
