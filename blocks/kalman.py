@@ -52,55 +52,54 @@ from .lti import check_model_period, check_state_space, model_state_space
 __all__ = ["KalmanFilter"]
 
 _HEADER = Fields("KalmanFilter parameter header", ("n", 1), ("m", 1), ("q", 1), ("steady", 1), ("has_d", 1))
-_P_N, _P_M, _P_Q, _P_STEADY, _P_HAS_D = _HEADER.offset("n", "m", "q", "steady", "has_d")
-_PARAMS = Fields("KalmanFilter parameters", ("header", _HEADER), ("A", None), ("B", None), ("C", None), ("D", None),
-                 ("Q", None), ("R", None), ("gain", None), ("P_steady", None))
-_P_A = _PARAMS.offset("A")
-_STATE = Fields("KalmanFilter state", ("x", None), ("P", None), ("u_prev", None), ("scratch", None))
-_SCRATCH = Fields("KalmanFilter scratch", ("x_prior", None), ("P_prior", None), ("S", None), ("PCt", None),
-                  ("K", None), ("IKC", None), ("work", None), ("x_post", None), ("P_post", None))
-_OUTPUTS = Fields("KalmanFilter outputs", ("x", None), ("P", None), ("innovation", None))
+_MATRICES = Fields("KalmanFilter matrices", ("A", ("n", "n")), ("B", ("n", "m")), ("C", ("q", "n")),
+                   ("D", ("q", "m")), ("Q", ("n", "n")), ("R", ("q", "q")), ("gain", ("n", "q")),
+                   ("P_steady", ("n", "n")))
+_STATE = Fields("KalmanFilter state", ("x", "n"), ("P", "nP"), ("u_prev", "m"), ("scratch", "s"))
+_SCRATCH = Fields("KalmanFilter scratch", ("x_prior", "n"), ("P_prior", ("n", "n")), ("S", ("q", "q")),
+                  ("PCt", ("n", "q")), ("K", ("n", "q")), ("IKC", ("n", "n")), ("work", ("n", "n")),
+                  ("x_post", "n"), ("P_post", ("n", "n")))
+_OUTPUTS = Fields("KalmanFilter outputs", ("x", "n"), ("P", ("n", "n")), ("innovation", "q"))
+_PARAMS = Fields("KalmanFilter parameters", ("header", _HEADER), ("state", _STATE.header()),
+                 ("scratch", _SCRATCH.header()), ("outputs", _OUTPUTS.header()), ("matrices", _MATRICES.header()),
+                 ("values", None))
+_P = _PARAMS.at
 
 
 def _scratch_size(n: int, q: int) -> int:
-    """Entries of the scratch state: the sum of the sizes of :data:`_SCRATCH`'s fields."""
-    sizes = dict(x_prior=n, P_prior=n * n, S=q * q, PCt=n * q, K=n * q, IKC=n * n, work=n * n, x_post=n, P_post=n * n)
-    return sum(sizes[name] for name in _SCRATCH.names)
+    """Entries of the scratch state (:data:`_SCRATCH` for these sizes)."""
+    return _SCRATCH.resolve(n=n, q=q).size
 
 
 @njit(cache=True)
 def _kf_output(k, x, u, p, y):
-    n = int(p[_P_N])
-    m = int(p[_P_M])
-    q = int(p[_P_Q])
-    # parameter offsets (each field follows the previous one)
-    pa = _P_A
-    pb = pa + n * n
-    pc = pb + n * m
-    pd = pc + q * n
-    pq = pd + q * m
-    pr = pq + n * n
-    pk = pr + q * q
-    pps = pk + n * q
-    # state offsets
-    sp = n
-    su = sp + n * n
-    s0 = su + m
-    xp = s0
-    Pp = xp + n
-    Sq = Pp + n * n
-    PCt = Sq + q * q
-    Kg = PCt + n * q
-    IKC = Kg + n * q
-    W = IKC + n * n
-    xpost = W + n * n
-    Ppost = xpost + n
-    # output offsets
-    yP = n
-    ye = n + n * n
+    n = int(p[_P.header.n])
+    m = int(p[_P.header.m])
+    q = int(p[_P.header.q])
+    pa = _P.values
+    pb = pa + int(p[_P.matrices.B])
+    pc = pa + int(p[_P.matrices.C])
+    pd = pa + int(p[_P.matrices.D])
+    pq = pa + int(p[_P.matrices.Q])
+    pr = pa + int(p[_P.matrices.R])
+    pk = pa + int(p[_P.matrices.gain])
+    pps = pa + int(p[_P.matrices.P_steady])
+    sp = int(p[_P.state.P])
+    su = int(p[_P.state.u_prev])
+    xp = int(p[_P.state.scratch])
+    Pp = xp + int(p[_P.scratch.P_prior])
+    Sq = xp + int(p[_P.scratch.S])
+    PCt = xp + int(p[_P.scratch.PCt])
+    Kg = xp + int(p[_P.scratch.K])
+    IKC = xp + int(p[_P.scratch.IKC])
+    W = xp + int(p[_P.scratch.work])
+    xpost = xp + int(p[_P.scratch.x_post])
+    Ppost = xp + int(p[_P.scratch.P_post])
+    yP = int(p[_P.outputs.P])
+    ye = int(p[_P.outputs.innovation])
     uz = m                      # z follows u in the inputs
-    steady = p[_P_STEADY] != 0.0
-    has_d = p[_P_HAS_D] != 0.0
+    steady = p[_P.header.steady] != 0.0
+    has_d = p[_P.header.has_d] != 0.0
     # (K1)
     for i in range(n):
         acc = 0.0
@@ -223,17 +222,16 @@ def _kf_output(k, x, u, p, y):
 
 @njit(cache=True)
 def _kf_update(k, x, u, p):
-    n = int(p[_P_N])
-    m = int(p[_P_M])
-    q = int(p[_P_Q])
-    sp = n
-    su = sp + n * n
-    s0 = su + m
-    xpost = s0 + n + n * n + q * q + 2 * n * q + 2 * n * n
-    Ppost = xpost + n
+    n = int(p[_P.header.n])
+    m = int(p[_P.header.m])
+    sp = int(p[_P.state.P])
+    su = int(p[_P.state.u_prev])
+    s0 = int(p[_P.state.scratch])
+    xpost = s0 + int(p[_P.scratch.x_post])
+    Ppost = s0 + int(p[_P.scratch.P_post])
     for i in range(n):
         x[i] = x[xpost + i]
-    if p[_P_STEADY] == 0.0:
+    if p[_P.header.steady] == 0.0:
         for i in range(n * n):
             x[sp + i] = x[Ppost + i]
     for j in range(m):
@@ -327,13 +325,14 @@ class KalmanFilter(Block):
         if self.has_input:
             self.declare_input("u", m)
         self.declare_input("z", q)
-        _OUTPUTS.declare_outputs(self, sizes=dict(x=n, P=n * n, innovation=q))
+        _OUTPUTS.resolve(n=n, q=q).declare_outputs(self)
         pairs = [("z", "x"), ("z", "innovation")]
         if self._d_feeds_through:
             pairs += [("u", "x"), ("u", "innovation")]
         self.declare_direct_feedthrough(*pairs)
-        _STATE.declare_states(self, x=x0, P=P0 if not self.steady_state else np.zeros(0), u_prev=np.zeros(m),
-                              scratch=np.zeros(_scratch_size(n, q)))
+        self._dims = dict(n=n, m=m, q=q, nP=0 if self.steady_state else n * n, s=_scratch_size(n, q))
+        _STATE.resolve(**self._dims).declare_states(self, x=x0, P=P0 if not self.steady_state else np.zeros(0),
+                                                    u_prev=np.zeros(m), scratch=np.zeros(self._dims["s"]))
         self.pack_params(self.params, None)
 
     @classmethod
@@ -375,9 +374,12 @@ class KalmanFilter(Block):
         if self.steady_state:
             K, Pss = _steady_state(owner, A, C, Q, R)
         else:
-            K, Pss = np.zeros((0,)), np.zeros((0,))
+            K, Pss = np.zeros((n, q)), np.zeros((n, n))
+        dims = self._dims
         header = _HEADER.pack(n=n, m=m, q=q, steady=float(self.steady_state), has_d=float(self._d_feeds_through))
-        return _PARAMS.pack(header=header, A=A, B=B, C=C, D=D, Q=Q, R=R, gain=K, P_steady=Pss)
+        values = _MATRICES.resolve(n=n, m=m, q=q).pack(A=A, B=B, C=C, D=D, Q=Q, R=R, gain=K, P_steady=Pss)
+        return _PARAMS.pack(header=header, state=_STATE.bases(**dims), scratch=_SCRATCH.bases(n=n, q=q),
+                            outputs=_OUTPUTS.bases(n=n, q=q), matrices=_MATRICES.bases(n=n, m=m, q=q), values=values)
 
     def gain(self, dt: float | None = None) -> np.ndarray:
         """The steady-state gain ``K`` (n x q) of (K5); ValueError for a time-varying filter."""
