@@ -32,7 +32,7 @@ from pathlib import Path
 
 import numpy as np
 
-from palpate.diagrams.exploration.kernel_search import stiffness_volume
+from palpate.diagrams.exploration.kernel import stiffness_volume
 from palpate.diagrams.exploration.palpation import Palpator
 from palpate.diagrams.exploration.stiffness_map import (
     MM,

@@ -17,7 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
-from palpate.diagrams.exploration.kernel_search import (
+from palpate.diagrams.exploration.kernel import (
     COMPARISON_ORDER,
     KERNEL_OFFSETS,
     fig6_study,

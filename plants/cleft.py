@@ -63,6 +63,7 @@ from numba import njit
 from scipy.interpolate import CubicSpline
 
 from palpate.blocks.arguments import RecordsArguments
+from palpate.blocks.checks import non_negative, positive
 from palpate.blocks.layout import Fields
 
 from .contact import MINDLIN_SHEAR_RATIO, probe_reach_array
@@ -86,14 +87,6 @@ class ClosestPoint(NamedTuple):
     """(...) distance to the curve, m, positive on the left of the tangent."""
     arclength: np.ndarray
     """(...) arclength of the closest point from the first vertex, m."""
-
-
-def _positive(name: str, value, allow_zero: bool) -> float:
-    v = float(value)
-    if not np.isfinite(v) or v < 0 or (v == 0 and not allow_zero):
-        bound = ">= 0" if allow_zero else "> 0"
-        raise ValueError(f"{name}: expected a finite value {bound}, got {v!r}")
-    return v
 
 
 def _control_points(points) -> np.ndarray:
@@ -163,11 +156,11 @@ class Cleft(RecordsArguments):
     def __init__(self, points, width, wall_stiffness, along_stiffness=None, depth_stiffness=None,
                  *, friction=None, spline: bool = False, samples: int | None = None):
         control = _control_points(points)
-        self.width = _positive("width", width, allow_zero=True)
-        self.wall_stiffness = _positive("wall_stiffness", wall_stiffness, allow_zero=False)
+        self.width = non_negative("width (m)", width)
+        self.wall_stiffness = positive("wall_stiffness (N/m)", wall_stiffness)
         for name, value in (("along_stiffness", along_stiffness), ("depth_stiffness", depth_stiffness)):
             if value is not None:
-                _positive(name, value, allow_zero=True)
+                non_negative(f"{name} (N/m)", value)
                 warnings.warn(f"Cleft({name}=...) is deprecated and ignored: along the cleft and vertically the "
                               "probe feels the walls' shear stiffness (the tissue's shear ratio times "
                               "wall_stiffness) while they stick, and their friction when they slide",

@@ -20,6 +20,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from palpate.blocks.checks import positive
+
 from .cleft import Cleft
 from .contact import MINDLIN_SHEAR_RATIO
 from .fields import HeightMap, StiffnessMap
@@ -38,13 +40,6 @@ def _grid(lo: float, hi: float, spacing: float) -> np.ndarray:
 def _angles_deg(normals: np.ndarray, direction: np.ndarray) -> np.ndarray:
     d = direction / np.linalg.norm(direction)
     return np.degrees(np.arccos(np.clip(normals @ d, -1.0, 1.0)))
-
-
-def _positive(name: str, value: float) -> float:
-    v = float(value)
-    if not (np.isfinite(v) and v > 0):
-        raise ValueError(f"{name}: expected a positive finite length (m), got {v!r}")
-    return v
 
 
 # ----------------------------------------------------------------------------
@@ -105,7 +100,7 @@ def kidney_lobe(spacing: float = 0.25 * MM, a_priori_tilt_deg: float = 1.5) -> K
     error (mean 19 deg, std 8 deg, max 38 deg). ``spacing`` is the grid step (m).
     Stiffness is uniform, ``KIDNEY_STIFFNESS``.
     """
-    spacing = _positive("spacing", spacing)
+    spacing = positive("spacing (m)", spacing)
     radius = 23.5 * MM
     semi_axes = (1.2 * radius, 0.9 * radius, radius)
     apex = (4.0 * MM, -2.0 * MM)
@@ -266,8 +261,8 @@ def stiffness_phantom(spacing: float = 0.25 * MM, indentation: float = 0.2 * MM,
     the boundary over one cell. The surface is flat at z = 0; the grid covers
     the explored area plus 4 mm on each side.
     """
-    spacing = _positive("spacing", spacing)
-    indentation = _positive("indentation", indentation)
+    spacing = positive("spacing (m)", spacing)
+    indentation = positive("indentation (m)", indentation)
     side = 16.0 * MM
     margin = 4.0 * MM
     offset, amplitude, wavelength = 8.0 * MM, 3.0 * MM, 16.0 * MM
@@ -330,10 +325,10 @@ def foam_cleft(amplitude: float = 5.0 * MM, wavelength: float = 40.0 * MM, lengt
     tissue's (``palpate.plants.cleft``). The grid (step ``spacing``) covers the
     cut with a 5 mm margin.
     """
-    amplitude = _positive("amplitude", amplitude)
-    wavelength = _positive("wavelength", wavelength)
-    length = _positive("length", length)
-    spacing = _positive("spacing", spacing)
+    amplitude = positive("amplitude (m)", amplitude)
+    wavelength = positive("wavelength (m)", wavelength)
+    length = positive("length (m)", length)
+    spacing = positive("spacing (m)", spacing)
     k_relaxed, k_peak, tau = 150.0, 220.0, 0.5
     n = max(int(np.ceil(length / (0.1 * MM))), int(np.ceil(40 * length / wavelength))) + 1
     x = np.linspace(0.0, length, n)
@@ -403,7 +398,7 @@ def kidney_fissure(spacing: float = 0.25 * MM) -> KidneyFissure:
     over the fissure's middle with a 1.5 mm deep groove (sigma 1.5 mm) along
     it; the grid (step ``spacing``) covers the fissure with a 6 mm margin.
     """
-    spacing = _positive("spacing", spacing)
+    spacing = positive("spacing (m)", spacing)
     wet, sticky, sticky_x = 0.05, 0.3, (8.0 * MM, 10.0 * MM)
 
     def friction(x, y):
@@ -504,9 +499,9 @@ def inclusion_phantom(centres, radii, bounds=(0.0, 16.0 * MM, 0.0, 16.0 * MM), s
     take the material of the exact mask ``is_hard``, covering ``bounds`` plus
     ``margin`` (m) on each side; flat at z = 0.
     """
-    spacing = _positive("spacing", spacing)
-    indentation = _positive("indentation", indentation)
-    margin = _positive("margin", margin)
+    spacing = positive("spacing (m)", spacing)
+    indentation = positive("indentation (m)", indentation)
+    margin = positive("margin (m)", margin)
     try:
         box = tuple(float(v) for v in bounds)
     except (TypeError, ValueError):

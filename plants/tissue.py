@@ -493,12 +493,42 @@ class Tissue(Block):
                                   height_map=offsets[0], stiffness_map=offsets[1], n_clefts=n_clefts)
         return np.concatenate([head, offsets[2:]] + self._maps)
 
+    @property
+    def bounds(self) -> tuple[float, float, float, float]:
+        """``(x_min, x_max, y_min, y_max)``, m: the rectangle both maps (surface and stiffness) cover.
+
+        Outside it the maps only repeat their edge values, so every request outside it is refused
+        (:meth:`check_inside`); a compiled run whose probe drifts past an edge keeps the edge's values.
+        """
+        sx0, sx1, sy0, sy1 = self.surface.bounds
+        kx0, kx1, ky0, ky1 = self.stiffness.bounds
+        return float(max(sx0, kx0)), float(min(sx1, kx1)), float(max(sy0, ky0)), float(min(sy1, ky1))
+
+    def contains(self, x, y, tol: float = 1e-12) -> np.ndarray:
+        """True where (x, y) m lies inside :attr:`bounds` (vectorized)."""
+        x0, x1, y0, y1 = self.bounds
+        x, y = np.asarray(x, dtype=np.float64), np.asarray(y, dtype=np.float64)
+        return (x >= x0 - tol) & (x <= x1 + tol) & (y >= y0 - tol) & (y <= y1 + tol)
+
+    def check_inside(self, x, y, what: str = "point") -> None:
+        """ValueError naming the first point (m) outside :attr:`bounds`, and the bounds, if any is."""
+        x, y = np.broadcast_arrays(np.asarray(x, dtype=np.float64), np.asarray(y, dtype=np.float64))
+        ok = self.contains(x, y)
+        if not np.all(ok):
+            i = int(np.flatnonzero(~ok.reshape(-1))[0])
+            px, py = float(x.reshape(-1)[i]), float(y.reshape(-1)[i])
+            x0, x1, y0, y1 = self.bounds
+            raise ValueError(f"{what} ({px:g}, {py:g}) m lies outside the tissue's maps, x in [{x0:g}, {x1:g}] m "
+                             f"and y in [{y0:g}, {y1:g}] m (Tissue.bounds)")
+
     def contact_stiffness(self, x, y) -> np.ndarray:
         """The top surface's stiffness tensor K (3x3, N/m) at (x, y) m, as the contact uses it.
 
         A scalar map gives ``k (n n^T + shear_ratio (I - n n^T))`` with n the surface normal there;
-        a tensor map its tensor. Ground truth for scoring.
+        a tensor map its tensor. Ground truth for scoring. ValueError naming the point and
+        :attr:`bounds` when (x, y) lies outside them.
         """
+        self.check_inside(x, y)
         n = np.asarray(self.surface.normal(x, y), dtype=np.float64).reshape(3)
         K = np.asarray(self.stiffness.tensor(x, y), dtype=np.float64).reshape(3, 3)
         if self.stiffness.is_tensor:

@@ -176,6 +176,40 @@ def test_no_package_attribute_shadows_its_submodule():
     assert not shadowed, f"package attributes hide these submodules: {shadowed}"
 
 
+NAMED_LIKE_A_FUNCTION = {"palpate.diagrams.exploration.force_loop"}
+"""Modules that still define a function of their own name (to be renamed; see the CHANGELOG)."""
+
+
+def test_no_module_defines_a_function_or_class_of_its_own_name():
+    """A function named like its module would be hidden by the submodule once that is imported."""
+    same = []
+    for module, path in _sources().items():
+        last = module.rpartition(".")[2]
+        names = {n.name for n in ast.parse(path.read_text(encoding="utf-8")).body
+                 if isinstance(n, (ast.FunctionDef, ast.ClassDef))}
+        if last in names and module not in NAMED_LIKE_A_FUNCTION:
+            same.append(module)
+    assert not same, f"these modules define a function or class of their own name: {same}"
+
+
+def test_the_exploration_functions_import_from_the_package():
+    import subprocess
+    import sys
+    import types
+
+    from palpate.diagrams.exploration import active_search, explore, follow_cleft, kernel_search, palpate
+
+    for f in (kernel_search, active_search, explore, palpate, follow_cleft):
+        assert isinstance(f, types.FunctionType), f
+    code = ("import types\n"
+            "import palpate.diagrams.exploration.kernel, palpate.diagrams.exploration.active\n"
+            "import palpate.diagrams.exploration.pipeline, palpate.diagrams.exploration.cleft\n"
+            "from palpate.diagrams.exploration import kernel_search, active_search, explore, palpate, follow_cleft\n"
+            "assert all(isinstance(f, types.FunctionType) for f in (kernel_search, active_search, explore, palpate,"
+            " follow_cleft))\n")
+    subprocess.run([sys.executable, "-c", code], check=True, timeout=120)
+
+
 def test_no_import_circles():
     found = cycles(import_graph())
     assert not found, "import circles:\n" + "\n".join(" -> ".join(c) for c in found)

@@ -282,7 +282,7 @@ def test_fig12_error_panel_lines_up_with_the_path_panel():
 def test_fig6_title_has_its_number():
     from types import SimpleNamespace
 
-    from palpate.diagrams.exploration.kernel_search import plot_fig6
+    from palpate.diagrams.exploration.kernel import plot_fig6
 
     rows = [SimpleNamespace(step_min=s, step_max=16.0, R_g=g, R_s=g) for s in (2.0, 4.0) for g in (0.1, 0.5)]
     fig = plot_fig6(rows)

@@ -6,7 +6,7 @@ import sys
 
 import pytest
 
-from palpate.diagrams.exploration import reproduce as R
+from palpate.diagrams.exploration import runner as R
 from palpate.diagrams.exploration import summary as S
 from palpate.diagrams.exploration.experiments import Experiment, ExperimentResult, save_png_atomically
 from palpate.diagrams.exploration.cli import main
@@ -152,7 +152,7 @@ sys.exit(main({argv!r}))
 
 
 @pytest.mark.parametrize("module, name", [("shape", "shape_scan"), ("force_loop", "critical_stiffness"),
-                                          ("pipeline", "explore_phantom"), ("kernel_search", "fig6_study")])
+                                          ("pipeline", "explore_phantom"), ("kernel", "fig6_study")])
 def test_a_renamed_entry_point_fails_reproduce(tmp_path, module, name):
     """The registry is plain imports: an experiment whose function is gone is an error, never a skip."""
     out = tmp_path / "run"

@@ -34,7 +34,7 @@ def test_the_brief_keys_are_in_the_schema():
 
 def test_the_explore_keys_are_in_the_schema_with_units_and_ranges():
     units = {"explore.surface_max_error_mm": "mm", "explore.misclassified_rate": "1",
-             "explore.feature_path_error_mm": "mm", "explore.palpations": "count", "explore.simulated_s": "s",
+             "explore.feature_path_error_mm": "mm", S.EXPLORE_PALPATIONS: "count", "explore.simulated_s": "s",
              "explore.path_length_m": "m"}
     for path, unit in units.items():
         f = S.FIELD_BY_PATH[path]
@@ -46,7 +46,7 @@ def test_the_explore_keys_are_in_the_schema_with_units_and_ranges():
     S.put(s, "explore.misclassified_rate", 1.2)
     S.put(s, "explore.feature_path_error_mm", None)
     assert S.validate(s) == ["explore.misclassified_rate = 1.2 is outside [0, 1]"]
-    assert "this run measured 167" in S.compare("explore.palpations", 167.0)
+    assert "this run measured 167" in S.compare(S.EXPLORE_PALPATIONS, 167.0)
     assert "this run measured 0.3 %" in S.compare("explore.misclassified_rate", 0.003)
 
 

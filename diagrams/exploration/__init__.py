@@ -8,9 +8,9 @@ predictor-corrector of Algorithm 2 (Sec. 4.4, 5.3); and :func:`explore`, the
 whole system on an unknown organ (shape, then stiffness on the estimated
 surface, then the features found), scored separately by :func:`score_exploration`.
 
-Functions named like their module are not re-exported here, so that
-``palpate.diagrams.exploration.kernel_search`` stays the module: import them from it,
-``from palpate.diagrams.exploration.kernel_search import kernel_search``.
+No function shares its module's name (the kernel search is in ``kernel``, the active search in
+``active``, the reproduction runner in ``runner``), so the main functions import from the package:
+``from palpate.diagrams.exploration import kernel_search, active_search, explore, palpate, follow_cleft``.
 
 Every name here loads its submodule on first use, so importing the package (as the
 ``palpate`` command does) imports no numba, scipy or matplotlib.
@@ -30,9 +30,10 @@ _WHERE = {  # public name -> the submodule that defines it (names load on first 
     "FAST_FORCE_KI": ".force_loop", "FAST_FORCE_KP": ".force_loop", "FORCE_KI": ".force_loop",
     "FORCE_KP": ".force_loop", "NORMAL_DAMPING": ".force_loop", "critical_stiffness": ".force_loop",
     "force_controller": ".force_loop", "margin_sweep": ".force_loop",
-    "KernelSearchResult": ".kernel_search", "fig6_study": ".kernel_search", "plot_fig6": ".kernel_search",
-    "plot_kernel_search": ".kernel_search", "random_criterion_field": ".kernel_search",
-    "ratio_gradients": ".kernel_search", "stiffness_volume": ".kernel_search",
+    "KernelSearchResult": ".kernel", "fig6_study": ".kernel", "plot_fig6": ".kernel",
+    "plot_kernel_search": ".kernel", "random_criterion_field": ".kernel",
+    "ratio_gradients": ".kernel", "stiffness_volume": ".kernel", "kernel_search": ".kernel",
+    "active_search": ".active",
     "PalpationResult": ".palpation", "PalpationSettings": ".palpation", "Palpator": ".palpation",
     "local_frame": ".palpation", "palpate": ".palpation", "palpation_diagram": ".palpation",
     "palpation_machine": ".palpation",
@@ -49,7 +50,7 @@ __all__ = [
     "palpate", "Palpator", "PalpationResult", "PalpationSettings", "palpation_machine", "palpation_diagram",
     "local_frame",
     "KernelSearchResult", "stiffness_volume", "ratio_gradients", "random_criterion_field",
-    "fig6_study", "plot_fig6", "plot_kernel_search",
+    "kernel_search", "active_search", "fig6_study", "plot_fig6", "plot_kernel_search",
     "fig11_study", "run_stiffness_map", "segment", "phantom_field", "phantom_tissue", "plot_fig11",
     "two_means_threshold",
     "force_controller", "margin_sweep", "critical_stiffness",

@@ -1,6 +1,6 @@
 """Active palpation: a Gaussian-process level-set search for the boundary between two materials.
 
-:func:`active_search` is a planner beside :func:`~palpate.diagrams.exploration.kernel_search.kernel_search`
+:func:`active_search` is a planner beside :func:`~palpate.diagrams.exploration.kernel.kernel_search`
 (the same kinds of field, the same node evaluation, the same result type). After a
 coarse design it palpates, one node at a time, the candidate whose material is most in
 doubt, discounted by the robot's travel to it, until the expected number of grid nodes
@@ -23,7 +23,7 @@ increasing y, alternating +x and -x). Any disc of radius above ``design_step /
 sqrt(2)`` inside the area holds a design node, so an inclusion that size is always seen.
 
 Evaluation. Each node is evaluated by the kernel search's own evaluator
-(``kernel_search._Evaluator``): the same placement (``surface=``), palpation, criterion
+(``kernel._Evaluator``): the same placement (``surface=``), palpation, criterion
 (``"V"``, ``"K_nn"`` or a callable of K) and failure rules. Modelled value ``g = log c``
 of the criterion c (``log_criterion=True``, the default: V is a product of three
 stiffnesses, so the two materials differ by a ratio -- about 7 on the Fig. 11 phantom --
@@ -134,9 +134,14 @@ at 14.5 % with 1.4 % wrong: its posterior grows confident while one node stays w
 
 Classifier. ``result.is_stiff(x, y)``: ``mu(x, y) > level`` of the final Gaussian process
 (fitted on every palpated node), defined anywhere; all False for ``"one_material"`` and
-``"no_model"``.
+``"no_model"``. ``result.one_material`` is True for ``"one_material"``, and then
+``result.threshold`` is NaN; otherwise the threshold is the criterion value at h.
 
-Result. A :class:`~palpate.diagrams.exploration.kernel_search.KernelSearchResult`:
+Criterion values and the area: as for the kernel search (its module docstring): a value that is
+not finite, or a V or K_nn that is not positive, raises a ValueError naming the node, and an
+area outside a Tissue's maps (``Tissue.bounds``) is refused before the first palpation.
+
+Result. A :class:`~palpate.diagrams.exploration.kernel.KernelSearchResult`:
 ``levels`` 0 for the design and 1 for the active picks, ``levels_total = 1``,
 ``step_max = design_step``, ``eps`` NaN and ``pairs`` empty (nothing is compared pairwise;
 ``steps`` does not apply). ``extras``: ``"planner"`` ("active"), ``"model"``,
@@ -167,8 +172,12 @@ from typing import Callable
 import numpy as np
 from threadpoolctl import threadpool_limits
 
-from .kernel_search import KernelSearchResult, _area, _Evaluator, _positive, result_from_rows
-from .criteria import two_means_threshold
+from palpate.blocks.checks import in_range, non_negative, positive
+from palpate.plants.tissue import Tissue
+
+from .areas import area_within
+from .kernel import KernelSearchResult, _Evaluator, grid_counts, result_from_rows
+from .criteria import SEPARATION, material_groups, two_means_threshold
 
 __all__ = [
     "active_search", "design_nodes", "straddle", "u_function", "misclassification_probability",
@@ -184,8 +193,6 @@ DEFAULT_TOLERANCE = 0.5 * math.erfc(BETA / math.sqrt(2.0))
 """Phi(-BETA) = 0.025: the largest misclassification probability a candidate may keep."""
 DEFAULT_EXPECTED_ERROR = 0.01
 """Stop when the grid's expected misclassified fraction falls to this (the 1 % the search may get wrong)."""
-SEPARATION = 6.0
-"""Two materials when the contrast D exceeds SEPARATION robust within-group spreads."""
 MODELS = ("boundary", "criterion")
 ACQUISITIONS = ("U", "straddle")
 
@@ -210,23 +217,6 @@ def misclassification_probability(mu, sigma, level: float) -> np.ndarray:
 
     return ndtr(-u_function(mu, sigma, level))
 
-
-def material_groups(g, separation: float = SEPARATION) -> dict:
-    """The two-means split of modelled values ``g`` (module docstring): ``threshold`` h, ``stiff``
-    (bool per value), ``contrast`` D, ``spread`` s_w, ``gap`` G, ``two_materials`` (``D > separation
-    s_w`` or ``G > separation s_w / 2``)."""
-    g = np.asarray(g, dtype=np.float64).reshape(-1)
-    h = two_means_threshold(g)
-    stiff = g > h
-    hi, lo = g[stiff], g[~stiff]
-    both = bool(hi.size and lo.size)
-    contrast = float(hi.mean() - lo.mean()) if both else 0.0
-    gap = float(hi.min() - lo.max()) if both else 0.0
-    dev = np.concatenate([np.abs(grp - np.median(grp)) for grp in (hi, lo) if grp.size])
-    spread = 1.4826 * float(np.median(dev))
-    two = both and (contrast > separation * spread or gap > 0.5 * separation * spread)
-    return {"threshold": float(h), "stiff": stiff, "contrast": contrast, "spread": spread, "gap": gap,
-            "two_materials": bool(two)}
 
 
 def implicit_targets(positions, stiff) -> np.ndarray:
@@ -270,18 +260,6 @@ def design_nodes(nx: int, ny: int, step_min: float, design_step: float | None = 
     for r, j in enumerate(axis(ny)):
         nodes += [(i, j) for i in (cols if r % 2 == 0 else cols[::-1])]
     return nodes, m * step_min
-
-
-def _fraction(field: str, value, what: str) -> float:
-    if isinstance(value, bool) or not isinstance(value, numbers.Real) or not (math.isfinite(value) and 0 < value < 1):
-        raise ValueError(f"{field} must be {what} strictly between 0 and 1, got {value!r}")
-    return float(value)
-
-
-def _nonnegative(field: str, value, what: str) -> float:
-    if isinstance(value, bool) or not isinstance(value, numbers.Real) or not (math.isfinite(value) and value >= 0):
-        raise ValueError(f"{field} must be {what} >= 0, got {value!r}")
-    return float(value)
 
 
 def _choice(field: str, value, options) -> str:
@@ -390,19 +368,22 @@ def active_search(field, area, step_min: float, palpate=None, *, criterion="V", 
         progress: optional callback ``progress(n_done, node_xy)`` after each node.
         seed: seed of the hyperparameter fit's random restarts.
 
-    Returns: a :class:`~palpate.diagrams.exploration.kernel_search.KernelSearchResult`
+    Returns: a :class:`~palpate.diagrams.exploration.kernel.KernelSearchResult`
     (module docstring: levels, extras, classifier). Raises ValueError naming the bad argument.
     """
-    step_min = _positive("step_min", step_min)
-    area, nx, ny = _area(area, step_min, step_min)
+    step_min = positive("step_min (m)", step_min)
+    area, nx, ny = grid_counts(area, step_min, step_min)
+    if isinstance(field, Tissue):
+        area_within(area, field.bounds, "the tissue's maps (Tissue.bounds)")
     if design_step is not None:
-        design_step = _positive("design_step", design_step)
+        design_step = positive("design_step (m)", design_step)
     model = _choice("model", model, MODELS)
     acquisition = _choice("acquisition", acquisition, ACQUISITIONS)
-    travel_cost = _nonnegative("travel_cost", travel_cost, "a dimensionless cost per step_min of travel")
-    tolerance = _fraction("tolerance", tolerance, "a misclassification probability")
+    travel_cost = non_negative("travel_cost (a dimensionless cost per step_min of travel)", travel_cost)
+    tolerance = in_range("tolerance (a misclassification probability)", tolerance, 0.0, 1.0, lo_open=True, hi_open=True)
     if expected_error is not None:
-        expected_error = _fraction("expected_error", expected_error, "a fraction of the grid")
+        expected_error = in_range("expected_error (a fraction of the grid)", expected_error, 0.0, 1.0, lo_open=True,
+                                  hi_open=True)
     if isinstance(beta, bool) or not isinstance(beta, numbers.Real) or not (math.isfinite(beta) and beta > 0):
         raise ValueError(f"beta must be a positive finite number of standard deviations, got {beta!r}")
     beta = float(beta)
@@ -529,5 +510,7 @@ def active_search(field, area, step_min: float, palpate=None, *, criterion="V", 
             with threadpool_limits(1):
                 return (gp.predict(q) > level).reshape(np.shape(x))
 
+    one = stop_reason == "one_material"
+    threshold = math.nan if one or not groups else extras["threshold_criterion"]
     return result_from_rows(rows, area, step_min, design_step, math.nan, 1, [], (ny + 1, nx + 1), started,
-                            classifier=classifier, extras=extras)
+                            classifier=classifier, extras=extras, one_material=one, threshold=threshold)

@@ -322,7 +322,7 @@ def figure_cross_sections(study: dict, pattern: str = "cycloid"):
 def figure_stiffness_map(stiffness: dict, kernel_search=None):
     """The one-scan stiffness map of the phantom (:func:`stiffness_scan`'s result): (a) K along w (N/mm)
     with the true boundary, the two-means contour and the misclassified nodes, (b) its standard
-    deviation; with ``kernel_search`` (a :class:`~palpate.diagrams.exploration.kernel_search.KernelSearchResult`
+    deviation; with ``kernel_search`` (a :class:`~palpate.diagrams.exploration.kernel.KernelSearchResult`
     of the same phantom) (c) the kernel search's palpated nodes beside it."""
     import matplotlib
 
@@ -355,7 +355,7 @@ def figure_stiffness_map(stiffness: dict, kernel_search=None):
     for ax in axes[:2]:
         ax.plot(1e3 * xs, 1e3 * ph.boundary_y(xs), "--", color="orange", lw=1.5, label="true boundary")
     if kernel_search is not None:
-        from .kernel_search import plot_kernel_search
+        from .kernel import plot_kernel_search
 
         plot_kernel_search(kernel_search, ax=axes[2], numbers_on=False, unit=MM, unit_label="mm",
                            title=f"(c) kernel search: {kernel_search.n_nodes} palpated nodes")

@@ -85,7 +85,26 @@ height, along the true normal: ground-truth placement). ``surface=`` places it
 on an estimate instead: any object with ``height(x, y)`` (m) and ``normal(x, y)``
 (a unit 3-vector), such as the fitted surface of a shape scan
 (:class:`palpate.diagrams.exploration.pipeline.SurfaceEstimate`); then the
-search reads nothing of the tissue's geometry.
+search reads nothing of the tissue's geometry. The area must lie inside the
+tissue's maps (``Tissue.bounds``): a node off them would be palpated where the
+maps extrapolate, so the search refuses the area before it palpates anything.
+
+Criterion values. A function field is evaluated exactly, so a value that is not
+finite, or a V or K_nn that is not positive, is an error in the field: the
+search raises a ValueError naming the node (x, y) and the value. A physical
+palpation that fails (no contact, the force limit) gives NaN and is flagged in
+``failed``; one that succeeds with a criterion that is not finite, or a V or
+K_nn that is not positive, raises like a function field's.
+
+One material or two. After the search, the nodes' finite criterion values
+(their logarithm for V and K_nn) are split by
+:func:`~palpate.diagrams.exploration.criteria.material_groups`: two materials
+when the gap between the two groups exceeds what the scatter of the estimates
+within a group explains (the means D apart by more than 6 robust within-group
+spreads s_w, or a clean gap of more than 3 s_w). Otherwise ``one_material`` is
+True, ``threshold`` NaN and ``is_stiff`` False everywhere; with two materials
+``threshold`` is the two-means threshold of the criterion values (not their
+logarithm) that ``is_stiff`` compares with.
 """
 
 from __future__ import annotations
@@ -99,9 +118,12 @@ from typing import Callable
 
 import numpy as np
 
+from palpate.blocks.checks import non_negative, positive
+
 from palpate.plants.tissue import Tissue
 
-from .criteria import stiffness_volume
+from .areas import area_within, checked_area
+from .criteria import material_groups, stiffness_volume, two_means_threshold
 from .palpation import Palpator
 
 __all__ = [
@@ -137,13 +159,15 @@ class KernelSearchResult:
     (exceeding pairs as (earlier node, later node, level), in order of detection,
     whether or not a kernel followed).
 
-    ``is_stiff(x, y)`` classifies points by the planner's own rule: ``classifier`` when
-    set (the active search stores its Gaussian-process classifier there), else the
-    kernel search's: the two-means threshold of the palpated nodes' criterion
-    (:func:`~palpate.diagrams.exploration.stiffness_map.two_means_threshold`, NaNs
-    left out) and the label of the nearest palpated node with a finite criterion
-    (stiffer where its criterion exceeds the threshold). ``extras``: planner-specific
-    results (the active search's level, Gaussian process and stop reason).
+    ``one_material``: the search's nodes show one material (module docstring); then
+    ``threshold`` is NaN and ``is_stiff`` False everywhere. ``is_stiff(x, y)`` classifies
+    points by the planner's own rule: ``classifier`` when set (the active search stores its
+    Gaussian-process classifier there), else the kernel search's: ``threshold``, the
+    two-means threshold of the palpated nodes' criterion
+    (:func:`~palpate.diagrams.exploration.criteria.two_means_threshold`, NaNs left out),
+    and the label of the nearest palpated node with a finite criterion (stiffer where
+    its criterion exceeds the threshold). ``extras``: planner-specific results (the
+    active search's level, Gaussian process and stop reason).
     """
 
     area: tuple
@@ -169,22 +193,24 @@ class KernelSearchResult:
     status: list = dc_field(default_factory=list)
     classifier: Callable | None = None
     extras: dict = dc_field(default_factory=dict)
+    one_material: bool = False
+    threshold: float = math.nan
 
     def is_stiff(self, x, y) -> np.ndarray:
         """True where the stiffer material is at (x, y) m, by the planner's classifier (class docstring), vectorized."""
         x, y = np.broadcast_arrays(np.asarray(x, dtype=np.float64), np.asarray(y, dtype=np.float64))
+        if self.one_material:
+            return np.zeros(x.shape, dtype=bool)
         if self.classifier is not None:
             return np.asarray(self.classifier(x, y), dtype=bool).reshape(x.shape)
         from scipy.spatial import cKDTree
-
-        from .criteria import two_means_threshold
-
         ok = np.isfinite(self.criterion)
         if not ok.any():
             raise ValueError("is_stiff needs at least one palpated node with a finite criterion")
         values = self.criterion[ok]
+        t = self.threshold if math.isfinite(self.threshold) else two_means_threshold(values)
         nearest = cKDTree(self.positions[ok]).query(np.column_stack([x.ravel(), y.ravel()]))[1]
-        return (values[nearest] > two_means_threshold(values)).reshape(x.shape)
+        return (values[nearest] > t).reshape(x.shape)
 
     @property
     def n_nodes(self) -> int:
@@ -225,12 +251,6 @@ class KernelSearchResult:
 # validation
 
 
-def _positive(field: str, value) -> float:
-    if isinstance(value, bool) or not isinstance(value, numbers.Real) or not (math.isfinite(value) and value > 0):
-        raise ValueError(f"{field} must be a positive finite length in m, got {value!r}")
-    return float(value)
-
-
 def _levels(step_min: float, step_max: float) -> int:
     ratio = step_max / step_min
     L = round(math.log2(ratio)) if ratio >= 1 else -1
@@ -242,31 +262,18 @@ def _levels(step_min: float, step_max: float) -> int:
     return int(L)
 
 
-def _area(area, step_max: float, step_min: float):
-    try:
-        vals = [float(v) for v in area]
-    except (TypeError, ValueError):
-        raise ValueError(f"area must be (x_min, x_max, y_min, y_max) in m, got {area!r}") from None
-    if len(vals) != 4 or not all(math.isfinite(v) for v in vals):
-        raise ValueError(f"area must be four finite numbers (x_min, x_max, y_min, y_max) in m, got {area!r}")
+def grid_counts(area, step_max: float, step_min: float):
+    """``(area, nx, ny)``: the checked area (m) and its intervals of ``step_min`` along x and y; ValueError
+    unless its extents are whole multiples of ``step_max``."""
+    vals = checked_area(area)
     x0, x1, y0, y1 = vals
-    if not (x1 > x0 and y1 > y0):
-        raise ValueError(f"area is empty: need x_max > x_min and y_max > y_min, got {tuple(vals)}")
     counts = []
     for name, extent in (("width x_max - x_min", x1 - x0), ("height y_max - y_min", y1 - y0)):
         n = extent / step_max
         if abs(n - round(n)) > 1e-9 * max(1.0, n):
             raise ValueError(f"area {name} = {extent:g} m is not an integer multiple of step_max = {step_max:g} m")
         counts.append(int(round(extent / step_min)))
-    return tuple(vals), counts[0], counts[1]
-
-
-def _eps(eps) -> float:
-    if isinstance(eps, bool) or not isinstance(eps, numbers.Real) or math.isnan(eps):
-        raise ValueError(f"eps must be a number >= 0 (the threshold on |change of V|), got {eps!r}")
-    if eps < 0:
-        raise ValueError(f"eps must be >= 0 (the threshold on |change of V|), got {eps!r}")
-    return float(eps)
+    return vals, counts[0], counts[1]
 
 
 def _criterion_fn(criterion):
@@ -325,6 +332,8 @@ class _Evaluator:
             usable = not failed or (self.accept_unconverged and status == "no convergence")
             V = stiffness_volume(K) if usable else math.nan
             crit = self._crit(K, V, normal, not usable)
+            if usable:
+                self._check_value(x, y, crit, self._criterion_name(), f"the palpation there ({status})")
             return K, B, M, V, crit, failed, float(r.duration), point, r, status
         value = np.asarray(self.fn(x, y), dtype=np.float64)
         point = np.array([x, y, 0.0])
@@ -332,14 +341,30 @@ class _Evaluator:
             if callable(self.criterion) or self.criterion != "V":
                 raise ValueError(f"criterion {self.criterion!r} needs a field that returns K (3x3); this field returns a scalar V")
             V = float(value.reshape(-1)[0])
-            bad = not math.isfinite(V)
-            return nan33, nan33, nan33, V, V, bad, 0.0, point, None, "failed" if bad else "ok"
+            self._check_value(x, y, V, "V")
+            return nan33, nan33, nan33, V, V, False, 0.0, point, None, "ok"
         if value.shape != (3, 3):
             raise ValueError(f"field(x, y) must return a scalar V or a 3x3 K, got shape {value.shape}")
+        if not np.all(np.isfinite(value)):
+            raise ValueError(f"field({x:g}, {y:g}) (the node at x = {x:g} m, y = {y:g} m) returned a K that is not "
+                             f"finite: {value.tolist()}")
         V = stiffness_volume(value)
-        bad = not np.all(np.isfinite(value))
-        crit = self._crit(value, V, np.array([0.0, 0.0, 1.0]), bad)
-        return value, nan33, nan33, V, crit, bad, 0.0, point, None, "failed" if bad else "ok"
+        crit = self._crit(value, V, np.array([0.0, 0.0, 1.0]), False)
+        self._check_value(x, y, crit, self._criterion_name())
+        return value, nan33, nan33, V, crit, False, 0.0, point, None, "ok"
+
+    def _criterion_name(self) -> str:
+        return self.criterion if isinstance(self.criterion, str) else "the criterion"
+
+    def _check_value(self, x, y, value, name, source=None):
+        """ValueError naming the node unless ``value`` is finite (and positive for V and K_nn)."""
+        positive_only = not callable(self.criterion) or name == "V"
+        if math.isfinite(value) and (value > 0 or not positive_only):
+            return
+        what = "finite and positive" if positive_only else "finite"
+        src = source or f"field({x:g}, {y:g})"
+        raise ValueError(f"{src} gave {name} = {value!r} at the node x = {x:g} m, y = {y:g} m: the criterion must "
+                         f"be {what}")
 
     def _crit(self, K, V, normal, failed):
         if failed:
@@ -380,11 +405,13 @@ def kernel_search(field, area, step_min: float, step_max: float, eps: float, pal
     Returns: a :class:`KernelSearchResult`; the exact rules are in the module docstring.
     Raises ValueError naming the bad argument.
     """
-    step_min = _positive("step_min", step_min)
-    step_max = _positive("step_max", step_max)
+    step_min = positive("step_min (m)", step_min)
+    step_max = positive("step_max (m)", step_max)
     L = _levels(step_min, step_max)
-    area, nx, ny = _area(area, step_max, step_min)
-    eps = _eps(eps)
+    area, nx, ny = grid_counts(area, step_max, step_min)
+    if isinstance(field, Tissue):
+        area_within(area, field.bounds, "the tissue's maps (Tissue.bounds)")
+    eps = non_negative("eps (the threshold on |change of V|)", eps, allow_inf=True)
     evaluate = _Evaluator(field, palpate, criterion, accept_unconverged, surface)
     x0, _, y0, _ = area
     started = time.perf_counter()
@@ -451,7 +478,20 @@ def kernel_search(field, area, step_min: float, step_max: float, eps: float, pal
         initial += [(i, j) for i in (cols if r % 2 == 0 else cols[::-1])]
     recursive(initial, 0)
 
-    return result_from_rows(rows, area, step_min, step_max, eps, L, pairs, (ny + 1, nx + 1), started)
+    one, threshold = _materials(np.array([r[6] for r in rows], dtype=np.float64), not callable(criterion))
+    return result_from_rows(rows, area, step_min, step_max, eps, L, pairs, (ny + 1, nx + 1), started,
+                            one_material=one, threshold=threshold)
+
+
+def _materials(criterion: np.ndarray, positive: bool) -> tuple[bool, float]:
+    """``(one_material, threshold)`` of a search's criterion values (module docstring: one material or two)."""
+    c = criterion[np.isfinite(criterion)]
+    if c.size == 0:
+        return False, math.nan
+    groups = material_groups(np.log(c) if positive else c)
+    if not groups["two_materials"]:
+        return True, math.nan
+    return False, two_means_threshold(c)
 
 
 def result_from_rows(rows, area, step_min: float, step_max: float, eps: float, levels_total: int, pairs,
@@ -506,7 +546,7 @@ def random_criterion_field(area, step: float, mean: float = 1.0, std: float = 0.
     ``values`` the (ny, nx) grid (rows along y). Any coarser grid of the same
     lattice samples the same values.
     """
-    (x0, _, y0, _), nx, ny = _area(area, step, step)
+    (x0, _, y0, _), nx, ny = grid_counts(area, step, step)
     rng = np.random.default_rng(seed)
     values = mean + std * rng.standard_normal((ny + 1, nx + 1))
 

@@ -356,6 +356,10 @@ class PalpationResult:
     duration: simulated s from the start of the approach to the end of the retraction.
     failed: True unless status is "ok"; status one of ``STATUS``' values.
     phases: entry time (s) of every mode reached.
+    off_map: True when the probe drifted past the edge of the tissue's maps (its start, its
+    contact or its operating point outside ``Tissue.bounds``): there the run kept the edge's
+    values, so the estimate is of the edge, not of the point. The point itself must lie inside
+    the maps (ValueError naming it and the bounds otherwise).
     """
 
     point: np.ndarray
@@ -380,6 +384,7 @@ class PalpationResult:
     preload_std_local: np.ndarray = field(default_factory=lambda: np.full(3, np.nan))
     wall_time: float = 0.0
     log: object = None
+    off_map: bool = False
 
 
 class Palpator:
@@ -444,6 +449,7 @@ class Palpator:
         point = np.asarray(point, dtype=np.float64).reshape(-1)
         if point.shape != (3,) or not np.all(np.isfinite(point)):
             raise ValueError(f"point must be a finite 3-vector in m, got {point!r}")
+        self.tissue.check_inside(point[0], point[1])
         R = local_frame(normal)
         w = R[:, 2]
         sim = self.sim
@@ -471,6 +477,8 @@ class Palpator:
         preload_local = -np.asarray(regs["bias"], dtype=np.float64).reshape(3)
         origin = point + self.settings.standoff * w
         p0 = origin + R @ np.asarray(regs["p0"], dtype=np.float64).reshape(3)
+        reached = [origin] + [q for q in (p0, point - depth * w) if np.all(np.isfinite(q))]
+        off_map = not bool(np.all(self.tissue.contains(*np.array(reached)[:, :2].T)))
         return PalpationResult(
             point=point, normal=w, frame=R, K=K, B=B, M=M, K_local=K_local,
             K_std_local=regs["K_std"].reshape(3, 3), V=stiffness_volume(K), K_nn=float(K_local[2, 2]),
@@ -479,6 +487,7 @@ class Palpator:
             phases=phases, wall_time=wall, log=res if log is not None else None,
             operating_point=p0, preload=R @ preload_local, preload_local=preload_local,
             preload_std_local=np.asarray(regs["bias_std"], dtype=np.float64).reshape(3).copy(),
+            off_map=off_map,
         )
 
 
@@ -494,6 +503,9 @@ def palpate(tissue: Tissue, point, normal, amplitude: float = 0.1e-3, frequencie
     """
     if not isinstance(tissue, Tissue):
         raise ValueError(f"tissue must be a plants.Tissue, got {type(tissue).__name__}")
+    at = np.asarray(point, dtype=np.float64).reshape(-1)
+    if at.shape == (3,) and np.all(np.isfinite(at)):
+        tissue.check_inside(at[0], at[1])  # before the compile of a new Palpator
     settings = PalpationSettings() if settings is None else settings
     key = (id(tissue), settings)
     entry = _PALPATORS.get(key)

@@ -8,7 +8,7 @@ over the phantom's 16 x 16 mm ``bounds`` at ``step_min`` (1 mm: 289 grid nodes):
 * ``"kernel"``: the kernel search as in ``stiffness_map.fig11_study`` -- step_max 4 mm,
   criterion V, ``eps = eps_fraction (V_hard - V_soft)`` of the materials' isotropic
   tensors (``stiffness_map.volume_contrast``);
-* ``"active"``: :func:`~palpate.diagrams.exploration.active_search.active_search` with
+* ``"active"``: :func:`~palpate.diagrams.exploration.active.active_search` with
   its defaults (criterion V); ``"active_criterion"`` (optional) the same planner with
   ``model="criterion"``.
 
@@ -43,10 +43,12 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from palpate.blocks.checks import positive
+
 from palpate.plants.phantoms import round_inclusion_phantom, stiffness_phantom, two_inclusion_phantom
 
-from .active_search import active_search
-from .kernel_search import KernelSearchResult, kernel_search
+from .active import active_search
+from .kernel import KernelSearchResult, kernel_search
 from .stiffness_map import MM, phantom_field, phantom_tissue, two_means_threshold, volume_contrast
 
 __all__ = [
@@ -78,7 +80,7 @@ class ActiveStudyRow:
 
     ``history_n`` (k,) palpations so far, ``history_misclassified`` (k,) misclassified grid nodes
     then, ``history_time`` (k,) simulated s then (palpations and moves); ``result`` the
-    planner's :class:`~palpate.diagrams.exploration.kernel_search.KernelSearchResult`.
+    planner's :class:`~palpate.diagrams.exploration.kernel.KernelSearchResult`.
     """
 
     phantom: str
@@ -163,12 +165,6 @@ def _row(name, planner, mode, noise, seed, result, phantom, move_speed, palpatio
                           hn, hw, elapsed[hn - 1] if len(hn) else np.zeros(0), result)
 
 
-def _positive(name: str, value) -> float:
-    if isinstance(value, bool) or not isinstance(value, (int, float)) or not (math.isfinite(value) and value > 0):
-        raise ValueError(f"{name} must be a positive finite number, got {value!r}")
-    return float(value)
-
-
 def active_study(phantoms=None, seeds=(0, 1, 2, 3, 4), relative_noise=(0.05, 0.1), physical: bool = True,
                  physical_phantoms=None, planners=("raster", "kernel", "active"), step_min: float = 1.0 * MM,
                  step_max: float = 4.0 * MM, eps_fraction: float = 0.5, move_speed: float = MOVE_SPEED,
@@ -191,9 +187,9 @@ def active_study(phantoms=None, seeds=(0, 1, 2, 3, 4), relative_noise=(0.05, 0.1
     bad = [p for p in planners if p not in PLANNERS]
     if bad or not planners:
         raise ValueError(f"planners must be a non-empty subset of {PLANNERS}, got {planners!r}")
-    move_speed = _positive("move_speed", move_speed)
-    palpation_time = _positive("palpation_time", palpation_time)
-    eps_fraction = _positive("eps_fraction", eps_fraction)
+    move_speed = positive("move_speed (m/s)", move_speed)
+    palpation_time = positive("palpation_time (s)", palpation_time)
+    eps_fraction = positive("eps_fraction", eps_fraction)
     for r in relative_noise:
         if not (isinstance(r, (int, float)) and math.isfinite(r) and r >= 0):
             raise ValueError(f"relative_noise must hold numbers >= 0, got {relative_noise!r}")

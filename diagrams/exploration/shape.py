@@ -62,6 +62,7 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 
 from palpate.blocks import Sine
+from palpate.blocks.checks import one_of, positive
 from palpate.blocks.paper.hybrid import FORCE_CONTROL, HybridForceMotion
 from palpate.blocks.paper.paths import CycloidPath, RasterPath, plane_area
 from palpate.blocks.paper.projections import tangent_frame
@@ -69,6 +70,7 @@ from palpate.diagrams.diagram import Diagram
 from palpate.plants.fields import HeightMap, StiffnessMap
 from palpate.plants.tissue import Tissue
 
+from .areas import area_within
 from .rig import BASE_PERIOD, CONTROL_PERIOD, FILTERED_FORCE_NOISE, ROBOT_MASS, ROBOT_VISCOUS, RigSettings, rig_diagram
 from .scan_estimator import EST_LOGGED, ContinuousSettings, ScanStiffnessMap, estimator_diagram, stiffness_map
 from .surface_fit import gridfit
@@ -252,10 +254,10 @@ class ShapeScanResult:
 
 def _fit(contact, motion_force, area, st):
     """(kept, grid, truth at the nodes, errors): steps 2-4 of the module docstring."""
-    threshold = _positive("motion_force_threshold", st["threshold"])
+    threshold = positive("motion_force_threshold (N)", st["threshold"])
     kept = motion_force <= threshold if st["filter_points"] else np.ones(contact.shape[0], dtype=bool)
     points = contact[kept]
-    grid_step = _positive("grid_step", st["grid_step"])
+    grid_step = positive("grid_step (m)", st["grid_step"])
     x_nodes = _nodes(area[0], area[1], grid_step)
     y_nodes = _nodes(area[2], area[3], grid_step)
     inside = ((points[:, 0] >= area[0]) & (points[:, 0] <= area[1])
@@ -283,36 +285,6 @@ def _fit(contact, motion_force, area, st):
               "inner_rms": float(np.sqrt(np.mean(err[inner] ** 2))) if inner.any() else math.nan,
               "cross_sections": sections}
     return kept, (x_nodes, y_nodes, Z), Z_true, errors
-
-
-def _check_pattern(pattern):
-    if pattern not in PATTERNS:
-        raise ValueError(f"pattern must be one of {PATTERNS}, got {pattern!r}")
-    return pattern
-
-
-def _positive(field_name: str, value) -> float:
-    try:
-        v = float(value)
-    except (TypeError, ValueError):
-        raise ValueError(f"{field_name} must be a positive number, got {value!r}") from None
-    if not (math.isfinite(v) and v > 0):
-        raise ValueError(f"{field_name} must be a positive finite number, got {value!r}")
-    return v
-
-
-def _area(surface: HeightMap, area) -> tuple[float, float, float, float]:
-    try:
-        arr = np.array(area, dtype=np.float64).reshape(-1)
-    except (TypeError, ValueError):
-        raise ValueError(f"area must be (x_min, x_max, y_min, y_max) in m, got {area!r}") from None
-    if arr.size != 4 or not np.isfinite(arr).all() or not (arr[0] < arr[1] and arr[2] < arr[3]):
-        raise ValueError(f"area must be (x_min, x_max, y_min, y_max) with min < max, in m; "
-                         f"got {np.asarray(area).tolist()}")
-    x0, x1, y0, y1 = surface.bounds
-    if arr[0] < x0 or arr[1] > x1 or arr[2] < y0 or arr[3] > y1:
-        raise ValueError(f"area {arr.tolist()} is not inside the surface's grid {surface.bounds}")
-    return tuple(float(v) for v in arr)
 
 
 def _nodes(lo: float, hi: float, step: float) -> np.ndarray:
@@ -361,14 +333,14 @@ def shape_scan(surface: HeightMap, area, pattern: str = "cycloid", normal=(0.0, 
     """
     if not isinstance(surface, HeightMap):
         raise ValueError(f"surface must be a plants.HeightMap, got {type(surface).__name__}")
-    pattern = _check_pattern(pattern)
-    area = _area(surface, area)
-    force = _positive("force", force)
-    spacing = _positive("spacing", spacing)
-    speed = _positive("speed", speed)
-    clearance = _positive("clearance", clearance)
-    threshold = _positive("motion_force_threshold", motion_force_threshold)
-    _positive("grid_step", grid_step)
+    pattern = one_of("pattern", pattern, PATTERNS)
+    area = area_within(area, surface.bounds, "the surface's grid")
+    force = positive("force (N)", force)
+    spacing = positive("spacing (m)", spacing)
+    speed = positive("speed (m/s)", speed)
+    clearance = positive("clearance (m)", clearance)
+    threshold = positive("motion_force_threshold (N)", motion_force_threshold)
+    positive("grid_step (m)", grid_step)
     if not (isinstance(friction, (int, float, np.floating)) and 0.0 <= float(friction) <= 1.0):
         raise ValueError(f"friction must be a coefficient in [0, 1], got {friction!r}")
     if not (isinstance(noise, (int, float, np.floating)) and math.isfinite(noise) and noise >= 0):
@@ -405,7 +377,7 @@ def shape_scan(surface: HeightMap, area, pattern: str = "cycloid", normal=(0.0, 
     sim = d.compile(log=list(LOGGED) + (list(EST_LOGGED) if compensate else []),
                     log_every=int(round(1e-3 / BASE_PERIOD)), progress=progress, specialize=specialize)
     compile_time = time.perf_counter() - t0
-    duration = 1.2 * path.duration() + 60.0 if max_duration is None else _positive("max_duration", max_duration)
+    duration = 1.2 * path.duration() + 60.0 if max_duration is None else positive("max_duration (s)", max_duration)
     t0 = time.perf_counter()
     res = sim.run(duration=duration)
     wall = time.perf_counter() - t0

@@ -49,7 +49,7 @@ from palpate.plants.phantoms import StiffnessPhantom, stiffness_phantom
 from palpate.plants.tissue import Tissue
 
 from .criteria import stiffness_volume, two_means_threshold
-from .kernel_search import KernelSearchResult, kernel_search
+from .kernel import KernelSearchResult, kernel_search
 
 __all__ = [
     "phantom_tissue", "phantom_field", "two_means_threshold", "Segmentation", "segment",

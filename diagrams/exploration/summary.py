@@ -45,6 +45,9 @@ from pathlib import Path
 SCHEMA_VERSION = 1
 
 STATUSES = ("ok", "failed", "skipped", "interrupted", "not_run")
+
+EXPLORE_PALPATIONS = "explore.palpations"
+"""The summary key of the number of palpations of the whole system (the explore experiment's)."""
 """``meta.experiments.<name>.status``: finished; raised an error; skipped (written by
 versions before 0.3, whose registry skipped an experiment whose module did not exist;
 this one fails instead); stopped by Ctrl-C; not reached because the run was stopped."""
@@ -108,7 +111,7 @@ FIELDS: tuple[Field, ...] = (
     Field("explore.feature_path_error_mm", "explore", "mm",
           "explore() on the two-material phantom: largest distance of a followed feature node to the true "
           "material boundary; null if no feature was followed", 0.0, None, nullable_when_ok=True),
-    Field("explore.palpations", "explore", "count",
+    Field(EXPLORE_PALPATIONS, "explore", "count",
           "explore() on the two-material phantom: palpations made (touch-down, stiffness search, boundary "
           "following)", 0.0),
     Field("explore.simulated_s", "explore", "s",
@@ -177,7 +180,7 @@ PAPER: dict[str, Reference] = {
         None, "", "not reported; the stages ran separately, the stiffness search on a known surface (Sec. 5.2)"),
     "explore.feature_path_error_mm": Reference(
         None, "", "not reported for a stiffness boundary; a cleft was followed within 1.5 mm (Sec. 5.3.1)"),
-    "explore.palpations": Reference(None, "", "not reported for the staged system"),
+    EXPLORE_PALPATIONS: Reference(None, "", "not reported for the staged system"),
     "explore.simulated_s": Reference(None, "", "not reported"),
     "explore.path_length_m": Reference(None, "", "not reported"),
     "active.ratio_searched": Reference(
@@ -361,7 +364,7 @@ TABLE_ROWS: tuple[tuple[str, str], ...] = (
     ("explore.misclassified_rate", "Whole system: misclassified nodes, estimated surface"),
     ("explore.surface_max_error_mm", "Whole system: surface max error"),
     ("explore.feature_path_error_mm", "Whole system: boundary path max error"),
-    ("explore.palpations", "Whole system: palpations"),
+    (EXPLORE_PALPATIONS, "Whole system: palpations"),
     ("explore.simulated_s", "Whole system: simulated time"),
     ("explore.path_length_m", "Whole system: robot path length"),
     ("active.ratio_searched", "Active search: nodes palpated (Fig. 11 phantom)"),

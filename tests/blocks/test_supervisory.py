@@ -202,3 +202,19 @@ def test_bad_descriptions_raise_clear_errors(build, match):
 def test_bad_machines_raise(kwargs, match):
     with pytest.raises(ValueError, match=match):
         Machine(**kwargs)
+
+
+def test_a_coefficient_dividing_by_a_zero_parameter_is_a_named_error_at_construction_and_at_set_param():
+    """Issue 24 item 8: was ZeroDivisionError from the coefficient's evaluation."""
+    m = Machine(modes=("a", "b"), inputs={"f": 1}, outputs={"y": 1}, params={"d": 0.0, "g": 2.0})
+    m.transition("a", "b", when=m.input("f") / m.param("d") > 1.0)
+    with pytest.raises(ValueError, match=r"StateMachine coefficient \(1\.0 / d\[0\]\) divides by zero with the "
+                                         r"parameters \{'d': \[0\.0\]\}"):
+        StateMachine(m, sample_time=1e-3)
+    ok = Machine(modes=("a", "b"), inputs={"f": 1}, outputs={"y": 1}, params={"g": 2.0})
+    ok.output("a", y=ok.input("f") / ok.param("g"))
+    block = StateMachine(ok, sample_time=1e-3)
+    with pytest.raises(ValueError, match=r"divides by zero with the parameters \{'g': \[0\.0\]\}"):
+        block.pack_params({**block.params, "g": 0.0}, 1e-3)
+    with pytest.raises(ValueError, match=r"a StateMachine expression divides 1\.0 by zero"):
+        ok.output("b", y=ok.input("f") / 0.0)

@@ -209,9 +209,9 @@ def test_foam_cleft_parameters_are_honoured_and_validated():
     f = foam_cleft(amplitude=2 * MM, wavelength=20 * MM, length=30 * MM)
     assert f.cleft.points[:, 1].max() == pytest.approx(2 * MM, rel=1e-4)
     assert f.cleft.points[-1, 0] == pytest.approx(30 * MM)
-    with pytest.raises(ValueError, match=r"^amplitude: expected a positive"):
+    with pytest.raises(ValueError, match=r"^amplitude \(m\) must be a positive finite number, got 0.0"):
         foam_cleft(amplitude=0.0)
-    with pytest.raises(ValueError, match=r"^wavelength: expected a positive"):
+    with pytest.raises(ValueError, match=r"^wavelength \(m\) must be a positive finite number, got -1.0"):
         foam_cleft(wavelength=-1.0)
 
 

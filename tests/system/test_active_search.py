@@ -13,7 +13,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from palpate.diagrams.exploration.active_search import (
+from palpate.diagrams.exploration.active import (
     active_search,
     design_nodes,
     implicit_targets,
@@ -21,8 +21,8 @@ from palpate.diagrams.exploration.active_search import (
     straddle,
     u_function,
 )
-from palpate.diagrams.exploration.active_study import active_study, active_study_table, travel_length
-from palpate.diagrams.exploration.kernel_search import kernel_search
+from palpate.diagrams.exploration.planner_study import active_study, active_study_table, travel_length
+from palpate.diagrams.exploration.kernel import kernel_search
 from palpate.diagrams.exploration.stiffness_map import phantom_field, phantom_tissue, segment, volume_contrast
 from palpate.plants.phantoms import inclusion_phantom, stiffness_phantom
 

@@ -227,6 +227,7 @@ def test_homogeneous_organ_reports_no_feature():
         r = explore(tissue, (-4 * MM, 4 * MM, -4 * MM, 4 * MM))
     assert attempts == []
     assert not r.stiffness_feature and r.features == []
+    assert r.one_material and math.isnan(r.threshold)  # issue 24: a one-material search says so
     assert r.features_note.startswith("No feature followed")
     assert not np.any(r.is_stiff(*np.meshgrid(np.linspace(-4, 4, 9) * MM, np.linspace(-4, 4, 9) * MM)))
     score = score_exploration(r, tissue)

@@ -9,7 +9,7 @@ over a strip of mean width h / 4: area ~ L h / 4).
 import numpy as np
 import pytest
 
-from palpate.diagrams.exploration.kernel_search import kernel_search
+from palpate.diagrams.exploration.kernel import kernel_search
 from palpate.diagrams.exploration.palpation import Palpator
 from palpate.diagrams.exploration.stiffness_map import (
     MM,

@@ -12,6 +12,7 @@ import numpy as np
 
 from palpate.blocks import Constant, Sum
 from palpate.blocks.paper.cleft_following import CleftMonitor, ForceCorrector, LeastConstraint, TargetRamp
+from palpate.blocks.checks import positive
 from palpate.blocks.supervisory import Machine, StateMachine, concat
 from palpate.diagrams.diagram import Diagram
 from palpate.plants.tissue import Tissue
@@ -19,7 +20,7 @@ from palpate.plants.tissue import Tissue
 from ..palpation import local_frame
 from ..rig import BASE_PERIOD, CONTROL_PERIOD, rig_diagram
 from .result import CleftResult, _result_from_rows
-from .settings import MODES, CleftSettings, _check_run_inputs, _positive
+from .settings import MODES, CleftSettings, _check_run_inputs
 
 
 def cleft_machine(settings: CleftSettings = CleftSettings()) -> Machine:
@@ -273,6 +274,7 @@ class CleftFollower:
         """
         s = self.settings
         start, h, distance = _check_run_inputs(start, heading, distance, s)
+        self.tissue.check_inside(start[0], start[1], "start")
         n = s.normal if s.normal is not None else np.array([0.0, 0.0, 1.0])
         origin = start + s.lift * n
         sim = self.sim
@@ -282,7 +284,7 @@ class CleftFollower:
         sim.set_param("rig.ctrl.monitor.distance", distance)
         sim.set_param("rig.chain.sensor.seed", float(seed))
         sim.reset()
-        limit = self.max_duration(distance) if max_duration is None else _positive("max_duration", max_duration)
+        limit = self.max_duration(distance) if max_duration is None else positive("max_duration (s)", max_duration)
         started = time.perf_counter()
         res = sim.run(duration=limit, log=log if log is not None else [], log_every=log_every, progress=False)
         wall = time.perf_counter() - started
@@ -318,8 +320,11 @@ class CleftFollower:
         travelled = float(rec["travelled"][-1, 0]) if nodes else 0.0
         duration = float(sim.k * sim.dt)
         clefts = list(self.tissue.clefts) if score else []
-        return _result_from_rows(rows, travelled, reason, clefts, s, wall, duration,
-                                 log=res if log is not None else None, phases=phases)
+        result = _result_from_rows(rows, travelled, reason, clefts, s, wall, duration,
+                                   log=res if log is not None else None, phases=phases)
+        if nodes:
+            result.off_map = not bool(np.all(self.tissue.contains(result.path[:, 0], result.path[:, 1])))
+        return result
 
 
 def follow_cleft(tissue: Tissue, start, heading, distance, mu_p: float | None = None, mu_c: float | None = None,
@@ -344,5 +349,7 @@ def follow_cleft(tissue: Tissue, start, heading, distance, mu_p: float | None = 
     if unknown:
         raise ValueError(f"unknown settings {sorted(unknown)}; CleftSettings fields: {list(asdict(s))}")
     s = replace(s, **overrides)
-    _check_run_inputs(start, heading, distance, s)
+    start_checked = _check_run_inputs(start, heading, distance, s)[0]
+    if isinstance(tissue, Tissue):
+        tissue.check_inside(start_checked[0], start_checked[1], "start")  # before the compile
     return CleftFollower(tissue, s).run(start, heading, distance, seed=seed, log=log, score=score)

@@ -9,12 +9,13 @@ from dataclasses import replace
 
 import numpy as np
 
+from palpate.blocks.checks import non_negative, positive
 from palpate.blocks.paper.cleft_following import corrector_step, least_constraint, monitor_node
 from palpate.plants.cleft import Cleft
 from palpate.plants.contact import MINDLIN_SHEAR_RATIO, probe_reach_array
 
 from .result import CleftResult, _result_from_rows
-from .settings import MM, CleftSettings, _check_run_inputs, _positive
+from .settings import MM, CleftSettings, _check_run_inputs
 
 
 class _Walls:
@@ -88,13 +89,13 @@ def follow_cleft_model(cleft: Cleft, start, heading, distance, settings: CleftSe
         raise ValueError(f"cleft: expected a plants.cleft.Cleft, got {type(cleft).__name__}")
     s = replace(settings or CleftSettings(), **overrides) if overrides else (settings or CleftSettings())
     start, h, distance = _check_run_inputs(start, heading, distance, s)
-    _positive("stiffness_noise", stiffness_noise, allow_zero=True)
-    _positive("normal_force", normal_force, allow_zero=True)
-    _positive("substep", substep)
-    _positive("friction", friction, allow_zero=True)
-    _positive("shear_ratio", shear_ratio)
-    _positive("probe_radius", probe_radius)
-    depth = -float(start[2]) if depth is None else _positive("depth", depth)
+    non_negative("stiffness_noise (N/m)", stiffness_noise)
+    non_negative("normal_force (N)", normal_force)
+    positive("substep (m)", substep)
+    non_negative("friction", friction)
+    positive("shear_ratio", shear_ratio)
+    positive("probe_radius (m)", probe_radius)
+    depth = -float(start[2]) if depth is None else positive("depth (m)", depth)
     started = time.perf_counter()
     rng = np.random.default_rng(seed)
     plane = s.plane_array()

@@ -27,6 +27,8 @@ class CleftResult:
     of each node to the true curve (None without a known cleft); max_error,
     rms_error over the followed (valid) nodes. duration: simulated s (None for the
     geometric model); wall_time: s. log: the run's Results when logging was asked.
+    off_map: a node of the compiled follower lies outside the tissue's maps (``Tissue.bounds``), where
+    the run kept the edge's values.
     """
 
     path: np.ndarray
@@ -48,6 +50,7 @@ class CleftResult:
     settings: CleftSettings | None = None
     log: object = None
     phases: dict = field(default_factory=dict)
+    off_map: bool = False
 
     @property
     def success(self) -> bool:

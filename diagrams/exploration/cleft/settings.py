@@ -4,10 +4,11 @@ phantoms' tissue and start."""
 from __future__ import annotations
 
 import math
-import numbers
 from dataclasses import dataclass, field
 
 import numpy as np
+
+from palpate.blocks.checks import integer, non_negative, positive, vector3
 
 from palpate.plants.tissue import Tissue
 
@@ -35,27 +36,6 @@ each reversal (tracking error 1.7 um instead of 0.3 um), and that separates them
 within 0.07 kg of 0 with it, up to 0.33 kg off without. A palpation that excited each axis at two
 frequencies would not need it.
 """
-
-
-
-
-def _positive(field_: str, value, allow_zero=False) -> float:
-    if isinstance(value, bool) or not isinstance(value, (numbers.Real, np.generic)):
-        raise ValueError(f"{field_}: expected a number, got {value!r}")
-    v = float(value)
-    if not math.isfinite(v) or v < 0 or (v == 0 and not allow_zero):
-        raise ValueError(f"{field_}: expected a finite value {'>= 0' if allow_zero else '> 0'}, got {v!r}")
-    return v
-
-
-def _vector3(field_: str, value) -> np.ndarray:
-    try:
-        arr = np.asarray(value, dtype=np.float64).reshape(-1)
-    except (TypeError, ValueError):
-        raise ValueError(f"{field_}: expected 3 finite numbers, got {value!r}") from None
-    if arr.shape != (3,) or not np.all(np.isfinite(arr)):
-        raise ValueError(f"{field_}: expected 3 finite numbers, got {value!r}")
-    return arr
 
 
 @dataclass(frozen=True)
@@ -116,27 +96,22 @@ class CleftSettings:
     def __post_init__(self):
         for name in ("mu_p", "mu_c", "eps_f", "move_speed", "check", "lift", "amplitude", "boost_max",
                      "progress_fraction", "release_speed"):
-            _positive(f"settings.{name}", getattr(self, name))
-        _positive("settings.relax", self.relax, allow_zero=True)
-        _positive("settings.release_max", self.release_max, allow_zero=True)
+            positive(f"settings.{name}", getattr(self, name))
+        non_negative("settings.relax", self.relax)
+        non_negative("settings.release_max", self.release_max)
         for name, lo in (("max_corrector_steps", 0), ("palpation_retries", 0), ("window", 1), ("max_nodes", 1)):
-            v = getattr(self, name)
-            if isinstance(v, bool) or not isinstance(v, (numbers.Integral, np.integer)) or v < lo:
-                raise ValueError(f"settings.{name}: expected an integer >= {lo}, got {v!r}")
+            integer(f"settings.{name}", getattr(self, name), lo)
         if not 0 < float(self.shrink) <= 1:
             raise ValueError(f"settings.shrink: expected a factor in (0, 1], got {self.shrink!r}")
         if not 0 < float(self.anisotropy_max) <= 1:
             raise ValueError(f"settings.anisotropy_max: expected a ratio in (0, 1], got {self.anisotropy_max!r}")
-        _positive("settings.wall_ratio_min", self.wall_ratio_min, allow_zero=True)
+        non_negative("settings.wall_ratio_min", self.wall_ratio_min)
         if not float(self.boost) > 1 or not math.isfinite(float(self.boost)):
             raise ValueError(f"settings.boost: expected a factor > 1, got {self.boost!r}")
         if float(self.boost_max) < 1:
             raise ValueError(f"settings.boost_max: expected a factor >= 1, got {self.boost_max!r}")
         if self.plane_normal is not None:
-            n = _vector3("settings.plane_normal", self.plane_normal)
-            if not np.linalg.norm(n) > 0:
-                raise ValueError(f"settings.plane_normal: expected a nonzero direction or None, "
-                                 f"got {self.plane_normal!r}")
+            vector3("settings.plane_normal", self.plane_normal, nonzero=True)
         f = np.asarray(self.frequencies, dtype=np.float64).reshape(-1)
         if f.shape != (3,) or not np.all(np.isfinite(f) & (f > 0)):
             raise ValueError(f"settings.frequencies: expected three positive frequencies (Hz), "
@@ -159,9 +134,9 @@ class CleftSettings:
 
 
 def _check_run_inputs(start, heading, distance, settings: CleftSettings):
-    start = _vector3("start", start)
-    heading = _vector3("heading", heading)
-    distance = _positive("distance", distance)
+    start = vector3("start (m)", start)
+    heading = vector3("heading", heading)
+    distance = positive("distance (m)", distance)
     n = settings.normal
     h = heading if n is None else heading - (heading @ n) * n
     if not np.linalg.norm(h) > 1e-12 * max(1.0, np.linalg.norm(heading)):
@@ -185,7 +160,7 @@ def phantom_tissue(phantom, friction: float = 0.1, **kw) -> Tissue:
 
 def phantom_start(phantom, depth: float) -> tuple[np.ndarray, np.ndarray]:
     """``(start, heading)``: the cleft's first point, ``depth`` (m) below the surface there, and its tangent."""
-    depth = _positive("depth", depth)
+    depth = positive("depth (m)", depth)
     xy = np.asarray(phantom.cleft.points[0], dtype=np.float64)
     z = float(np.asarray(phantom.surface.height(xy[0], xy[1])).reshape(-1)[0])
     return np.r_[xy, z - depth], np.r_[phantom.cleft.tangents[0], 0.0]

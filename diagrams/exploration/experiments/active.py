@@ -4,7 +4,7 @@ kernel search and a full raster on three phantoms, and ``palpate active-search``
 from __future__ import annotations
 
 
-from ..active_study import (
+from ..planner_study import (
     STUDY_PHANTOMS, active_study, active_study_summary, active_study_table, plot_active_study,
 )
 from .base import Context, Experiment, ExperimentResult, Single
@@ -62,7 +62,7 @@ def _run_active(ctx: Context) -> ExperimentResult:
                          physical=True, planners=physical_planners, progress=tick)
     ctx.figure(plot_active_study(rows), "active_search.png")
     values = active_study_summary(rows, HEADLINE_PHANTOM)
-    text = ("A Gaussian-process level-set planner (`palpate.diagrams.exploration.active_search`) against the "
+    text = ("A Gaussian-process level-set planner (`palpate.diagrams.exploration.active`) against the "
             "kernel search and a full raster on the 1 mm grid of three 16 x 16 mm phantoms; function fields "
             f"(the phantom's stiffness tensor with relative noise {', '.join(f'{n:g}' for n in noise)}, "
             f"{len(seeds)} seed{'s' if len(seeds) != 1 else ''}) and physical palpation "

@@ -9,10 +9,11 @@ import math
 
 import numpy as np
 
-from ..kernel_search import kernel_search
+from ..kernel import kernel_search
 from ..pipeline import ExplorationResult, ExplorationScore, explore, explore_phantom, score_exploration, sensed_eps
 from ..pipeline.rules import MM, STAGES, _area
 from ..pipeline.scoring import _truth_mask
+from ..summary import EXPLORE_PALPATIONS
 from .base import Context, Experiment, ExperimentResult, Single, _n
 
 __all__ = ["explore_study", "explore_report", "plot_exploration", "EXPERIMENT", "SINGLE_RUNS"]
@@ -252,7 +253,7 @@ def _run_explore(ctx: Context) -> ExperimentResult:
     values = {"explore.surface_max_error_mm": mean("surface_max_error_mm"),
               "explore.misclassified_rate": mean("misclassified_rate"),
               "explore.feature_path_error_mm": mean("feature_path_error_mm"),
-              "explore.palpations": mean("palpations"), "explore.simulated_s": mean("simulated_s"),
+              EXPLORE_PALPATIONS: mean("palpations"), "explore.simulated_s": mean("simulated_s"),
               "explore.path_length_m": mean("path_length_m")}
     truth_rates = [r["truth_experiment"]["misclassified_rate"] for r in head if "truth_experiment" in r]
     notes = {"explore.misclassified_rate": (

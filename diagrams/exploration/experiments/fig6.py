@@ -3,8 +3,8 @@
 from __future__ import annotations
 
 
-from ..kernel_search import fig6_study
-from ..kernel_search import plot_fig6
+from ..kernel import fig6_study
+from ..kernel import plot_fig6
 
 from .base import Context, Experiment, ExperimentResult, Single, _n
 

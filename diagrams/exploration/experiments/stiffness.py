@@ -4,7 +4,7 @@
 from __future__ import annotations
 
 
-from ..kernel_search import stiffness_volume
+from ..kernel import stiffness_volume
 from ..palpation import palpate
 from ..stiffness_map import fig11_study
 from ..stiffness_map import phantom_tissue

@@ -16,7 +16,7 @@
    the cycloid filtered by the paper's 0.02 N motion-space force threshold, are
    fitted by :func:`~palpate.diagrams.exploration.surface_fit.gridfit` on a 0.5 mm
    grid: a :class:`SurfaceEstimate` with heights, normals and their uncertainty.
-2. **Stiffness search** (Sec. 4.3, Algorithm 1): :func:`~palpate.diagrams.exploration.kernel_search.kernel_search` with every
+2. **Stiffness search** (Sec. 4.3, Algorithm 1): :func:`~palpate.diagrams.exploration.kernel.kernel_search` with every
    node palpated on the *estimated* surface along the *estimated* normal.
 3. **Features** (Sec. 4.4, Algorithm 2): a stiffness boundary found by the search is
    followed by a predictor-corrector on palpations; a groove of the fitted surface

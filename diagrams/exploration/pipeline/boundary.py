@@ -7,7 +7,7 @@ import math
 
 import numpy as np
 
-from ..kernel_search import KernelSearchResult, stiffness_volume
+from ..kernel import KernelSearchResult, stiffness_volume
 from .probe import _Probe
 from .rules import TURNS, _edge_distance, _inside
 from .surface import SurfaceEstimate

@@ -3,26 +3,31 @@
 from __future__ import annotations
 
 import math
-import numbers
 import time
 from dataclasses import dataclass, fields, replace
 
 import numpy as np
 
+from palpate.blocks.checks import finite, integer, non_negative, positive
 from palpate.plants.tissue import PROBE_RADIUS, Tissue
 
-from ..kernel_search import KernelSearchResult, kernel_search, stiffness_volume
-from ..shape import MOTION_FORCE_THRESHOLD, SCAN_SPEED
+from ..areas import area_within
+from ..kernel import KernelSearchResult, kernel_search, stiffness_volume
+from ..shape import FILTERED_FORCE_NOISE, MOTION_FORCE_THRESHOLD, SCAN_SPEED
 from .boundary import _boundary_start, _Side, follow_boundary
 from .groove import _follow_groove, find_groove
 from .probe import _Odometer, _Probe
 from .records import ExplorationResult, Feature
 from .rules import (
-    CLEFT_DEPTH, HOME_HEIGHT, MAX_HEIGHT_STD, MM, _area, _centred, _normal, _positive, sensed_eps, sensed_force,
+    CLEFT_DEPTH, HOME_HEIGHT, MAX_HEIGHT_STD, MM, _area, _centred, _normal, sensed_eps, sensed_force,
     sensed_steps, stiffness_contrast,
 )
 from .surface import SurfaceEstimate, _deflection, _fit_surface, _palpated_knn, _scan
 from .touchdown import _touchdown
+
+
+MIN_SCAN_FORCE = 3.0 * FILTERED_FORCE_NOISE
+"""The smallest scan force :func:`explore` accepts, N: below it the filtered force noise loses the contact."""
 
 
 @dataclass(frozen=True)
@@ -64,35 +69,27 @@ class ExploreSettings:
         if self.pattern not in ("cycloid", "raster"):
             raise ValueError(f"pattern must be 'cycloid' or 'raster', got {self.pattern!r}")
         set_ = object.__setattr__
-        set_(self, "spacing", _positive("spacing", self.spacing))
-        levels = self.levels
-        if isinstance(levels, bool) or not isinstance(levels, (numbers.Integral, np.integer)) or not 0 <= levels <= 4:
-            raise ValueError(f"levels must be an integer in [0, 4], got {levels!r}")
-        set_(self, "levels", int(levels))
+        set_(self, "spacing", positive("spacing (m)", self.spacing))
+        set_(self, "levels", integer("levels", self.levels, 0, 4))
         if self.force is not None:
-            force = _positive("force", self.force, "N")
+            force = positive("force (N)", self.force)
             if force >= 0.15:
                 raise ValueError(f"force must be below the scan controller's 0.15 N force limit, got {self.force!r}")
+            if force < MIN_SCAN_FORCE:
+                raise ValueError(f"force must be at least {MIN_SCAN_FORCE:g} N (3 x the filtered force noise of "
+                                 f"{FILTERED_FORCE_NOISE:g} N) for the scan to hold contact, got {self.force!r}")
             set_(self, "force", force)
-        eps = self.eps
-        if eps is not None:
-            if isinstance(eps, bool) or not isinstance(eps, (numbers.Real, np.generic)) \
-                    or not (math.isfinite(eps) and eps >= 0):
-                raise ValueError(f"eps must be a finite number >= 0 (the criterion's unit), got {eps!r}")
-            set_(self, "eps", float(eps))
+        if self.eps is not None:
+            set_(self, "eps", non_negative("eps (the criterion's unit)", self.eps))
         if self.step_min is not None:
-            set_(self, "step_min", _positive("step_min", self.step_min))
+            set_(self, "step_min", positive("step_min (m)", self.step_min))
         if self.max_follow_length is not None:
-            set_(self, "max_follow_length", _positive("max_follow_length", self.max_follow_length))
-        set_(self, "cleft_depth", _positive("cleft_depth", self.cleft_depth))
-        set_(self, "probe_radius", _positive("probe_radius", self.probe_radius))
-        set_(self, "scan_speed", _positive("scan_speed", self.scan_speed, "m/s"))
-        h = self.home_height
-        if isinstance(h, bool) or not isinstance(h, (numbers.Real, np.generic)) or not math.isfinite(h):
-            raise ValueError(f"home_height must be a finite height in m, got {h!r}")
-        seed = self.seed
-        if isinstance(seed, bool) or not isinstance(seed, (numbers.Integral, np.integer)) or seed < 0:
-            raise ValueError(f"seed must be an integer >= 0, got {seed!r}")
+            set_(self, "max_follow_length", positive("max_follow_length (m)", self.max_follow_length))
+        set_(self, "cleft_depth", positive("cleft_depth (m)", self.cleft_depth))
+        set_(self, "probe_radius", positive("probe_radius (m)", self.probe_radius))
+        set_(self, "scan_speed", positive("scan_speed (m/s)", self.scan_speed))
+        finite("home_height (m, world z)", self.home_height)
+        integer("seed", self.seed, 0)
 
     @property
     def unit_normal(self) -> np.ndarray:
@@ -141,7 +138,7 @@ def explore(tissue: Tissue, area, settings: ExploreSettings | None = None, *, pr
         raise ValueError(f"explore: unknown option(s) {', '.join(unknown)}; the options are {', '.join(OPTIONS)}")
     if options:
         settings = replace(settings, **options)
-    area = settings.check_area(area)
+    area = area_within(settings.check_area(area), tissue.bounds, "the tissue's maps (Tissue.bounds)")
     e_w = settings.unit_normal
     pattern, spacing, levels = settings.pattern, settings.spacing, settings.levels
     force, eps, step_min, follow = settings.force, settings.eps, settings.step_min, settings.follow
@@ -216,6 +213,12 @@ def explore(tissue: Tissue, area, settings: ExploreSettings | None = None, *, pr
             surface.set_deflection(*_deflection(surface, F_d, near[0], near[1]))
 
     refresh()
+    if not any(math.isfinite(v) and v > 0 for v in V_coarse):
+        statuses = sorted({p.status for p in probe.records if p.stage == "coarse"})
+        rule = "sensed from the touch-down" if force is None else "given"
+        raise ValueError(f"every palpation of the first coarse grid failed ({', '.join(statuses)}) on the surface "
+                         f"scanned at force = {F_d:g} N ({rule}): the fitted surface is not where the organ is "
+                         "(is the scan force holding contact, and the area on the organ?)")
     eps_sensed, found_coarse, contrast = sensed_eps(V_coarse)
     eps_used = eps_sensed if eps is None else eps
     probe.stage = "kernel"
@@ -223,7 +226,7 @@ def explore(tissue: Tissue, area, settings: ExploreSettings | None = None, *, pr
     probe.cache.clear()
     final = stiffness_contrast(ks.criterion)
     _, found, _ = sensed_eps(ks.criterion)
-    threshold = final["t"]
+    threshold = final["t"] if found else math.nan
     walls["kernel_search"] = time.perf_counter() - t0
     say("kernel_search", f"{ks.n_nodes} nodes, eps {eps_used:.3g}, feature {found}")
 

@@ -9,7 +9,7 @@ import numpy as np
 
 from palpate.plants.tissue import PROBE_RADIUS
 
-from ..kernel_search import stiffness_volume
+from ..kernel import stiffness_volume
 from .probe import _Probe
 from .records import Feature, PalpationRecord
 from .rules import GROOVE_MAD_FACTOR, MIN_FALLEN, MM, _edge_distance

@@ -7,7 +7,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..kernel_search import KernelSearchResult
+from ..kernel import KernelSearchResult
 from .rules import MM
 from .surface import SurfaceEstimate
 
@@ -74,10 +74,11 @@ class ExplorationResult:
     """What :func:`explore` found. SI units (m, N, s, N/m).
 
     surface: the :class:`SurfaceEstimate`. stiffness: the
-    :class:`~palpate.diagrams.exploration.kernel_search.KernelSearchResult` of the
+    :class:`~palpate.diagrams.exploration.kernel.KernelSearchResult` of the
     search on the estimated surface (its ``eps`` the sensed one). threshold: the
-    segmentation's threshold on V ((N/m)^3). stiffness_feature: whether the search's
-    nodes show two materials. features: the :class:`Feature` s followed;
+    segmentation's threshold on V ((N/m)^3; NaN with one material). stiffness_feature:
+    whether the search's nodes show two materials (the package docstring's rule on the
+    contrast against the nodes' robust scatter); ``one_material`` its negation. features: the :class:`Feature` s followed;
     features_note: a sentence on what was found (or that nothing was). palpations:
     every :class:`PalpationRecord`, in order. rules: every sensed default with its
     value (force, steps, eps, standoff, ...). simulated_time (s), path_length (m): the
@@ -125,6 +126,11 @@ class ExplorationResult:
         pts, vals = self._segmentation_nodes()
         idx = cKDTree(pts).query(np.column_stack([x.ravel(), y.ravel()]))[1]
         return (vals[idx] > self.threshold).reshape(x.shape)
+
+    @property
+    def one_material(self) -> bool:
+        """True when the palpated stiffness shows one material (threshold NaN, ``is_stiff`` False everywhere)."""
+        return not self.stiffness_feature
 
     @property
     def n_palpations(self) -> int:

@@ -11,9 +11,11 @@ import numbers
 
 import numpy as np
 
+from palpate.blocks.checks import positive, vector3
 from palpate.blocks.paper.projections import tangent_frame
 from palpate.plants.tissue import PROBE_RADIUS
 
+from ..areas import checked_area
 from ..stiffness_map import two_means_threshold
 
 MM = 1e-3
@@ -60,35 +62,17 @@ TURNS = (0.0, math.radians(60.0), math.radians(-60.0))
 """Headings the boundary follower's predictor tries, turned from the last one (a corner)."""
 
 
-def _positive(field_: str, value, unit: str = "m") -> float:
-    if isinstance(value, bool) or not isinstance(value, (numbers.Real, np.generic)):
-        raise ValueError(f"{field_} must be a positive number ({unit}), got {value!r}")
-    v = float(value)
-    if not (math.isfinite(v) and v > 0):
-        raise ValueError(f"{field_} must be a positive finite number ({unit}), got {value!r}")
-    return v
-
-
 def _area(area) -> tuple[float, float, float, float]:
-    try:
-        vals = np.array(area, dtype=np.float64).reshape(-1)
-    except (TypeError, ValueError):
-        raise ValueError(f"area must be (x_min, x_max, y_min, y_max) in m, got {area!r}") from None
-    if vals.size != 4 or not np.isfinite(vals).all():
-        raise ValueError(f"area must be four finite numbers (x_min, x_max, y_min, y_max) in m, got {area!r}")
-    x0, x1, y0, y1 = (float(v) for v in vals)
-    if not (x1 > x0 and y1 > y0):
-        raise ValueError(f"area is empty: need x_max > x_min and y_max > y_min, got {(x0, x1, y0, y1)}")
+    """The checked area (:func:`~palpate.diagrams.exploration.areas.checked_area`), at least 2 mm wide and high."""
+    x0, x1, y0, y1 = checked_area(area)
     if min(x1 - x0, y1 - y0) < 2 * MM:
         raise ValueError(f"area must be at least 2 mm wide and high, got {(x1 - x0) / MM:g} x {(y1 - y0) / MM:g} mm")
     return x0, x1, y0, y1
 
 
 def _normal(value) -> np.ndarray:
-    try:
-        return tangent_frame(value)[2]
-    except ValueError:
-        raise ValueError(f"normal must be 3 finite numbers of nonzero length, got {value!r}") from None
+    """The unit normal of the plane through ``value`` (3 finite numbers, nonzero), as the scan plans it."""
+    return tangent_frame(vector3("normal", value, nonzero=True))[2]
 
 
 def sensed_force(K_nn: float) -> float:
@@ -107,8 +91,8 @@ def sensed_steps(area, indentation: float, probe_radius: float = PROBE_RADIUS, l
     centred rectangle of whole step_max cells (package docstring). Lengths in m.
     """
     x0, x1, y0, y1 = _area(area)
-    delta = _positive("indentation", indentation)
-    a = math.sqrt(_positive("probe_radius", probe_radius) * delta)
+    delta = positive("indentation (m)", indentation)
+    a = math.sqrt(positive("probe_radius (m)", probe_radius) * delta)
     S = min(x1 - x0, y1 - y0)
     N = max(1, int(math.ceil(S / (2 ** levels * a) - 1e-9)))
     step_max = S / N
@@ -155,7 +139,6 @@ def sensed_eps(values) -> tuple[float, bool, dict]:
     eps = max(0.5 * c["C"], 3.0 * c["spread"], 0.5 * MIN_CONTRAST * c["low"])
     found = bool(0.5 * c["C"] > 3.0 * c["spread"] and c["low"] > 0 and c["high"] / c["low"] >= 1.0 + MIN_CONTRAST)
     return float(eps), found, c
-
 
 
 def _centred(area, step_max):
