@@ -42,6 +42,17 @@ class UsageError(Exception):
     """Bad arguments or configuration: exit 2 with this one-line message."""
 
 
+class _Version(argparse.Action):
+    """``--version``: the version read from the package metadata only when asked for."""
+
+    def __init__(self, option_strings, dest=argparse.SUPPRESS, default=argparse.SUPPRESS, help=None):
+        super().__init__(option_strings=option_strings, dest=dest, default=default, nargs=0, help=help)
+
+    def __call__(self, parser, namespace, values, option_string=None):
+        print(f"palpate {palpate.__version__}")
+        parser.exit()
+
+
 class _Parser(argparse.ArgumentParser):
     def error(self, message):
         print(f"{self.prog}: error: {message} (see {self.prog} --help)", file=sys.stderr)
@@ -323,7 +334,7 @@ def _parser(argv: list[str] | None = None) -> argparse.ArgumentParser:
     (so their modules load only when used)."""
     parser = _Parser(prog="palpate", description="Block-diagram control in one compiled loop; the paper's experiments.")
     parser.add_argument("--debug", action="store_true", help="show the traceback of a failed experiment")
-    parser.add_argument("--version", action="version", version=f"palpate {palpate.__version__}")
+    parser.add_argument("--version", action=_Version, help="show palpate's version and exit")
     sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser, metavar="COMMAND")
 
     rep = sub.add_parser("reproduce", help="run the paper's experiments; write figures, summary.json, report.md",

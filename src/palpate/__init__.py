@@ -12,11 +12,19 @@ folder (``src/palpate``) holds only this file, so a Python started in the
 repository root never mistakes the source tree for the installed package.
 """
 
-from importlib import metadata as _metadata
-
-try:
-    __version__ = _metadata.version("palpate")
-except _metadata.PackageNotFoundError:  # imported from a source tree that was never installed
-    __version__ = "0+unknown"
-
 __all__ = ["__version__"]
+
+
+def __getattr__(name: str):
+    """``__version__``, read from the installed package's metadata on first use (importlib.metadata
+    takes about 0.1 s to import, which ``palpate --help`` should not pay)."""
+    if name == "__version__":
+        from importlib import metadata
+
+        try:
+            version = metadata.version("palpate")
+        except metadata.PackageNotFoundError:  # imported from a source tree that was never installed
+            version = "0+unknown"
+        globals()["__version__"] = version
+        return version
+    raise AttributeError(f"module 'palpate' has no attribute {name!r}")
