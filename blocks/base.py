@@ -124,6 +124,7 @@ class Block(RecordsArguments):
     output = None
     update = None
     can_stop = False
+    passes_units = False
 
     def __init__(self, *, rate: int = 1, offset: int = 0, sample_time: float | None = None):
         if isinstance(rate, bool) or not isinstance(rate, numbers.Integral) or rate < 1:
@@ -253,6 +254,21 @@ class Block(RecordsArguments):
         if not known:
             return {}
         return {name: known[0] for name, port in self.outputs.items() if port.width is None}
+
+    def infer_output_units(self, input_units: dict[str, str | None]) -> dict[str, str]:
+        """Units of outputs that declare none, from the units of the signals driving the inputs.
+
+        Default: none, unless the class sets ``passes_units = True`` (a unit-agnostic
+        block: a gain, a sum, a filter, a delay), whose outputs then take the unit of
+        its inputs when every input has the same one. The compiler calls this once
+        widths are resolved, so ``res.plot`` labels the axes of a loop whose plants
+        and sensors declare units.
+        """
+        units = set(input_units.values())
+        if not self.passes_units or len(units) != 1 or None in units:
+            return {}
+        unit = units.pop()
+        return {name: unit for name, port in self.outputs.items() if port.unit is None}
 
     def configure(self, dt: float) -> None:
         """Called once every port width is known; ``dt`` is the diagram's base period in s.
