@@ -130,8 +130,9 @@ class ComputedTorque(Block):
                                        ("viscous", viscous, False), ("coulomb", coulomb, False)):
             self.declare_param(field, _per_axis(field, value, positive=positive))
         self.declare_param("coulomb_smoothing", self._smoothing(coulomb_smoothing))
-        _CT_INPUTS.declare_inputs(self)
-        self.declare_output("f", 3)
+        _CT_INPUTS.declare_inputs(self, units={"p_d": "m", "v_d": "m/s", "a_d": "m/s^2", "p": "m", "v": "m/s",
+                                               "f_extra": "N"})
+        self.declare_output("f", 3, unit="N")
         self.declare_direct_feedthrough(*[(name, "f") for name in self.INPUTS])
 
     @staticmethod

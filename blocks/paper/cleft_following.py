@@ -481,7 +481,7 @@ class ForceCorrector(Block):
         super().__init__(**kw)
         self.plane_normal = _unit_or_none("ForceCorrector plane_normal", plane_normal)
         self.declare_param("shrink", _real("ForceCorrector shrink", shrink, 0.0, 1.0, lo_open=True))
-        _FC_INPUTS.declare_inputs(self)
+        _FC_INPUTS.declare_inputs(self, units={"f": "N"})
         _FC_OUTPUTS.declare_outputs(self)
 
     def pack_params(self, values, dt):
@@ -782,8 +782,8 @@ class TargetRamp(Block):
         x0 = np.atleast_1d(as_float_array("TargetRamp x0", x0)).ravel()
         if x0.size != 3 or not np.all(np.isfinite(x0)):
             raise ValueError(f"TargetRamp x0: expected 3 finite coordinates (m), got {x0!r}")
-        _RAMP_INPUTS.declare_inputs(self)
-        _RAMP_OUTPUTS.declare_outputs(self)
+        _RAMP_INPUTS.declare_inputs(self, units={"target": "m", "speed": "m/s"})
+        _RAMP_OUTPUTS.declare_outputs(self, units={"p": "m", "v": "m/s"})
         self.declare_no_feedthrough()
         _RAMP_STATE.declare_states(self, motion=_RAMP_MOTION.pack(p=x0, v=np.zeros(3), arrived=1.0))
 
@@ -906,8 +906,8 @@ class StickSlipFriction(Block):
                       region=(-np.inf, np.inf, -np.inf, np.inf) if region is None else region)
         for name, v in self._check(values).items():
             self.declare_param(name, v)
-        _STICK_INPUTS.declare_inputs(self)
-        self.declare_output("f", 3)
+        _STICK_INPUTS.declare_inputs(self, units={"p": "m", "f_tissue": "N"})
+        self.declare_output("f", 3, unit="N")
         self.declare_direct_feedthrough(("p", "f"), ("f_tissue", "f"), ("in_contact", "f"))
         _STICK_STATE.declare_states(self, anchor=np.zeros(3), attached=0.0)
 

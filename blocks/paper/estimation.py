@@ -366,8 +366,9 @@ class ImpedanceEstimator(Block):
         self.declare_param("change_tol", _positive_real(f"{owner} change_tol", change_tol))
         self.declare_param("std_tol", _positive_real(f"{owner} std_tol", std_tol))
         self.with_reset = bool(with_reset)
-        (_INPUTS if self.with_reset else _INPUTS_NO_RESET).declare_inputs(self)
-        _OUTPUTS.declare_outputs(self, units={"bias": "N", "bias_std": "N"})
+        (_INPUTS if self.with_reset else _INPUTS_NO_RESET).declare_inputs(self, units={"p": "m", "f": "N"})
+        _OUTPUTS.declare_outputs(self, units={"K": "N/m", "B": "N s/m", "M": "kg", "K_std": "N/m", "B_std": "N s/m",
+                                              "M_std": "kg", "bias": "N", "bias_std": "N"})
         self.declare_no_feedthrough()
         _STATE.declare_states(self, q_scaled=self._q0 / self.parameter_scales, P_scaled=np.diag(self._scale),
                               floor_bounds=np.array([1.0, 1.0, 0.0]), p_history=np.zeros(_HISTORY.size),

@@ -251,8 +251,9 @@ class HybridForceMotion(Block):
         for name, value in checked.items():
             self.declare_param(name, value)
         inputs = _HYBRID_INPUTS_OFFSET if force_input else _HYBRID_INPUTS
-        inputs.declare_inputs(self)
-        _HYBRID_OUTPUTS.declare_outputs(self)
+        inputs.declare_inputs(self, units={"p_d": "m", "v_d": "m/s", "a_d": "m/s^2", "p": "m", "v": "m/s",
+                                           "f_sensed": "N", **({"force_offset": "N"} if force_input else {})})
+        _HYBRID_OUTPUTS.declare_outputs(self, units={"f": "N", "normal_force": "N", "motion_force": "N"})
         self.declare_direct_feedthrough(*[(name, "f") for name in inputs.names],
                                         ("f_sensed", "normal_force"), ("f_sensed", "motion_force"))
         _HYBRID_STATE.declare_states(self, mode=float(initial_mode), integral=0.0, retractions=0.0, w_ref=0.0,

@@ -739,8 +739,8 @@ class ImpedanceModel(Block):
         self.declare_param("K", K)
         self.declare_param("B", B)
         self.declare_param("M", M)
-        self.declare_input("p", 3)
-        self.declare_output("f", 3)
+        self.declare_input("p", 3, unit="m")
+        self.declare_output("f", 3, unit="N")
         self.declare_direct_feedthrough(("p", "f"))
         _MODEL_STATE.declare_states(self, p_km1=p0, p_km2=p0, f_km1=K @ p0, f_km2=K @ p0)
 

@@ -357,7 +357,7 @@ class _ScanPath(Block):
             self.declare_param(name, value)
         if self.gated:
             _PATH_INPUTS.declare_inputs(self)
-        _PATH_OUTPUTS.declare_outputs(self)
+        _PATH_OUTPUTS.declare_outputs(self, units={"p": "m", "v": "m/s", "a": "m/s^2"})
         self.declare_no_feedthrough()
         _PATH_STATE.declare_states(self, clock=0.0)
 

@@ -218,7 +218,7 @@ class NormalRegressor(Block):
         self.declare_param("cutoff", _positive_scalar("NormalRegressor cutoff", cutoff))
         self.declare_param("gate_force", _nonnegative_scalar("NormalRegressor gate_force", gate_force))
         self.declare_param("settle", _nonnegative_scalar("NormalRegressor settle", settle))
-        _REG_INPUTS.declare_inputs(self)
+        _REG_INPUTS.declare_inputs(self, units={"p": "m", "f": "N"})
         _REG_OUTPUTS.declare_outputs(self, nonfinite=("h", "z"))
         self.declare_direct_feedthrough(*[(i, o) for i in _REG_INPUTS.names for o in _REG_OUTPUTS.names])
         _REG_STATE.declare_states(self, hs=np.zeros(2 * _SECTIONS), hf=np.zeros(2 * _SECTIONS), s_ref=0.0,
@@ -313,8 +313,11 @@ class IndentationCorrection(Block):
         self.declare_param("force_noise_std", _nonnegative_scalar("IndentationCorrection force_noise_std",
                                                                   force_noise_std))
         self.declare_param("min_stiffness", _positive_scalar("IndentationCorrection min_stiffness", min_stiffness))
-        _COR_INPUTS.declare_inputs(self)
-        _COR_OUTPUTS.declare_outputs(self, nonfinite=("indentation", "indentation_std", "surface"))
+        _COR_INPUTS.declare_inputs(self, units={"p": "m"})
+        _COR_OUTPUTS.declare_outputs(self, nonfinite=("indentation", "indentation_std", "surface"),
+                                     units={"stiffness": "N/m", "damping": "N s/m", "stiffness_std": "N/m",
+                                            "damping_std": "N s/m", "indentation": "m", "indentation_std": "m",
+                                            "surface": "m"})
         self.declare_direct_feedthrough(*[(i, o) for i in _COR_INPUTS.names for o in _COR_OUTPUTS.names])
 
     def pack_params(self, values, dt):
