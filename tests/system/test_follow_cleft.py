@@ -111,7 +111,7 @@ def test_model_failure_boundary_of_a_corner():
     # angle and with mu_p = 1 mm even 150 degrees are followed; with mu_p = 2 mm the step past a corner
     # of about 100 degrees or more lands out of the slot and the feature is reported lost.
     # (The physical palpation feels both walls at a corner: there the boundary is 60-90 degrees,
-    # benchmarks/results/cleft.md.)
+    # measured by benchmarks/bench_cleft.py on the tissue of the time; re-measure before quoting it.)
     for angle, mu_p, followed in ((30.0, 1 * MM, True), (90.0, 1 * MM, True), (150.0, 1 * MM, True),
                                   (60.0, 2 * MM, True), (150.0, 2 * MM, False)):
         cleft = turn_cleft(angle)
