@@ -37,6 +37,16 @@ def weighted_sum(u1, u2):
     return 2.0 * u1[0] - u2[1], u1[1] * u2[0]
 
 
+from palpate.blocks import Gain  # noqa: E402
+
+
+class Scaled(Gain):
+    """A user's block class at module level: saved by name, with its own constructor's arguments."""
+
+    def __init__(self, factor=2.0, **kw):
+        super().__init__(2.0 * factor, **kw)
+
+
 def wall_friction(x, y):
     """A cleft's friction along its curve, saved by name."""
     return 0.1 + 0.05 * np.tanh(100.0 * x)
@@ -324,6 +334,16 @@ def test_a_nested_diagram_with_exported_ports_round_trips(tmp_path):
             runs.append(sim.run(steps=30, progress=False))
         for signal in ("out", "filt.ma.y", "add.y"):
             assert runs[0][signal].tobytes() == runs[1][signal].tobytes()
+
+
+def test_a_users_block_class_is_saved_by_name_with_the_arguments_it_was_given(tmp_path):
+    d = Diagram(dt=1e-3)
+    d.add("k", Scaled(factor=3.0, rate=2))
+    d.export_input("u", "k.u", width=1)
+    entry = d.to_dict()["blocks"]["k"]
+    assert entry == {"class": f"{__name__}:Scaled", "args": {"factor": 3.0, "rate": 2}}  # not Gain's 6.0
+    again = Diagram.load(d.save(tmp_path / "k.json")).blocks["k"]
+    assert type(again) is Scaled and again.params["gain"] == 6.0 and again.rate == 2
 
 
 # -- refusals, each naming the block and why ---------------------------------------------
