@@ -279,6 +279,32 @@ def test_a_multirate_nested_diagram_with_an_input_is_bit_identical(cc, multirate
     assert np.array_equal(held[1:], np.repeat(held[1::3], 3)[:len(held) - 1]), "hold changes every 3rd tick from 1"
 
 
+def test_the_rigs_robot_tissue_and_sensor_are_bit_identical(cc, out_dir, tmp_path):
+    """The rig of tests/system/test_rig.py (same blocks, so the same compiled loop), noise on, origin set from C."""
+    from palpate.blocks import Constant
+    from palpate.diagrams.exploration.rig import BASE_PERIOD, CONTROL_PERIOD, RigSettings, rig_diagram
+    from palpate.plants.fields import HeightMap, StiffnessMap
+    from palpate.plants.tissue import Tissue
+
+    x = np.array([-0.05, 0.05])
+    tissue = Tissue(HeightMap(x, x, np.zeros((2, 2))), StiffnessMap.uniform(x, x, 500.0), damping=20.0, friction=0.3)
+    push = Diagram(dt=None, name="push")
+    push.add("push", Constant([0.0, 0.0, -0.5], sample_time=CONTROL_PERIOD))
+    push.export_output("f", "push.y")
+    origin = np.array([2e-3, -1e-3, 0.5e-3])
+    d = Diagram(dt=BASE_PERIOD, name="rig_test")
+    d.add("rig", rig_diagram(tissue, push, RigSettings(), seed=7, x0=(0.0, 0.0, -origin[2])))
+    for name in ("p", "f_sensed", "f_raw"):
+        d.export_output(name, f"rig.{name}")
+    sim = d.compile(log=None, progress=False)
+    export = export_c(sim, out_dir / "rig", name="rig")
+    ticks = 3000
+    outputs, codes, said = run_c(driver(cc, export, tmp_path), export, ticks, None, (0, "rig.origin.value", *origin))
+    python = run_python(sim, ticks, None, (0, "rig.origin.value", origin))
+    assert said == ["0"] and not codes.any() and same_bits(outputs, python)
+    assert python[-1, 5] > 0.3, "the probe presses into the tissue: it pushes back"
+
+
 # -- the header and set_param ------------------------------------------------------------------------
 
 
