@@ -23,6 +23,13 @@
    by the compiled cleft follower (:class:`~palpate.diagrams.exploration.cleft.CleftFollower`),
    each started where it was found. ``ExplorationResult.features_note`` says when none was found.
 
+The area must lie inside the tissue's maps (``Tissue.bounds``; ValueError naming the area
+and the bounds, before anything runs), and a given scan ``force`` must be at least 0.03 N
+(3 x the filtered force noise) and below 0.15 N. With one material (no stiffness feature by
+the rule below) the result says so: ``one_material`` True, ``threshold`` NaN, ``is_stiff``
+False everywhere. The arguments are the fields of :class:`ExploreSettings`, checked when it is
+made.
+
 Exploration reads only what it sensed: the robot's positions, the filtered forces
 and the estimates made from them. It never calls the plants' ground-truth queries
 (``HeightMap.height/normal/gradient``, ``StiffnessMap.tensor/along``,
