@@ -63,8 +63,8 @@ def kernel_picture(ax):
 
 
 def corner_field(x, y):
-    """V = 1 in the corner x > 2.5 mm, y < 1.5 mm, 0 elsewhere (the Fig. 5 example of the tests)."""
-    return 1.0 if (x > 2.5 * MM and y < 1.5 * MM) else 0.0
+    """V = 2 in the corner x > 2.5 mm, y < 1.5 mm, 1 elsewhere (the Fig. 5 example of the tests)."""
+    return 2.0 if (x > 2.5 * MM and y < 1.5 * MM) else 1.0
 
 
 def main(out_dir="out"):
