@@ -91,6 +91,7 @@ import control
 import numpy as np
 import scipy.optimize
 
+from palpate.blocks import checks
 from palpate.blocks.computed_torque import ComputedTorque
 from palpate.blocks.control import PID
 from palpate.blocks.math import Gain, Sum
@@ -437,11 +438,10 @@ def boundary_bracket(k_stable: float, k_unstable: float, kp: float = FORCE_KP, k
     returned pair, which is no point estimate. Raises ValueError when the ends are not one
     stable and one unstable.
     """
-    lo, hi = float(k_stable), float(k_unstable)
-    if not (np.isfinite(lo) and np.isfinite(hi) and lo > 0 and hi > 0 and lo != hi):
-        raise ValueError(f"k_stable and k_unstable must be two different positive stiffnesses in N/m, got {lo!r}, {hi!r}")
-    if not (np.isfinite(rtol) and rtol > 0):
-        raise ValueError(f"rtol must be a positive relative width, got {rtol!r}")
+    lo, hi = checks.positive("k_stable (N/m)", k_stable), checks.positive("k_unstable (N/m)", k_unstable)
+    checks.positive("rtol", rtol)
+    if lo == hi:
+        raise ValueError(f"k_stable and k_unstable must differ, got {lo!r} N/m for both")
     if spectral_radius(lo, kp, ki, **kw) >= 1.0 or spectral_radius(hi, kp, ki, **kw) < 1.0:
         raise ValueError(f"k_stable = {lo:g} N/m must give a stable and k_unstable = {hi:g} N/m an unstable loop")
     while max(lo, hi) / min(lo, hi) - 1.0 > rtol:
