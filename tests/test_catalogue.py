@@ -45,3 +45,31 @@ def test_rewriting_a_readme_replaces_only_the_section():
     assert C.with_catalogue(new) == new
     with pytest.raises(ValueError, match="no catalogue section"):
         C.readme_section("# no markers\n")
+
+
+def test_machine_and_every_new_block_are_listed_with_their_kind():
+    kinds = {name: kind for name, kind, _, _ in C.rows()}
+    assert kinds["Machine"] == kinds["StateMachine"] == "supervisory"
+    expected = {"KalmanFilter": "estimation", "WhiteNoise": "sources", "BandLimitedNoise": "sources",
+                "Switch": "routing", "RateLimiter": "nonlinear", "DeadZone": "nonlinear", "Quantizer": "nonlinear",
+                "Relay": "nonlinear", "LookupTable": "lookup tables", "LookupTable2D": "lookup tables",
+                "Delay": "filters", "Function": "custom"}
+    for name, kind in expected.items():
+        assert kinds[name] == kind, name
+    assert "other" not in kinds.values()
+    exported = [n for n in blocks.__all__ if inspect.isclass(getattr(blocks, n)) and n not in ("Block", "Port")
+                and issubclass(getattr(blocks, n), blocks.Block)]
+    assert set(exported) <= set(kinds)
+
+
+def test_the_palpate_blocks_command_lists_and_filters(capsys):
+    from palpate.diagrams.exploration.cli import main
+
+    assert main(["blocks", "--kind", "estimation"]) == 0
+    lines = capsys.readouterr().out.splitlines()
+    assert [line.split()[0] for line in lines][:2] == ["RLS", "KalmanFilter"]
+    assert all(line.split()[1] == "estimation" for line in lines)
+    assert main(["blocks", "--markdown"]) == 0
+    assert capsys.readouterr().out == C.catalogue_markdown()
+    assert main(["blocks", "--kind", "nope"]) == 2
+    assert "matches no block; kinds:" in capsys.readouterr().err

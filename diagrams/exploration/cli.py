@@ -435,6 +435,9 @@ COMMANDS["serve-plant"] = Command(
 COMMANDS["export"] = Command(
     "export a diagram as a C object file and header (palpate.diagrams.export)",
     lambda p: _imported("palpate.diagrams.export:command_options")(p), "palpate.diagrams.export:command")
+COMMANDS["blocks"] = Command(
+    "list every public block: name, kind, where to import it from (palpate.diagrams.catalogue)",
+    lambda p: _imported("palpate.diagrams.catalogue:command_options")(p), "palpate.diagrams.catalogue:command")
 
 
 # -- commands ---------------------------------------------------------------------
