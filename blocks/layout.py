@@ -196,6 +196,14 @@ class Fields:
         inner = self._offsets_tuple(start)
         return namedtuple(_type_name(self.owner), ("start", *inner._fields))(start, *inner)
 
+    @classmethod
+    def headed(cls, owner: str, *fields, name: str = "at") -> Fields:
+        """A layout that starts with its own header: field ``name``, the record of the bases of the
+        fields whose offset depends on the instance (:meth:`header`), then ``fields``. Pack the header
+        with :meth:`bases` of the result; the kernel reads ``p[_P.at.<field>]``."""
+        body = cls(owner, *fields)
+        return cls(owner, (name, body.header(f"{owner} bases")), *fields)
+
     def header(self, owner: str | None = None) -> Fields:
         """The record of this layout's instance-dependent bases: one value per field whose offset is not a
         constant (a field after a count-sized or variable one), named as the field. Nest it in the

@@ -15,7 +15,9 @@ import math
 import numpy as np
 from numba import njit
 
+from . import checks
 from .base import Block, as_float_array
+from .layout import Fields
 
 __all__ = ["Constant", "Step", "Sine", "Chirp", "Playback"]
 
@@ -45,13 +47,23 @@ def _scalar(field: str, value) -> float:
     return float(arr.reshape(-1)[0])
 
 
+def _finite_coefficient(field: str, what: str, value) -> None:
+    """ValueError naming ``field`` when a coefficient derived from it (``what``) is not finite."""
+    arr = np.asarray(value, dtype=np.float64)
+    if not np.isfinite(arr).all():
+        raise ValueError(f"{field} must give a finite {what}, got {checks.show(arr)}")
+
+
 # -- Constant ---------------------------------------------------------------------
+
+
+_CONSTANT = Fields("Constant kernel parameters", ("value", "w")).at
 
 
 @njit(cache=True)
 def _copy_params_output(k, x, u, p, y):
     for i in range(y.size):
-        y[i] = p[i]
+        y[i] = p[_CONSTANT.value + i]
 
 
 class Constant(Block):
@@ -73,12 +85,17 @@ class Constant(Block):
 # -- Step ---------------------------------------------------------------------------
 
 
+_STEP_PARAMS = Fields.headed("Step kernel parameters", ("tick", 1), ("initial", "w"), ("final", "w"))
+_STEP = _STEP_PARAMS.at
+
+
 @njit(cache=True)
 def _step_output(k, x, u, p, y):
     n = y.size
-    after = k >= p[2 * n]
+    after = k >= p[_STEP.tick]
+    final = int(p[_STEP.at.final])
     for i in range(n):
-        y[i] = p[n + i] if after else p[i]
+        y[i] = p[final + i] if after else p[_STEP.initial + i]
 
 
 class Step(Block):
@@ -113,18 +130,28 @@ class Step(Block):
             tick = math.ceil(ratio - 1e-9 * max(1.0, abs(ratio)))
         else:
             tick = ratio
-        return np.concatenate([values["initial"], values["final"], [float(tick)]])
+        w = values["initial"].size
+        return _STEP_PARAMS.pack(dims={"w": w}, at=_STEP_PARAMS.bases(w=w), tick=float(tick),
+                                 initial=values["initial"], final=values["final"])
 
 
 # -- Sine ---------------------------------------------------------------------------
 
 
+_SINE_PARAMS = Fields.headed("Sine kernel parameters", ("dt", 1), ("amplitude", "w"), ("frequency", "w"),
+                             ("phase", "w"), ("offset", "w"))
+_SINE = _SINE_PARAMS.at
+
+
 @njit(cache=True)
 def _sine_output(k, x, u, p, y):
     n = y.size
-    t = k * p[4 * n]
+    t = k * p[_SINE.dt]
+    frequency = int(p[_SINE.at.frequency])
+    phase = int(p[_SINE.at.phase])
+    offset = int(p[_SINE.at.offset])
     for i in range(n):
-        y[i] = p[i] * np.sin(2.0 * np.pi * p[n + i] * t + p[2 * n + i]) + p[3 * n + i]
+        y[i] = p[_SINE.amplitude + i] * np.sin(2.0 * np.pi * p[frequency + i] * t + p[phase + i]) + p[offset + i]
 
 
 class Sine(Block):
@@ -148,28 +175,43 @@ class Sine(Block):
         for name, a in values.items():
             self.declare_param(name, a, finite=True)
         self.declare_output("y", values["amplitude"].size)
+        self.pack_params(self.params, 1.0)  # refuse overflowing coefficients now, not only at compile
 
     def pack_params(self, values, dt):
-        return np.concatenate([values["amplitude"], values["frequency"], values["phase"], values["offset"], [dt]])
+        w = values["amplitude"].size
+        with np.errstate(over="ignore"):
+            omega = 2.0 * np.pi * np.asarray(values["frequency"], dtype=np.float64)
+        _finite_coefficient("Sine frequency", "2 pi frequency (rad/s)", omega)
+        return _SINE_PARAMS.pack(dims={"w": w}, at=_SINE_PARAMS.bases(w=w), dt=dt, **values)
 
 
 # -- Chirp --------------------------------------------------------------------------
 
 
+_CHIRP_PARAMS = Fields.headed("Chirp kernel parameters", ("T", 1), ("dt", 1), ("amplitude", "w"), ("c1", "w"),
+                              ("c2", "w"), ("phi_T", "w"), ("omega1", "w"), ("phase", "w"), ("offset", "w"),
+                              ("mode", "w"))
+"""c1, c2: the sweep's phase coefficients; phi_T: the phase at T; omega1 = 2 pi f1; mode 1: logarithmic."""
+_CHIRP = _CHIRP_PARAMS.at
+
+
 @njit(cache=True)
 def _chirp_output(k, x, u, p, y):
     n = y.size
-    T = p[8 * n]
-    t = k * p[8 * n + 1]
+    T = p[_CHIRP.T]
+    t = k * p[_CHIRP.dt]
+    c1, c2, phi_T = int(p[_CHIRP.at.c1]), int(p[_CHIRP.at.c2]), int(p[_CHIRP.at.phi_T])
+    omega1, phase, offset = int(p[_CHIRP.at.omega1]), int(p[_CHIRP.at.phase]), int(p[_CHIRP.at.offset])
+    mode = int(p[_CHIRP.at.mode])
     for i in range(n):
         if t <= T:
-            if p[7 * n + i] == 0.0:
-                ph = p[n + i] * t + p[2 * n + i] * t * t
+            if p[mode + i] == 0.0:
+                ph = p[c1 + i] * t + p[c2 + i] * t * t
             else:
-                ph = p[n + i] * math.expm1(p[2 * n + i] * t)
+                ph = p[c1 + i] * math.expm1(p[c2 + i] * t)
         else:
-            ph = p[3 * n + i] + p[4 * n + i] * (t - T)
-        y[i] = p[i] * math.sin(ph + p[5 * n + i]) + p[6 * n + i]
+            ph = p[phi_T + i] + p[omega1 + i] * (t - T)
+        y[i] = p[_CHIRP.amplitude + i] * math.sin(ph + p[phase + i]) + p[offset + i]
 
 
 class Chirp(Block):
@@ -227,6 +269,18 @@ class Chirp(Block):
         for name, f in (("f0", f0), ("f1", f1)):
             if not np.isfinite(f).all():
                 raise ValueError(f"Chirp {name} must be finite frequencies in Hz, got {f}")
+        with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
+            c1, c2, phi_T, mode = self._coefficients(f0, f1, T)
+            omega1 = 2 * np.pi * f1
+        for name, value in (("c1", c1), ("c2", c2), ("phi_T", phi_T), ("omega1", omega1)):
+            _finite_coefficient("Chirp f0, f1, duration", f"phase coefficient {name}", value)
+        w = f0.size
+        return _CHIRP_PARAMS.pack(dims={"w": w}, at=_CHIRP_PARAMS.bases(w=w), T=T, dt=dt,
+                                  amplitude=values["amplitude"], c1=c1, c2=c2, phi_T=phi_T, omega1=omega1,
+                                  phase=values["phase"], offset=values["offset"], mode=mode)
+
+    def _coefficients(self, f0, f1, T):
+        """(c1, c2, phi_T, mode) of the sweep (see the kernel)."""
         if self.method == "logarithmic":
             bad = np.flatnonzero((f0 <= 0) | (f1 <= 0))
             if bad.size:
@@ -246,36 +300,40 @@ class Chirp(Block):
             c2 = np.pi * (f1 - f0) / T
             phi_T = np.pi * T * (f0 + f1)
             mode = np.zeros_like(f0)
-        return np.concatenate([
-            values["amplitude"], c1, c2, phi_T, 2 * np.pi * f1, values["phase"], values["offset"], mode, [T, dt],
-        ]).astype(np.float64)
+        return c1, c2, phi_T, mode
 
 
 # -- Playback -------------------------------------------------------------------
 
 
+_PLAY_PARAMS = Fields("Playback kernel parameters", ("stop", 1), ("n_rows", 1), ("data", ("rows", "w")))
+_PLAY_STATE = Fields("Playback state", ("row", 1))
+_PLAY = _PLAY_PARAMS.at
+_PLAY_X = _PLAY_STATE.at
+
+
 @njit(cache=True)
 def _playback_output(k, x, u, p, y):
     w = y.size
-    j = int(x[0])
-    last = int(p[1]) - 1
+    j = int(x[_PLAY_X.row])
+    last = int(p[_PLAY.n_rows]) - 1
     if j > last:
         j = last
-    base = 2 + j * w
+    base = _PLAY.data + j * w
     for i in range(w):
         y[i] = p[base + i]
 
 
 @njit(cache=True)
 def _playback_update(k, x, u, p):
-    n_rows = p[1]
-    j = x[0] + 1.0
+    n_rows = p[_PLAY.n_rows]
+    j = x[_PLAY_X.row] + 1.0
     if j >= n_rows:
-        x[0] = n_rows
-        if p[0] != 0.0:
+        x[_PLAY_X.row] = n_rows
+        if p[_PLAY.stop] != 0.0:
             return 1
         return 0
-    x[0] = j
+    x[_PLAY_X.row] = j
     return 0
 
 
@@ -318,10 +376,11 @@ class Playback(Block):
                 f"Playback data must have shape (n, width) with n >= 1 rows and width >= 1, got shape {arr.shape}"
             )
         self.declare_param("data", arr)
-        self.declare_state("row", 0.0)
+        _PLAY_STATE.declare_states(self, row=0.0)
         self.declare_output("y", arr.shape[1])
 
     def pack_params(self, values, dt):
         data = values["data"]
         stop = 1.0 if self.at_end == "stop" else 0.0
-        return np.concatenate([[stop, float(data.shape[0])], np.ravel(data)]).astype(np.float64)
+        return _PLAY_PARAMS.pack(dims={"rows": data.shape[0], "w": data.shape[1]}, stop=stop,
+                                 n_rows=float(data.shape[0]), data=data)

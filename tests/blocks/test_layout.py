@@ -307,9 +307,9 @@ LAYOUT_COMMENT = re.compile(r"^\s*#\s*[xupy]\s*=\s*\[", re.MULTILINE)
 # findings reported by test_pending_files_are_still_pending, not failed. Remove a file once converted.
 PENDING: set[str] = {
     # other engineers' files, being converted now
-    "blocks/supervisory/kernel.py", "blocks/kalman.py",
+    "blocks/supervisory/kernel.py",
     # being converted in this change, file by file
-    "blocks/computed_torque.py", "blocks/estimation.py", "blocks/ode.py", "blocks/sources.py",
+    "blocks/computed_torque.py", "blocks/estimation.py", "blocks/ode.py",
     "blocks/paper/cleft_following.py", "blocks/paper/estimation.py", "blocks/paper/hybrid.py",
     "blocks/paper/impedance.py", "blocks/paper/paths.py", "blocks/paper/scan_estimation.py",
     "plants/cleft.py", "plants/contact.py", "plants/fields.py", "plants/robot.py", "plants/sensor.py",

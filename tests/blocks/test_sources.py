@@ -260,3 +260,14 @@ def test_playback_bad_data_names_the_field(bad):
 def test_playback_bad_at_end_names_the_field():
     with pytest.raises(ValueError, match="Playback at_end"):
         Playback([1.0], at_end="loop")
+
+
+def test_parameters_whose_phase_coefficients_overflow_are_refused_naming_the_block():
+    with pytest.raises(ValueError, match=r"Sine frequency must give a finite 2 pi frequency \(rad/s\), got \[inf\]"):
+        Sine(frequency=1e308)
+    sine = Sine(frequency=1.0)
+    sine.params["frequency"] = np.array([1e308])
+    with pytest.raises(ValueError, match="Sine frequency must give a finite"):
+        sine.pack_params(sine.params, 0.01)
+    with pytest.raises(ValueError, match="Chirp f0, f1, duration must give a finite phase coefficient"):
+        Chirp(1.0, 1.0, 1e308, 1.0)
