@@ -48,6 +48,7 @@ import importlib
 import inspect
 import json
 import math
+import re
 import tomllib
 from pathlib import Path
 
@@ -368,12 +369,51 @@ def _format_of(path: Path) -> str:
     return suffix[1:]
 
 
+_INLINE = 100
+"""Arrays whose one-line form is at most this many characters are written on one line."""
+_INNERMOST_ARRAY = re.compile(r"\[\n((?:[ ]*[^\]\s][^\n]*,\n)+)[ ]*\]")
+
+
+def _json_text(value, indent: str = "") -> str:
+    inner = indent + " "
+    if isinstance(value, dict) and value:
+        items = [f"{inner}{json.dumps(k)}: {_json_text(v, inner)}" for k, v in value.items()]
+        return "{\n" + ",\n".join(items) + f"\n{indent}}}"
+    if isinstance(value, list) and value:
+        flat = json.dumps(value, allow_nan=False)
+        if len(flat) <= _INLINE:
+            return flat
+        return "[\n" + ",\n".join(inner + _json_text(v, inner) for v in value) + f"\n{indent}]"
+    return json.dumps(value, allow_nan=False)
+
+
+def _compact_toml(text: str) -> str:
+    """tomli-w's text with each array that fits in :data:`_INLINE` characters on one line."""
+    def join(match):
+        items = [line.strip()[:-1] for line in match.group(1).splitlines()]
+        one = "[" + ", ".join(items) + "]"
+        return one if len(one) <= _INLINE else match.group(0).replace("[\n", "[\x00\n", 1)
+
+    while True:
+        new = _INNERMOST_ARRAY.sub(join, text)
+        if new == text:
+            return new.replace("[\x00\n", "[\n")
+        text = new
+
+
 def dumps(data: dict, fmt: str) -> str:
+    """``data`` as the text of a ``.json`` or ``.toml`` file: exact, short arrays on one line.
+
+    The compact form is checked to read back as ``data``; tomli-w's own text is used if not.
+    """
     if fmt == "json":
-        return json.dumps(data, indent=1, allow_nan=False) + "\n"
+        text = _json_text(data) + "\n"
+        return text if json.loads(text) == data else json.dumps(data, indent=1, allow_nan=False) + "\n"
     import tomli_w
 
-    return tomli_w.dumps(data)
+    plain = tomli_w.dumps(data)
+    compact = _compact_toml(plain)
+    return compact if tomllib.loads(compact) == data else plain
 
 
 def save_diagram(diagram, path) -> Path:
