@@ -518,7 +518,9 @@ def test_the_readme_example_saves_loads_draws_and_tunes(tmp_path, monkeypatch):
 
 def test_every_catalogued_block_is_in_the_round_trip():
     """A new block joins :func:`_factories` (arguments away from its defaults) and the README's list."""
+    from palpate.blocks import Block
     from palpate.diagrams.catalogue import public_blocks
 
-    missing = sorted(cls.__name__ for _, cls in public_blocks() if cls.__name__ not in SERIALISABLE)
+    missing = sorted(cls.__name__ for _, cls in public_blocks()
+                     if issubclass(cls, Block) and cls.__name__ not in SERIALISABLE)  # (a Machine goes in a StateMachine)
     assert not missing, f"add these to _factories and SERIALISABLE in {__file__} and to the README's list: {missing}"
