@@ -121,6 +121,9 @@ def palpate_over_udp(tissue: Tissue, point, normal, settings: PalpationSettings 
     point = np.asarray(point, dtype=np.float64).reshape(-1)
     if point.shape != (3,) or not np.all(np.isfinite(point)):
         raise ValueError(f"point must be a finite 3-vector in m, got {point!r}")
+    if not isinstance(tissue, Tissue):
+        raise ValueError(f"tissue must be a plants.Tissue, got {type(tissue).__name__}")
+    tissue.check_inside(point[0], point[1])
     R = local_frame(normal)
     origin = point + s.standoff * R[:, 2]
     limit = s.max_duration if duration is None else float(duration)
