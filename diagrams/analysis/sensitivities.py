@@ -59,7 +59,9 @@ class ClosedLoopResponse:
     def plot(self, frequency_hz=None, **kw):
         """Magnitude of the response in dB on a dB axis against Hz (``control.bode_plot``), the peak marked.
 
-        frequency_hz: the frequencies to draw (default: the search grid). Keywords go to
+        The magnitude axis stops 100 dB below the peak (deep notches would squash the rest); a
+        peak at zero frequency is marked at the left edge. frequency_hz: the frequencies to
+        draw (default: the search grid). Keywords go to
         ``control.bode_plot`` (``dB``, ``Hz`` and ``plot_phase`` are fixed). Returns its ``ControlPlot``.
         """
         for fixed, wanted in (("dB", True), ("Hz", True), ("plot_phase", False)):
@@ -72,9 +74,17 @@ class ClosedLoopResponse:
         cplt = control.bode_plot(self.system, omega, dB=True, Hz=True, plot_phase=False, **kw)
         ax = cplt.axes[0, 0]
         symbol = "Ms" if self.kind == "sensitivity" else "Mt"
-        mark, = ax.plot([self.peak_hz], [self.peak_db], "o", color="tab:red",
-                        label=f"{symbol} = {self.peak_db:.2f} dB ({self.peak:.3g}) at {self.peak_hz:.3g} Hz")
+        drawn = np.asarray(cplt.lines[0, 0][0].get_xdata(), dtype=float)
+        at = self.peak_hz if self.peak_hz > 0 else float(drawn.min())  # a peak at DC sits at the left edge
+        where = f"{self.peak_hz:.3g} Hz" if self.peak_hz > 0 else "0 Hz (DC, drawn at the left edge)"
+        db = 0.0 if abs(self.peak_db) < 5e-3 else self.peak_db
+        mark, = ax.plot([at], [self.peak_db], "o", color="tab:red",
+                        label=f"{symbol} = {db:.2f} dB ({self.peak:.3g}) at {where}")
         mark.set_gid("peak")
+        mag = np.asarray(cplt.lines[0, 0][0].get_ydata(), dtype=float)
+        floor = self.peak_db - 100.0  # notches (a moving average's zeros) would squash the rest
+        if np.nanmin(mag) < floor:
+            ax.set_ylim(bottom=floor)
         ax.axhline(0.0, color="k", ls=":", lw=0.8, zorder=-20)
         ax.legend(fontsize=8)
         ax.set_title(f"{self.kind} at {self.at}", fontsize=9)

@@ -75,7 +75,8 @@ def test_sensitivity_plot_marks_its_peak_in_db_over_hz():
         assert ax.get_ylabel() == "Magnitude [dB]" and ax.get_xlabel() == "Frequency [Hz]"
         assert ax.get_xscale() == "log" and ax.get_yscale() == "linear"
         peak = line(ax, "peak")
-        assert peak.get_xdata()[0] == pytest.approx(closed.peak_hz)
+        left = min(ax.get_lines()[0].get_xdata())
+        assert peak.get_xdata()[0] == pytest.approx(closed.peak_hz if closed.peak_hz > 0 else left)
         assert peak.get_ydata()[0] == pytest.approx(20 * np.log10(closed.peak))
         if closed.peak_hz > 0:
             assert drawn_at(ax, closed.peak_hz) == pytest.approx(closed.peak_db, abs=0.05)
