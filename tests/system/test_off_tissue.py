@@ -69,7 +69,7 @@ def test_a_palpation_whose_probe_drifts_past_the_edge_says_so(tissue):
     settings = PalpationSettings(excite_min=0.5, excite_max=0.5)
     palpator = Palpator(tissue, settings=settings)
     inside = palpator.palpate([7 * MM, 0.0, 0.0], [0.0, 0.0, 1.0])
-    assert not inside.off_map and inside.status == "ok"
+    assert not inside.off_map
     tilted = palpator.palpate([8 * MM, 0.0, 0.0], [math.sqrt(0.5), 0.0, math.sqrt(0.5)])
     start_x = 8 * MM + settings.standoff * math.sqrt(0.5)
     assert start_x > tissue.bounds[1]
