@@ -524,3 +524,19 @@ def test_every_catalogued_block_is_in_the_round_trip():
     missing = sorted(cls.__name__ for _, cls in public_blocks()
                      if issubclass(cls, Block) and cls.__name__ not in SERIALISABLE)  # (a Machine goes in a StateMachine)
     assert not missing, f"add these to _factories and SERIALISABLE in {__file__} and to the README's list: {missing}"
+
+
+def test_the_papers_palpation_diagram_round_trips_bit_for_bit(tmp_path):
+    """The rig (robot, tissue with its maps, sensor chain) around the palpation controller (a StateMachine,
+    the impedance estimator): saved, loaded, compiled, run."""
+    from palpate.diagrams.exploration.palpation import palpation_diagram
+    from palpate.diagrams.exploration.stiffness_map import phantom_tissue
+
+    d = palpation_diagram(phantom_tissue())
+    signals = ["rig.p", "rig.f_sensed", "rig.ctrl.sm.mode", "rig.ctrl.est.K"]
+    want = d.compile(log=signals).run(steps=300, progress=False)
+    again = Diagram.load(d.save(tmp_path / "palpation.toml"))
+    assert again.to_dict() == d.to_dict()
+    got = again.compile(log=signals).run(steps=300, progress=False)
+    for signal in signals:
+        assert got[signal].tobytes() == want[signal].tobytes(), signal
