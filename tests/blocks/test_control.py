@@ -421,3 +421,13 @@ def test_overflowing_pid_coefficients_are_refused_naming_the_parameters(kw, matc
     with pytest.raises(Exception, match=match) as info:
         d.compile()
     assert "'pid'" in str(info.value)
+
+
+def test_the_readme_bumpless_switch_makes_no_jump(tmp_path, monkeypatch):
+    from tests.test_readme import run_snippet
+
+    res = run_snippet("bumpless-switch", tmp_path, monkeypatch)["res"]
+    k = int(np.flatnonzero(np.diff(res["mode.select"][:, 0]))[0]) + 1
+    force = res["actuator.y"][:, 0]
+    assert 0.9 < res.t[k] < 1.2
+    assert abs(force[k] - force[k - 1]) < 0.05 * 0.5          # N; the same switch without tracking jumps 0.93 N

@@ -138,3 +138,15 @@ def test_bad_input_names_the_field(kw, match):
     args.update(kw)
     with pytest.raises(ValueError, match=match):
         KalmanFilter(**args)
+
+
+def test_the_readme_kalman_loop_filters_the_noise_and_tracks(tmp_path, monkeypatch, capsys):
+    from tests.test_readme import run_snippet
+
+    ns = run_snippet("kalman-loop", tmp_path, monkeypatch)
+    res = ns["res"]
+    noise = res["sensor.y"] - res["cart.y"]
+    assert abs(np.std(noise) / 0.005 - 1) < 0.05
+    assert np.std(res["position.y"] - res["cart.y"]) < np.std(noise) / 4
+    assert abs(res["cart.y"][-1, 0] - 0.2) < 0.005          # m: the loop on the estimate reaches the step
+    assert "Kalman" in capsys.readouterr().out
