@@ -356,6 +356,8 @@ def test_find_groove_from_where_the_scan_fell_in():
     ({"home_height": math.inf}, "home_height"),
     ({"seed": -3}, "seed"),
     ({"max_follow_length": 0.0}, "max_follow_length"),
+    ({"spacingg": 1e-3}, r"explore: unknown option\(s\) spacingg; the options are normal, pattern, spacing"),
+    ({"settings": "fast"}, "settings must be an ExploreSettings or None, got str"),
 ])
 def test_bad_arguments_name_the_field(kwargs, field):
     ph = P.stiffness_phantom()
@@ -364,6 +366,16 @@ def test_bad_arguments_name_the_field(kwargs, field):
     area = args.pop("area")
     with pytest.raises(ValueError, match=field):
         explore(tissue, area, **args)
+
+
+def test_settings_and_options_give_the_same_checked_settings():
+    from palpate.diagrams.exploration import ExploreSettings
+
+    s = ExploreSettings(spacing=np.float64(3e-3), levels=np.int64(1), normal=(0.0, 0.0, -2.0))
+    assert s.spacing == 3e-3 and type(s.spacing) is float and s.levels == 1 and type(s.levels) is int
+    np.testing.assert_array_equal(s.unit_normal, [0.0, 0.0, 1.0])
+    with pytest.raises(ValueError, match=r"step_min = 0\.005 m gives step_max = 2\^levels step_min = 0\.01 m"):
+        ExploreSettings(step_min=5e-3, levels=1).check_area((0.0, 8e-3, 0.0, 8e-3))
 
 
 def test_bad_tissue_and_truth_name_the_field():
