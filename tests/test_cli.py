@@ -421,3 +421,22 @@ def test_draw_writes_the_picture(tmp_path, capsys):
     assert "<svg" in (tmp_path / "loop.svg").read_text()
     assert main(["draw", str(path), "--engine", "matplotlib"]) == 0  # default: beside the file
     assert (tmp_path / "loop.svg").exists()
+
+
+def test_run_keeps_the_samples_before_a_blow_up(tmp_path, capsys):
+    from palpate.blocks import Gain, UnitDelay
+    from palpate.diagrams import Diagram
+
+    d = Diagram(dt=1e-3, name="unstable")
+    d.add("k", Gain(1e10))
+    d.add("z", UnitDelay(initial=1.0, width=1))
+    d.connect("k.y", "z.u")
+    d.connect("z.y", "k.u")
+    path = d.save(tmp_path / "unstable.json")
+    out = tmp_path / "r.csv"
+    assert main(["run", str(path), "--steps", "100", "--log", "z.y", "--out", str(out)]) == 1
+    err = capsys.readouterr().err
+    rows = out.read_text().splitlines()
+    assert f"wrote {out}: the {len(rows) - 1} samples before the run stopped" in err and "run failed" in err
+    assert rows[0] == "t,z.y[0]" and rows[1] == "0.0,1.0" and rows[2] == "0.001,10000000000.0"
+    assert 2 < len(rows) - 1 < 100

@@ -84,8 +84,6 @@ def _settings(items: list[str]) -> list[tuple[str, object]]:
 
 def run(args) -> int:
     """``palpate run FILE (--duration T | --steps N) [--log ...] [--set ...] [--params F] --out results.csv``."""
-    import numpy as np
-
     from palpate.diagrams import DiagramError
 
     steps = None if args.steps is None else STEPS.check(args.steps, "--steps")
@@ -115,7 +113,16 @@ def run(args) -> int:
             sim.set_param(name, value)
     except (DiagramError, ValueError) as exc:
         raise UsageError(f"--set: {exc}" if args.params is None else str(exc)) from None
-    res = sim.run(steps=steps, duration=duration)
+    from palpate.diagrams import SimulationError, SimulationInterrupted
+
+    try:
+        res = sim.run(steps=steps, duration=duration)
+    except (SimulationError, SimulationInterrupted) as stopped:  # keep what was computed, then report
+        partial = stopped.result
+        if partial is not None and len(partial.t):
+            write_results(out, partial, list(partial.signals) if log == "all" else log)
+            print(f"wrote {out}: the {len(partial.t)} samples before the run stopped", file=sys.stderr)
+        raise
     names = list(res.signals) if log == "all" else log
     write_results(out, res, names)
     print(f"wrote {out}: {len(res.t)} samples of {', '.join(names)}")
