@@ -329,7 +329,10 @@ def _kernel_modules(kind, machine):
             continue
         sig = (types.int64,) + (vec,) * n_arrays
         if sig not in fn.overloads:
-            fn.compile(sig)
+            try:
+                fn.compile(sig)
+            except Exception:  # noqa: BLE001 - e.g. a kernel given explicit signatures: then it is not attributed
+                continue
         cres = fn.overloads[sig]
         module = _linkable_module(cres.library)
         _keep_only(module, {cres.fndesc.mangled_name}, machine)
