@@ -474,7 +474,7 @@ def test_a_block_that_needs_python_is_refused_by_name(tmp_path):
     d.add("src", Sine())
     d.add("inv", Inverse())
     d.connect("src.y", "inv.u")
-    with pytest.raises(DiagramError, match=r"'inv' \(Inverse\).*|np\.linalg") as err:
+    with pytest.raises(DiagramError, match="cannot run without Python") as err:
         export_c(d, tmp_path, name="inv")
     assert "'inv' (Inverse)" in str(err.value) and "np.linalg" in str(err.value)
     assert "'src'" not in str(err.value)
