@@ -8,13 +8,18 @@ import numpy as np
 from numba import njit
 
 from .base import Block, StateSpaceLTI, as_float_array
+from .layout import Fields
 
 __all__ = ["Gain", "Sum", "Product", "Saturation"]
 
 
+_GAIN = Fields("Gain kernel parameters", ("gain", ("rows", "columns"))).at
+"""A scalar gain: 1 x 1; a matrix: row-major, row i at ``gain + i * columns`` (columns = the width of u)."""
+
+
 @njit(cache=True)
 def _scalar_gain_output(k, x, u, p, y):
-    g = p[0]
+    g = p[_GAIN.gain]
     for i in range(y.size):
         y[i] = g * u[i]
 
@@ -25,7 +30,7 @@ def _matrix_gain_output(k, x, u, p, y):
     for i in range(y.size):
         acc = 0.0
         for j in range(n):
-            acc += p[i * n + j] * u[j]
+            acc += p[_GAIN.gain + i * n + j] * u[j]
         y[i] = acc
 
 
@@ -60,13 +65,17 @@ class Gain(Block):
         return StateSpaceLTI(np.zeros((0, 0)), np.zeros((0, n)), np.zeros((D.shape[0], 0)), D, None)
 
 
+_SUM = Fields("Sum kernel parameters", ("signs", "n_inputs")).at
+"""One sign per input; the inputs u1 .. un (w values each) are concatenated, input j at ``j * w``."""
+
+
 @njit(cache=True)
 def _sum_output(k, x, u, p, y):
     w = y.size
     for i in range(w):
         acc = 0.0
         for j in range(p.size):
-            acc += p[j] * u[j * w + i]
+            acc += p[_SUM.signs + j] * u[j * w + i]
         y[i] = acc
 
 
@@ -106,6 +115,10 @@ def _check_equal_widths(block: Block) -> None:
         raise ValueError(f"inputs {', '.join(widths)} must have the width of y ({w}); got {listed}")
 
 
+_PRODUCT = Fields("Product kernel parameters", ("ops", "n_inputs")).at
+"""+1 (*) or -1 (/) per input; the inputs are concatenated as for Sum."""
+
+
 @njit(cache=True)
 def _product_output(k, x, u, p, y):
     w = y.size
@@ -113,7 +126,7 @@ def _product_output(k, x, u, p, y):
         acc = 1.0
         for j in range(p.size):
             v = u[j * w + i]
-            if p[j] > 0.0:
+            if p[_PRODUCT.ops + j] > 0.0:
                 acc *= v
             elif v != 0.0:
                 acc /= v
@@ -175,13 +188,18 @@ class Product(Block):
         return ops
 
 
+_SAT_PARAMS = Fields.headed("Saturation kernel parameters", ("lower", "w"), ("upper", "w"))
+_SAT = _SAT_PARAMS.at
+
+
 @njit(cache=True)
 def _saturation_output(k, x, u, p, y):
     w = y.size
+    upper = int(p[_SAT.at.upper])
     for i in range(w):
         v = u[i]
-        lo = p[i]
-        hi = p[w + i]
+        lo = p[_SAT.lower + i]
+        hi = p[upper + i]
         if v < lo:
             v = lo
         if v > hi:
@@ -199,7 +217,9 @@ class Saturation(Block):
         upper: upper bound (scalar or vector; default +inf).
     A vector bound (more than one entry) fixes the width; scalar bounds apply to every
     element of an inherited width. ``lower > upper`` in any element is a ValueError,
-    at construction and in ``set_param``; infinite bounds are allowed (one-sided).
+    at construction and in ``set_param``; infinite bounds are allowed (one-sided:
+    ``lower = -inf``, ``upper = +inf``), but ``lower = +inf`` or ``upper = -inf`` (a
+    bound that clips everything to infinity) is refused. Equal bounds are legal.
     """
 
     output = staticmethod(_saturation_output)
@@ -225,6 +245,11 @@ class Saturation(Block):
     def _bounds(self, values, width: int) -> tuple[np.ndarray, np.ndarray]:
         lo = np.broadcast_to(np.ravel(values["lower"]), width)
         hi = np.broadcast_to(np.ravel(values["upper"]), width)
+        for name, bound, infinity in (("lower", lo, np.inf), ("upper", hi, -np.inf)):
+            at = np.flatnonzero(bound == infinity)
+            if at.size:
+                raise ValueError(f"Saturation {name} must not be {infinity}, got {name}[{int(at[0])}] = {infinity} "
+                                 "(use -inf for no lower bound, +inf for no upper bound)")
         bad = np.flatnonzero(lo > hi)
         if bad.size:
             i = int(bad[0])
@@ -241,5 +266,6 @@ class Saturation(Block):
                 raise ValueError(f"Saturation {name} has {self.params[name].size} entries but the signal has width {w}")
 
     def pack_params(self, values, dt):
-        lo, hi = self._bounds(values, self.output_width("y"))
-        return np.concatenate([lo, hi]).astype(np.float64)
+        w = self.output_width("y")
+        lo, hi = self._bounds(values, w)
+        return _SAT_PARAMS.pack(dims={"w": w}, at=_SAT_PARAMS.bases(w=w), lower=lo, upper=hi)

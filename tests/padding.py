@@ -76,11 +76,12 @@ def diagram(dt: float, group: str):
     return pad(Diagram(dt), group)
 
 
-def play(block, datasets, group: str, dt: float, steps=None, name: str = "b", **compile_kw):
+def play(block, datasets, group: str, dt: float, steps=None, name: str = "b", check_finite=None, **compile_kw):
     """Play each array of ``datasets`` (rows = ticks) through a Playback into ``block``'s inputs.
 
     datasets: a list in input order, or ``{input: rows}``; empty for a source. steps: default the
-    longest dataset. Returns (simulator, results) of the diagram padded to ``group``.
+    longest dataset; check_finite: as ``run``'s (False for data that holds infinities on purpose).
+    Returns (simulator, results) of the diagram padded to ``group``.
     """
     d = diagram(dt, group)
     d.add(name, block)
@@ -91,4 +92,4 @@ def play(block, datasets, group: str, dt: float, steps=None, name: str = "b", **
     sim = d.compile(**compile_kw)
     if steps is None:
         steps = max(len(np.atleast_1d(x)) for x in named.values())
-    return sim, sim.run(steps=steps)
+    return sim, sim.run(steps=steps, check_finite=check_finite)

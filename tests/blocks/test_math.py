@@ -12,9 +12,9 @@ from tests import padding
 from palpate.diagrams import DiagramError
 
 
-def run_on_data(block, datasets, steps=None):
+def run_on_data(block, datasets, steps=None, check_finite=None):
     """Feed each array of ``datasets`` (rows = ticks) through a Playback into inputs u1, u2, ... (or u)."""
-    return padding.play(block, datasets, "sources", 0.01, steps)
+    return padding.play(block, datasets, "sources", 0.01, steps, check_finite=check_finite)
 
 
 # -- Gain and Sum -----------------------------------------------------------------
@@ -71,9 +71,9 @@ def test_product_against_numpy(ops, width, rows, seed):
 def test_product_division_by_zero_is_ieee_like_numpy():
     u1 = np.array([[1.0, -1.0, 0.0, np.inf, 2.0, -3.0, -np.inf]])
     u2 = np.array([[0.0, 0.0, 0.0, 0.0, -0.0, -0.0, -0.0]])
-    _, res = run_on_data(Product("*/"), [u1, u2])
+    _, res = run_on_data(Product("*/"), [u1, u2], check_finite=False)
     np.testing.assert_array_equal(res["b.y"], numpy_product("*/", [u1, u2]))
-    _, res = run_on_data(Product("/"), [u2])
+    _, res = run_on_data(Product("/"), [u2], check_finite=False)
     np.testing.assert_array_equal(res["b.y"], numpy_product("/", [u2]))
 
 
@@ -143,7 +143,7 @@ def test_saturation_passes_nan_and_defaults_are_unbounded():
     d.connect("num.y", "div.u1")
     d.connect("den.y", "div.u2")
     d.connect("div.y", "b.u", "free.u")
-    res = d.compile().run(steps=1)
+    res = d.compile().run(steps=1, check_finite=False)
     np.testing.assert_array_equal(res["b.y"], [[np.nan, -1.0, 1.0]])
     np.testing.assert_array_equal(res["free.y"], [[np.nan, -1e300, 1e300]])
 
@@ -170,3 +170,22 @@ def test_saturation_set_param_checks_the_bounds():
 def test_saturation_vector_bounds_fix_the_width():
     with pytest.raises(DiagramError, match="src_u.y has width 2 but b.u expects width 3"):
         run_on_data(Saturation([0.0, 0.0, 0.0], 1.0), [np.zeros((1, 2))])
+
+
+@pytest.mark.parametrize("lower, upper, match", [
+    (np.inf, np.inf, r"Saturation lower must not be inf, got lower\[0\] = inf"),
+    (-np.inf, -np.inf, r"Saturation upper must not be -inf, got upper\[0\] = -inf"),
+    ([0.0, np.inf], [1.0, np.inf], r"Saturation lower must not be inf, got lower\[1\] = inf"),
+    (1.0, 0.5, r"lower\[0\] = 1.0 > upper\[0\] = 0.5"),
+])
+def test_saturation_bounds_that_clip_to_infinity_or_cross_are_refused(lower, upper, match):
+    with pytest.raises(ValueError, match=match):
+        Saturation(lower, upper)
+
+
+def test_equal_and_one_sided_saturation_bounds_are_legal():
+    from palpate.blocks.testing import run_block
+
+    u = np.array([[-2.0], [0.5], [3.0]])
+    np.testing.assert_array_equal(run_block(Saturation(0.5, 0.5), {"u": u}).outputs["y"], np.full((3, 1), 0.5))
+    np.testing.assert_array_equal(run_block(Saturation(-np.inf, 1.0), {"u": u}).outputs["y"][:, 0], [-2.0, 0.5, 1.0])
