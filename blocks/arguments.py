@@ -12,10 +12,39 @@ from __future__ import annotations
 
 import functools
 import inspect
+import pickle
 
-__all__ = ["RecordsArguments", "recorded_arguments", "construct"]
+__all__ = ["RecordsArguments", "recorded_arguments", "unrecorded_reason", "construct"]
 
 _CALL = "_constructor_call"
+
+
+class _Call:
+    """The arguments of one constructor call.
+
+    A copy of the object shares them (they are never changed), so ``copy.deepcopy`` of a block
+    costs nothing more. Pickling keeps them when they pickle; when one does not (a closure
+    given to a constructor that keeps only what it computed from it), the object still
+    pickles, and its copy knows why it cannot be saved to a file.
+    """
+
+    __slots__ = ("args", "kw", "lost")
+
+    def __init__(self, args, kw, lost=None):
+        self.args, self.kw, self.lost = args, kw, lost
+
+    def __deepcopy__(self, memo):
+        return self
+
+    def __copy__(self):
+        return self
+
+    def __reduce__(self):
+        try:
+            pickle.dumps((self.args, self.kw), protocol=pickle.HIGHEST_PROTOCOL)
+        except Exception as exc:  # noqa: BLE001 - any reason a value does not pickle
+            return _Call, ((), {}, f"its constructor arguments did not survive pickling ({type(exc).__name__}: {exc})")
+        return _Call, (self.args, self.kw, self.lost)
 
 
 class RecordsArguments:
@@ -29,7 +58,7 @@ class RecordsArguments:
 
         @functools.wraps(init)
         def __init__(self, *args, **kw):
-            self.__dict__.setdefault(_CALL, (args, kw))
+            self.__dict__.setdefault(_CALL, _Call(args, kw))
             init(self, *args, **kw)
 
         __init__._records_arguments = True
@@ -43,9 +72,9 @@ def recorded_arguments(obj) -> dict | None:
     ``**kw`` catch-all is merged in by name; a ``*args`` parameter maps to the tuple given.
     """
     call = getattr(obj, "__dict__", {}).get(_CALL)
-    if call is None:
+    if call is None or call.lost is not None:
         return None
-    args, kw = call
+    args, kw = call.args, call.kw
     signature = inspect.signature(type(obj).__init__)
     bound = signature.bind(obj, *args, **kw)
     out = {}
@@ -57,6 +86,14 @@ def recorded_arguments(obj) -> dict | None:
         else:
             out[name] = value
     return out
+
+
+def unrecorded_reason(obj) -> str:
+    """Why :func:`recorded_arguments` has nothing for ``obj``, in words."""
+    call = getattr(obj, "__dict__", {}).get(_CALL)
+    if call is None:
+        return "it recorded no constructor arguments (was it made without calling its class?)"
+    return call.lost or "its constructor arguments are recorded"
 
 
 def construct(cls, arguments: dict):

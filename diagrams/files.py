@@ -166,6 +166,10 @@ def encode(value, where: str):
 
         return {"machine": encode(machine_to_dict(value), where)}
     args = recorded_arguments(value)
+    if args is None and hasattr(getattr(value, "__dict__", None), "get") and "_constructor_call" in value.__dict__:
+        from palpate.blocks.arguments import unrecorded_reason
+
+        raise Unsaveable(f"{where}: a {type(value).__qualname__}: {unrecorded_reason(value)}")
     if args is None and dataclasses.is_dataclass(value) and not isinstance(value, type):
         args = {f.name: getattr(value, f.name) for f in dataclasses.fields(value) if f.init}
     if args is None:
@@ -236,7 +240,7 @@ def _decode_array(data, where):
 
 
 def _block_entry(name: str, block, prefix: str) -> dict:
-    from palpate.blocks.arguments import recorded_arguments
+    from palpate.blocks.arguments import recorded_arguments, unrecorded_reason
     from palpate.blocks.base import Block
 
     where = f"block {prefix}{name!r}"
@@ -245,8 +249,7 @@ def _block_entry(name: str, block, prefix: str) -> dict:
     args = recorded_arguments(block)
     cls = type(block)
     if args is None:
-        raise Unsaveable(f"{where} ({cls.__name__}) recorded no constructor arguments (was it made without "
-                         "calling its class?), so a file cannot rebuild it")
+        raise Unsaveable(f"{where} ({cls.__name__}): {unrecorded_reason(block)}, so a file cannot rebuild it")
     entry = {"class": _qualified_name(cls, f"{where}: its class")}
     entry["args"] = {k: encode(v, f"{where}, argument {k!r}") for k, v in args.items()}
     _check_rebuilds(where, block, entry)

@@ -387,6 +387,15 @@ FISSURE_CONTROL_POINTS_MM = np.array([
 """Control points (mm) of the fissure's spline: an S-bend about 32 mm long."""
 
 
+_FISSURE_WET, _FISSURE_STICKY, _FISSURE_STICKY_X = 0.05, 0.3, (8.0 * MM, 10.0 * MM)
+
+
+def fissure_friction(x, y):
+    """The fissure's wall friction at points (x, y) m of its curve: 0.3 for 8 <= x <= 10 mm, else 0.05
+    (a module-level function, so a saved diagram names it)."""
+    return np.where((x >= _FISSURE_STICKY_X[0]) & (x <= _FISSURE_STICKY_X[1]), _FISSURE_STICKY, _FISSURE_WET)
+
+
 def kidney_fissure(spacing: float = 0.25 * MM) -> KidneyFissure:
     """A kidney-like curved fissure (paper Sec. 5.3.2) in a grooved curved surface.
 
@@ -399,13 +408,9 @@ def kidney_fissure(spacing: float = 0.25 * MM) -> KidneyFissure:
     it; the grid (step ``spacing``) covers the fissure with a 6 mm margin.
     """
     spacing = positive("spacing (m)", spacing)
-    wet, sticky, sticky_x = 0.05, 0.3, (8.0 * MM, 10.0 * MM)
-
-    def friction(x, y):
-        return np.where((x >= sticky_x[0]) & (x <= sticky_x[1]), sticky, wet)
-
+    wet, sticky, sticky_x = _FISSURE_WET, _FISSURE_STICKY, _FISSURE_STICKY_X
     cleft = Cleft(FISSURE_CONTROL_POINTS_MM * MM, width=1.5 * MM, wall_stiffness=KIDNEY_STIFFNESS,
-                  friction=friction, spline=True, samples=321)
+                  friction=fissure_friction, spline=True, samples=321)
     lo = cleft.points.min(axis=0)
     hi = cleft.points.max(axis=0)
     margin = 6.0 * MM

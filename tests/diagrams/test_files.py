@@ -540,3 +540,46 @@ def test_the_papers_palpation_diagram_round_trips_bit_for_bit(tmp_path):
     got = again.compile(log=signals).run(steps=300, progress=False)
     for signal in signals:
         assert got[signal].tobytes() == want[signal].tobytes(), signal
+
+
+def test_the_fissure_phantoms_tissue_saves_with_its_cleft_friction_by_name(tmp_path):
+    from palpate.blocks.testing import run_block
+    from palpate.plants import Tissue
+    from palpate.plants.phantoms import kidney_fissure
+
+    fissure = kidney_fissure(spacing=1e-3)
+    tissue = Tissue(fissure.surface, fissure.stiffness, clefts=(fissure.cleft,), friction=0.1)
+    d = Diagram(dt=DT, name="fissure")
+    d.add("tissue", tissue)
+    d.export_input("p", "tissue.p", width=3)
+    d.export_input("v", "tissue.v", width=3)
+    cleft = d.to_dict()["blocks"]["tissue"]["args"]["clefts"][0]
+    assert cleft["args"]["friction"] == {"callable": "palpate.plants.phantoms:fissure_friction"}
+    again = Diagram.load(d.save(tmp_path / "fissure.json")).blocks["tissue"]
+    centre = fissure.cleft.points[160]
+    inputs = {"p": np.array([[centre[0], centre[1], -2e-4]]) + np.linspace(0, 1e-3, STEPS)[:, None] * [1, 0, 0],
+              "v": np.zeros((STEPS, 3))}
+    want, got = (run_block(t, inputs, steps=STEPS, dt=DT, jit=False) for t in (tissue, again))
+    assert got.params.tobytes() == want.params.tobytes()
+    for port, value in want.outputs.items():
+        assert got.outputs[port].tobytes() == value.tobytes(), port
+
+
+def test_a_pickled_block_keeps_its_arguments_unless_they_do_not_pickle():
+    import pickle
+
+    from palpate.blocks import PID
+    from palpate.blocks.arguments import recorded_arguments
+    from palpate.plants.cleft import Cleft
+    from palpate.diagrams.files import Unsaveable, encode
+
+    assert recorded_arguments(pickle.loads(pickle.dumps(PID(kp=3.0, upper=INF)))) == {"kp": 3.0, "upper": INF}
+    mu = 0.2
+
+    def local_friction(x, y):
+        return mu + 0.0 * x
+
+    cleft = pickle.loads(pickle.dumps(Cleft([[0.0, 0.0], [0.01, 0.0]], 1e-3, 400.0, friction=local_friction)))
+    assert cleft.friction.tolist() == [0.2, 0.2]  # the object pickles; its constructor call does not
+    with pytest.raises(Unsaveable, match=r"c: a Cleft: its constructor arguments did not survive pickling"):
+        encode(cleft, "c")
