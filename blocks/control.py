@@ -76,6 +76,15 @@ def _check_limits(owner: str, lower: np.ndarray, upper: np.ndarray, w: int) -> N
 _PID_CHANNEL = Fields("PID coefficients (one row of w per field)", ("kp", 1), ("ki_T", 1), ("kd_Nf", 1),
                       ("a", 1), ("inverse", 1), ("lower", 1), ("upper", 1))
 _C = _PID_CHANNEL.at
+# The PID kernels index p with these ints, not with _C's fields: in W1 the specialized loop ran 1.24x
+# slower reading the namedtuple's fields (numba did not fold them there); plain int globals it folds.
+_KP = int(_C.kp)
+_KIT = int(_C.ki_T)
+_KDNF = int(_C.kd_Nf)
+_A = int(_C.a)
+_INV = int(_C.inverse)
+_LO = int(_C.lower)
+_HI = int(_C.upper)
 _PID_STATE = Fields("PID state (one row of w per field)", ("i", 1), ("e_prev", 1), ("d_prev", 1))
 _S = _PID_STATE.at
 _S_ROWS = _PID_STATE.size
@@ -93,10 +102,10 @@ def _pid_output(k, x, u, p, y):
     w = y.size
     for c in range(w):
         e = u[c]
-        d = (p[_C.a * w + c] * x[_S.d_prev * w + c] + p[_C.kd_Nf * w + c] * (e - x[_S.e_prev * w + c])) * p[_C.inverse * w + c]
-        v = p[_C.kp * w + c] * e + x[_S.i * w + c] + d
-        lo = p[_C.lower * w + c]
-        hi = p[_C.upper * w + c]
+        d = (p[_A * w + c] * x[_S.d_prev * w + c] + p[_KDNF * w + c] * (e - x[_S.e_prev * w + c])) * p[_INV * w + c]
+        v = p[_KP * w + c] * e + x[_S.i * w + c] + d
+        lo = p[_LO * w + c]
+        hi = p[_HI * w + c]
         if v > hi:
             v = hi
         elif v < lo:
@@ -106,14 +115,14 @@ def _pid_output(k, x, u, p, y):
 
 @njit(cache=True)
 def _pid_update(k, x, u, p):
-    w = x.size // _S_ROWS
+    w = u.size
     for c in range(w):
         e = u[c]
-        d = (p[_C.a * w + c] * x[_S.d_prev * w + c] + p[_C.kd_Nf * w + c] * (e - x[_S.e_prev * w + c])) * p[_C.inverse * w + c]
-        v = p[_C.kp * w + c] * e + x[_S.i * w + c] + d
-        blocked = (v > p[_C.upper * w + c] and e > 0.0) or (v < p[_C.lower * w + c] and e < 0.0)
+        d = (p[_A * w + c] * x[_S.d_prev * w + c] + p[_KDNF * w + c] * (e - x[_S.e_prev * w + c])) * p[_INV * w + c]
+        v = p[_KP * w + c] * e + x[_S.i * w + c] + d
+        blocked = (v > p[_HI * w + c] and e > 0.0) or (v < p[_LO * w + c] and e < 0.0)
         if not blocked:
-            x[_S.i * w + c] = x[_S.i * w + c] + p[_C.ki_T * w + c] * e
+            x[_S.i * w + c] = x[_S.i * w + c] + p[_KIT * w + c] * e
         x[_S.e_prev * w + c] = e
         x[_S.d_prev * w + c] = d
 
@@ -129,10 +138,10 @@ def _bumpless_output(k, x, u, p, y):
         ep = 0.0 if reset else x[_S.e_prev * w + c]
         dp = 0.0 if reset else x[_S.d_prev * w + c]
         e = u[c]
-        d = (p[_BH + _C.a * w + c] * dp + p[_BH + _C.kd_Nf * w + c] * (e - ep)) * p[_BH + _C.inverse * w + c]
-        v = p[_BH + _C.kp * w + c] * e + i + d
-        lo = p[_BH + _C.lower * w + c]
-        hi = p[_BH + _C.upper * w + c]
+        d = (p[_BH + _A * w + c] * dp + p[_BH + _KDNF * w + c] * (e - ep)) * p[_BH + _INV * w + c]
+        v = p[_BH + _KP * w + c] * e + i + d
+        lo = p[_BH + _LO * w + c]
+        hi = p[_BH + _HI * w + c]
         if v > hi:
             v = hi
         elif v < lo:
@@ -151,12 +160,12 @@ def _bumpless_update(k, x, u, p):
         ep = 0.0 if reset else x[_S.e_prev * w + c]
         dp = 0.0 if reset else x[_S.d_prev * w + c]
         e = u[c]
-        d = (p[_BH + _C.a * w + c] * dp + p[_BH + _C.kd_Nf * w + c] * (e - ep)) * p[_BH + _C.inverse * w + c]
-        v = p[_BH + _C.kp * w + c] * e + i + d
+        d = (p[_BH + _A * w + c] * dp + p[_BH + _KDNF * w + c] * (e - ep)) * p[_BH + _INV * w + c]
+        v = p[_BH + _KP * w + c] * e + i + d
         if has_track:
-            i = i + p[_BH + _C.ki_T * w + c] * e + p[_BH + _BC.tracking * w + c] * (u[w + c] - v)
-        elif not ((v > p[_BH + _C.upper * w + c] and e > 0.0) or (v < p[_BH + _C.lower * w + c] and e < 0.0)):
-            i = i + p[_BH + _C.ki_T * w + c] * e
+            i = i + p[_BH + _KIT * w + c] * e + p[_BH + _BC.tracking * w + c] * (u[w + c] - v)
+        elif not ((v > p[_BH + _HI * w + c] and e > 0.0) or (v < p[_BH + _LO * w + c] and e < 0.0)):
+            i = i + p[_BH + _KIT * w + c] * e
         x[_S.i * w + c] = i
         x[_S.e_prev * w + c] = e
         x[_S.d_prev * w + c] = d

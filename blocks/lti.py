@@ -356,6 +356,8 @@ _SS_PARAMS = Fields("state-space kernel parameters", ("feedthrough", 1), ("A", (
                     ("C", ("q", "n")), ("D", ("q", "m")))
 _SS_STATE = Fields("state-space state", ("x", "n"), ("scratch", "n"))
 _SSP = _SS_PARAMS.at
+_SS_FEEDTHROUGH = int(_SSP.feedthrough)     # int globals: numba folds them in the loop (see control.py)
+_SS_A = int(_SSP.A)
 
 
 @njit(cache=True)
@@ -363,14 +365,14 @@ def _ss_output(k, x, u, p, y):
     n = x.size // 2
     m = u.size
     q = y.size
-    c0 = _SSP.A + n * n + n * m
+    c0 = _SS_A + n * n + n * m
     d0 = c0 + q * n
     for i in range(q):
         acc = 0.0
         for j in range(n):
             acc += p[c0 + i * n + j] * x[j]
         y[i] = acc
-    if p[_SSP.feedthrough] != 0.0:
+    if p[_SS_FEEDTHROUGH] != 0.0:
         for i in range(q):
             acc = y[i]
             for j in range(m):
@@ -382,11 +384,11 @@ def _ss_output(k, x, u, p, y):
 def _ss_update(k, x, u, p):
     n = x.size // 2
     m = u.size
-    b0 = _SSP.A + n * n
+    b0 = _SS_A + n * n
     for i in range(n):
         acc = 0.0
         for j in range(n):
-            acc += p[_SSP.A + i * n + j] * x[j]
+            acc += p[_SS_A + i * n + j] * x[j]
         for j in range(m):
             acc += p[b0 + i * m + j] * u[j]
         x[n + i] = acc
