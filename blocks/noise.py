@@ -21,12 +21,14 @@ and records it in ``block.seed`` (and the parameter ``seed``): blocks built with
 
 from __future__ import annotations
 
+import inspect
 import secrets
 
 import numpy as np
 from numba import njit
 
 from . import checks
+from .arguments import _CALL, _Call   # the recorded call is rewritten with a drawn seed (_record_seed)
 from .base import Block
 from .layout import Fields
 
@@ -115,6 +117,16 @@ def _seed(owner: str, seed) -> int:
     return checks.integer(f"{owner} seed", seed, 0, SEED_LIMIT - 1)
 
 
+def _record_seed(block) -> None:
+    """Put the drawn seed into the block's recorded constructor call, so a saved diagram rebuilds the same stream."""
+    call = block.__dict__.get(_CALL)
+    if call is None or call.lost is not None:
+        return
+    bound = inspect.signature(type(block).__init__).bind(block, *call.args, **call.kw)
+    bound.arguments["seed"] = block.seed
+    block.__dict__[_CALL] = _Call(bound.args[1:], bound.kwargs, call.lost)
+
+
 def _channels(field: str, value, *, minimum_zero: bool) -> np.ndarray:
     arr = checks.finite_array(field, value)
     if arr.ndim > 1 or (arr.ndim == 1 and arr.size == 0):
@@ -144,6 +156,8 @@ class _Noise(Block):
 
     def _declare(self, owner: str, seed, w: int, unit) -> None:
         self.seed = _seed(owner, seed)
+        if seed is None:
+            _record_seed(self)
         self.declare_param("seed", float(self.seed))
         self.declare_output("y", w, unit)
         _STATE.declare_states(self, count=0.0)

@@ -38,7 +38,7 @@ def test_band_limited_noise_has_variance_power_over_the_period():
         assert np.all(np.abs(autocorrelation(y[:, 0], [1, 3])) < 4 / np.sqrt(N))
 
 
-def test_streams_reproduce_across_reset_and_recompile_and_differ_between_blocks():
+def test_streams_reproduce_across_reset_recompile_and_saving_and_differ_between_blocks(tmp_path):
     a, b = WhiteNoise(1.0), WhiteNoise(1.0)
     assert a.seed != b.seed and 0 <= a.seed < 2**53
     d = Diagram(dt=0.01)
@@ -50,6 +50,9 @@ def test_streams_reproduce_across_reset_and_recompile_and_differ_between_blocks(
     sim.reset()
     again = sim.run(steps=500)
     recompiled = d.compile(log=["a.y"]).run(steps=500)
+    d.save(tmp_path / "noise.toml")                      # the drawn seed is saved with the block
+    loaded = Diagram.load(tmp_path / "noise.toml").compile(log=["a.y"]).run(steps=500)
+    np.testing.assert_array_equal(first["a.y"], loaded["a.y"])
     np.testing.assert_array_equal(first["a.y"], again["a.y"])
     np.testing.assert_array_equal(first["a.y"], recompiled["a.y"])
     np.testing.assert_array_equal(first["a.y"], first["c.y"])             # same seed, same stream

@@ -1,9 +1,10 @@
 """RateLimiter, DeadZone, Quantizer and Relay against closed forms, plain loops and numpy, over many inputs per run."""
 
 import numpy as np
+import pytest
 from hypothesis import HealthCheck, given, settings, strategies as st
 
-from palpate.blocks import DeadZone, Quantizer, RateLimiter, Relay
+from palpate.blocks import DeadZone, DiscreteIntegrator, Quantizer, RateLimiter, Relay
 from palpate.blocks.testing import run_block
 
 SETTINGS = settings(max_examples=12, deadline=None, suppress_health_check=[HealthCheck.too_slow])
@@ -72,3 +73,23 @@ def test_relay_follows_its_hysteresis_loop(off, gap, seed):
             state = False
         expected.append(5.0 if state else -1.0)
     np.testing.assert_array_equal(y, expected)
+
+
+@pytest.mark.parametrize("make, match", [
+    (lambda: RateLimiter(-1.0, -1.0), r"RateLimiter rising must be >= 0"),
+    (lambda: RateLimiter(1.0, 1.0), r"RateLimiter falling must be <= 0"),
+    (lambda: RateLimiter(1.0, -1.0, initial=np.inf), "RateLimiter initial must be finite"),
+    (lambda: RateLimiter([1.0, 2.0], -1.0, initial=[0.0, 0.0, 0.0]), "RateLimiter: per-channel vectors disagree"),
+    (lambda: DeadZone(1.0, -1.0), "DeadZone lower must not exceed upper"),
+    (lambda: DeadZone(-np.inf, 1.0), "DeadZone lower must be finite"),
+    (lambda: Quantizer(0.0), "Quantizer step must be positive and finite"),
+    (lambda: Quantizer("a"), "Quantizer step must be numeric"),
+    (lambda: Relay(on=0.0, off=1.0), "Relay off must not exceed on"),
+    (lambda: Relay(on=1.0, off=0.0, on_value=np.nan), "Relay on_value"),
+    (lambda: DiscreteIntegrator(kt=2.0), "DiscreteIntegrator kt applies with track=True only"),
+    (lambda: DiscreteIntegrator(track=True, kt=-2.0), "DiscreteIntegrator kt must be >= 0"),
+    (lambda: DiscreteIntegrator(reset="no"), "DiscreteIntegrator reset must be True or False"),
+])
+def test_bad_input_names_the_block_and_field(make, match):
+    with pytest.raises(ValueError, match=match):
+        make()
