@@ -71,8 +71,7 @@ from .contact import MINDLIN_SHEAR_RATIO, probe_reach_array
 CLEFT_FIELDS = Fields("Cleft header", ("n_vertices", 1), ("half_gap", 1), ("wall_stiffness", 1), ("has_friction", 1),
                       ("n_chunks", 1), ("chunk", 1), ("spare", 1))
 CLEFT_HEADER = CLEFT_FIELDS.size
-C_N, C_HALF_GAP, C_WALL_K, C_HAS_MU, C_NCHUNKS, C_CHUNK = CLEFT_FIELDS.offset(
-    "n_vertices", "half_gap", "wall_stiffness", "has_friction", "n_chunks", "chunk")
+CLEFT = CLEFT_FIELDS.at
 CHUNK = 16
 
 
@@ -388,9 +387,9 @@ def _search_chunk(packed, px0, py0, first, last, x, y, best_d2, best_seg, best_u
 @njit(cache=True)
 def _closest_segment(packed, offset, x, y):
     """(segment index, fraction u in it) of the closest point of a packed Cleft to (x, y) m."""
-    n = int(packed[offset + C_N])
-    nchunks = int(packed[offset + C_NCHUNKS])
-    chunk = int(packed[offset + C_CHUNK])
+    n = int(packed[offset + CLEFT.n_vertices])
+    nchunks = int(packed[offset + CLEFT.n_chunks])
+    chunk = int(packed[offset + CLEFT.chunk])
     px0 = offset + CLEFT_HEADER
     py0 = px0 + n
     s0 = py0 + n
@@ -431,7 +430,7 @@ def _closest_segment(packed, offset, x, y):
 @njit(cache=True)
 def _closest_on(packed, offset, x, y):
     """(cx, cy, tx, ty, signed distance, arclength, segment, u) of the closest point (see cleft_closest)."""
-    n = int(packed[offset + C_N])
+    n = int(packed[offset + CLEFT.n_vertices])
     px0 = offset + CLEFT_HEADER
     py0 = px0 + n
     s0 = py0 + n
@@ -483,7 +482,7 @@ def cleft_locate(packed, offset, x, y):
     end (m, 0 between the ends) and the walls' friction coefficient there
     (-1 when the cleft has none of its own).
     """
-    n = int(packed[offset + C_N])
+    n = int(packed[offset + CLEFT.n_vertices])
     cx, cy, tx, ty, dist, _, seg, u = _closest_on(packed, offset, x, y)
     excess = 0.0
     lateral = dist
@@ -495,7 +494,7 @@ def cleft_locate(packed, offset, x, y):
     if excess > 0.0:
         lateral = tx * (y - cy) - ty * (x - cx)
     mu = -1.0
-    if packed[offset + C_HAS_MU] > 0.5:
+    if packed[offset + CLEFT.has_friction] > 0.5:
         mu0 = offset + CLEFT_HEADER + 5 * n
         mu = (1.0 - u) * packed[mu0 + seg] + u * packed[mu0 + seg + 1]
     return tx, ty, lateral, excess, mu

@@ -154,26 +154,26 @@ def probe_reach_array(depth, radius: float) -> np.ndarray:
 
 ELEMENT = Fields("contact element", ("anchor", 3), ("attached", 1), ("arm", 3))
 ELEMENT_SIZE = ELEMENT.size
-E_ANCHOR, E_ATTACHED, E_ARM = ELEMENT.offset("anchor", "attached", "arm")
+E = ELEMENT.at
 
 
 @njit(cache=True)
 def element_anchor(x, so, attached_ok, px, py, pz, nx, ny, nz, delta):
     """The anchor (m): the stored one if attached (and ``attached_ok``), else the contact point ``p + delta n``."""
-    if attached_ok and x[so + E_ATTACHED] > 0.5:
-        return x[so + E_ANCHOR], x[so + E_ANCHOR + 1], x[so + E_ANCHOR + 2]
+    if attached_ok and x[so + E.attached] > 0.5:
+        return x[so + E.anchor], x[so + E.anchor + 1], x[so + E.anchor + 2]
     return px + delta * nx, py + delta * ny, pz + delta * nz
 
 
 @njit(cache=True)
 def element_release(x, so, xo, decay):
     """Next state of an element out of contact: detached, its arm relaxing towards 0."""
-    x[xo + E_ANCHOR] = 0.0
-    x[xo + E_ANCHOR + 1] = 0.0
-    x[xo + E_ANCHOR + 2] = 0.0
-    x[xo + E_ATTACHED] = 0.0
+    x[xo + E.anchor] = 0.0
+    x[xo + E.anchor + 1] = 0.0
+    x[xo + E.anchor + 2] = 0.0
+    x[xo + E.attached] = 0.0
     for i in range(3):
-        x[xo + E_ARM + i] = x[so + E_ARM + i] * decay
+        x[xo + E.arm + i] = x[so + E.arm + i] * decay
 
 
 @njit(cache=True)
@@ -240,9 +240,9 @@ def element_force(x, so, xo, attached_ok, px, py, pz, vx, vy, vz, nx, ny, nz, de
     when sliding (or letting go), else 0.0.
     """
     ax, ay, az = element_anchor(x, so, attached_ok, px, py, pz, nx, ny, nz, delta)
-    ex = x[so + E_ARM]
-    ey = x[so + E_ARM + 1]
-    ez = x[so + E_ARM + 2]
+    ex = x[so + E.arm]
+    ey = x[so + E.arm + 1]
+    ez = x[so + E.arm + 2]
     # tangential displacement and the elastic displacement d
     sx = px - ax
     sy = py - ay
@@ -270,13 +270,13 @@ def element_force(x, so, xo, attached_ok, px, py, pz, vx, vy, vz, nx, ny, nz, de
     fn = f0 * nx + f1 * ny + f2 * nz
     if not fn > 0.0:
         # no pull: the contact carries nothing and lets go of its shear
-        x[xo + E_ANCHOR] = px + delta * nx
-        x[xo + E_ANCHOR + 1] = py + delta * ny
-        x[xo + E_ANCHOR + 2] = pz + delta * nz
-        x[xo + E_ATTACHED] = 1.0
-        x[xo + E_ARM] = -delta * nx + (ex + delta * nx) * decay
-        x[xo + E_ARM + 1] = -delta * ny + (ey + delta * ny) * decay
-        x[xo + E_ARM + 2] = -delta * nz + (ez + delta * nz) * decay
+        x[xo + E.anchor] = px + delta * nx
+        x[xo + E.anchor + 1] = py + delta * ny
+        x[xo + E.anchor + 2] = pz + delta * nz
+        x[xo + E.attached] = 1.0
+        x[xo + E.arm] = -delta * nx + (ex + delta * nx) * decay
+        x[xo + E.arm + 1] = -delta * ny + (ey + delta * ny) * decay
+        x[xo + E.arm + 2] = -delta * nz + (ez + delta * nz) * decay
         return 0.0, 0.0, 0.0, 1.0
     ftx = f0 - fn * nx
     fty = f1 - fn * ny
@@ -318,11 +318,11 @@ def element_force(x, so, xo, attached_ok, px, py, pz, vx, vy, vz, nx, ny, nz, de
         dx = sx - delta * nx
         dy = sy - delta * ny
         dz = sz - delta * nz
-    x[xo + E_ANCHOR] = ax
-    x[xo + E_ANCHOR + 1] = ay
-    x[xo + E_ANCHOR + 2] = az
-    x[xo + E_ATTACHED] = 1.0
-    x[xo + E_ARM] = dx + (ex - dx) * decay
-    x[xo + E_ARM + 1] = dy + (ey - dy) * decay
-    x[xo + E_ARM + 2] = dz + (ez - dz) * decay
+    x[xo + E.anchor] = ax
+    x[xo + E.anchor + 1] = ay
+    x[xo + E.anchor + 2] = az
+    x[xo + E.attached] = 1.0
+    x[xo + E.arm] = dx + (ex - dx) * decay
+    x[xo + E.arm + 1] = dy + (ey - dy) * decay
+    x[xo + E.arm + 2] = dz + (ez - dz) * decay
     return fn * nx + ftx, fn * ny + fty, fn * nz + ftz, sliding

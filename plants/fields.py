@@ -73,10 +73,10 @@ from palpate.blocks.layout import Fields
 
 HEIGHT_FIELDS = Fields("HeightMap header", ("nx", 1), ("ny", 1))
 HEIGHT_HEADER = HEIGHT_FIELDS.size
-_HM_NX, _HM_NY = HEIGHT_FIELDS.offset("nx", "ny")
+HM = HEIGHT_FIELDS.at
 STIFFNESS_FIELDS = Fields("StiffnessMap header", ("nx", 1), ("ny", 1), ("n_components", 1))
 STIFFNESS_HEADER = STIFFNESS_FIELDS.size
-SM_NX, SM_NY, SM_NCOMP = STIFFNESS_FIELDS.offset("nx", "ny", "n_components")
+SM = STIFFNESS_FIELDS.at
 VOIGT_INDEX = ((0, 0), (1, 1), (2, 2), (1, 2), (0, 2), (0, 1))
 
 
@@ -258,8 +258,8 @@ def height_and_gradient(packed, offset, x, y):
     (C1 across grid lines). Outside the grid the point is clamped to the edge
     and the slope across that edge is zero. Allocation-free.
     """
-    nx = int(packed[offset + _HM_NX])
-    ny = int(packed[offset + _HM_NY])
+    nx = int(packed[offset + HM.nx])
+    ny = int(packed[offset + HM.ny])
     xs = offset + HEIGHT_HEADER
     ys = xs + nx
     n = nx * ny
@@ -304,9 +304,9 @@ def surface_normal(dzdx, dzdy):
 @njit(cache=True)
 def _stiffness_cell(packed, offset, x, y):
     """(ncomp, first index of the cell's lower and upper node rows, four bilinear weights)."""
-    nx = int(packed[offset + SM_NX])
-    ny = int(packed[offset + SM_NY])
-    nc = int(packed[offset + SM_NCOMP])
+    nx = int(packed[offset + SM.nx])
+    ny = int(packed[offset + SM.ny])
+    nc = int(packed[offset + SM.n_components])
     xs = offset + STIFFNESS_HEADER
     ys = xs + nx
     i, tx, _ = _cell(packed, xs, nx, x)

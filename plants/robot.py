@@ -84,39 +84,39 @@ _PARAMS = Fields("CartesianRobot kernel parameters", ("h", 1), ("mass", 3), ("h_
 _INPUTS = Fields("CartesianRobot inputs", ("f", 3), ("f_ext", 3))
 _OUTPUTS = Fields("CartesianRobot outputs", ("p", 3), ("v", 3))
 _STATE = Fields("CartesianRobot state", ("p", 3), ("v", 3))
-_P_H, _P_M, _P_HFC, _P_INV, _P_LIM = _PARAMS.offset("h", "mass", "h_coulomb", "inv_mass_h_b", "force_limit")
-_U_F, _U_EXT = _INPUTS.offset("f", "f_ext")
-_Y_P, _Y_V = _OUTPUTS.offset("p", "v")
-_X_P, _X_V = _STATE.offset("p", "v")
+_P = _PARAMS.at
+_U = _INPUTS.at
+_Y = _OUTPUTS.at
+_X = _STATE.at
 
 
 @njit(cache=True)
 def _robot_output(k, x, u, p, y):
     for i in range(3):
-        y[_Y_P + i] = x[_X_P + i]
-        y[_Y_V + i] = x[_X_V + i]
+        y[_Y.p + i] = x[_X.p + i]
+        y[_Y.v + i] = x[_X.v + i]
 
 
 @njit(cache=True)
 def _robot_update(k, x, u, p):
-    h = p[_P_H]
+    h = p[_P.h]
     for i in range(3):
-        lim = p[_P_LIM + i]
-        f = u[_U_F + i]
+        lim = p[_P.force_limit + i]
+        f = u[_U.f + i]
         if f > lim:
             f = lim
         elif f < -lim:
             f = -lim
-        w = p[_P_M + i] * x[_X_V + i] + h * (f + u[_U_EXT + i])
-        hfc = p[_P_HFC + i]
+        w = p[_P.mass + i] * x[_X.v + i] + h * (f + u[_U.f_ext + i])
+        hfc = p[_P.h_coulomb + i]
         if w > hfc:
-            v = (w - hfc) * p[_P_INV + i]
+            v = (w - hfc) * p[_P.inv_mass_h_b + i]
         elif w < -hfc:
-            v = (w + hfc) * p[_P_INV + i]
+            v = (w + hfc) * p[_P.inv_mass_h_b + i]
         else:
             v = 0.0
-        x[_X_V + i] = v
-        x[_X_P + i] += h * v
+        x[_X.v + i] = v
+        x[_X.p + i] += h * v
 
 
 class CartesianRobot(Block):

@@ -96,18 +96,18 @@ def output_noise_std(noise_std, resolution) -> np.ndarray:
 
 
 _PARAMS = Fields("ForceSensor parameters", ("noise_std", 3), ("resolution", 3), ("bias", 3), ("limit", 3), ("seed", 1))
-_P_STD, _P_Q, _P_BIAS, _P_LIM, _P_SEED = _PARAMS.offset("noise_std", "resolution", "bias", "limit", "seed")
+_P = _PARAMS.at
 _STATE = Fields("ForceSensor state", ("count", 1))
-_X_COUNT = _STATE.offset("count")
+_X = _STATE.at
 
 
 @njit(cache=True)
 def _sensor_output(k, x, u, p, y):
-    z = np.uint64(int(p[_P_SEED])) + np.uint64(0x9E3779B97F4A7C15)
+    z = np.uint64(int(p[_P.seed])) + np.uint64(0x9E3779B97F4A7C15)
     z = (z ^ (z >> np.uint64(30))) * np.uint64(0xBF58476D1CE4E5B9)
     z = (z ^ (z >> np.uint64(27))) * np.uint64(0x94D049BB133111EB)
     key = z ^ (z >> np.uint64(31))
-    base = np.uint64(int(x[_X_COUNT])) * np.uint64(4)
+    base = np.uint64(int(x[_X.count])) * np.uint64(4)
     g0 = 0.0
     g1 = 0.0
     g2 = 0.0
@@ -131,19 +131,19 @@ def _sensor_output(k, x, u, p, y):
             g2 = r * np.cos(2.0 * np.pi * u2)
     for i in range(3):
         g = g0 if i == 0 else (g1 if i == 1 else g2)
-        v = u[i] + p[_P_STD + i] * g + p[_P_BIAS + i]
-        lim = p[_P_LIM + i]
+        v = u[i] + p[_P.noise_std + i] * g + p[_P.bias + i]
+        lim = p[_P.limit + i]
         if v > lim:
             v = lim
         elif v < -lim:
             v = -lim
-        q = p[_P_Q + i]
+        q = p[_P.resolution + i]
         y[i] = q * np.floor(v / q + 0.5)
 
 
 @njit(cache=True)
 def _sensor_update(k, x, u, p):
-    x[_X_COUNT] += 1.0
+    x[_X.count] += 1.0
 
 
 class ForceSensor(Block):

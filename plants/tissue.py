@@ -91,7 +91,7 @@ from numba import njit
 from palpate.blocks.base import Block
 from palpate.blocks.layout import Fields
 
-from .cleft import C_HALF_GAP, C_WALL_K, Cleft, cleft_locate
+from .cleft import CLEFT, Cleft, cleft_locate
 from .contact import (
     ELEMENT,
     ELEMENT_SIZE,
@@ -104,7 +104,7 @@ from .contact import (
     probe_reach,
     sls_decay,
 )
-from .fields import SM_NCOMP, HeightMap, StiffnessMap, height_and_gradient, stiffness_at, surface_normal
+from .fields import SM, HeightMap, StiffnessMap, height_and_gradient, stiffness_at, surface_normal
 
 __all__ = ["Tissue", "Relaxation", "CONTACT_LAWS", "DEFAULT_DAMPING", "MINDLIN_SHEAR_RATIO", "PROBE_RADIUS"]
 
@@ -120,9 +120,7 @@ NO_RELAXATION = (1.0, 1.0, math.inf)
 PARAMS_HEADER = Fields("Tissue kernel header", ("law", 1), ("damping", 1), ("mu", 1), ("shear", 1), ("mass", 1),
                        ("inv_T", 1), ("rho", 1), ("decay", 1), ("radius", 1), ("height_map", 1),
                        ("stiffness_map", 1), ("n_clefts", 1))
-(P_LAW, P_DAMPING, P_MU, P_SHEAR, P_MASS, P_INV_T, P_RHO, P_DECAY, P_RADIUS,
- P_HEIGHT, P_STIFF, P_NCLEFT) = PARAMS_HEADER.offset("law", "damping", "mu", "shear", "mass", "inv_T", "rho", "decay",
-                                                     "radius", "height_map", "stiffness_map", "n_clefts")
+P = PARAMS_HEADER.at
 P_CLEFTS = PARAMS_HEADER.size
 # the state: the contacts and the active cleft (committed by the update from the scratch, which mirrors them)
 _COMMITTED_FIELDS = (("surface_contact", ELEMENT), ("wall_contacts", 2 * ELEMENT_SIZE), ("active_cleft", 1))
@@ -130,16 +128,13 @@ _COMMITTED = Fields("Tissue committed state", *_COMMITTED_FIELDS)
 _SCRATCH = Fields("Tissue scratch", ("committed", _COMMITTED), ("work", 9))
 STATE = Fields("Tissue state", *_COMMITTED_FIELDS, ("previous_velocity", 3), ("has_previous", 1),
                ("scratch", _SCRATCH))
-X_SURFACE, X_WALLS, X_ACTIVE, X_V, X_HAVE_V, X_SCRATCH = STATE.offset(
-    "surface_contact", "wall_contacts", "active_cleft", "previous_velocity", "has_previous", "scratch")
+X = STATE.at
 N_COMMITTED = _COMMITTED.size
-X_WORK = STATE.offset("scratch.work")  # 9 values of work space (a wall's tensor)
 INPUTS = Fields("Tissue inputs", ("p", 3), ("v", 3))
-U_P, U_V = INPUTS.offset("p", "v")
+U = INPUTS.at
 OUTPUTS = Fields("Tissue outputs", ("f", 3), ("height", 1), ("penetration", 1), ("stiffness", 9), ("in_contact", 1),
                  ("sliding", 1))
-Y_F, Y_HEIGHT, Y_PEN, Y_K, Y_CONTACT, Y_SLIDING = OUTPUTS.offset("f", "height", "penetration", "stiffness",
-                                                                 "in_contact", "sliding")
+Y = OUTPUTS.at
 
 
 @dataclass(frozen=True)
@@ -231,7 +226,7 @@ def _relaxation_constants(arr) -> tuple[float, float]:
 def _surface_tensor(p, off, x, y, nx, ny, nz, shear, K):
     """K at (x, y): a tensor map's tensor, or a scalar map's ``k (n n^T + shear (I - n n^T))``."""
     stiffness_at(p, off, x, y, K)
-    if int(p[off + SM_NCOMP]) == 1:
+    if int(p[off + SM.n_components]) == 1:
         k = K[0, 0]
         n = (nx, ny, nz)
         for i in range(3):
@@ -257,27 +252,27 @@ def _normal_damping(law, damping, delta):
 
 @njit(cache=True)
 def _tissue_output(k, x, u, p, y):
-    px = u[U_P]
-    py = u[U_P + 1]
-    pz = u[U_P + 2]
-    vx = u[U_V]
-    vy = u[U_V + 1]
-    vz = u[U_V + 2]
-    law = int(p[P_LAW])
-    shear = p[P_SHEAR]
-    rho = p[P_RHO]
-    decay = p[P_DECAY]
-    z_s, gx, gy = height_and_gradient(p, int(p[P_HEIGHT]), px, py)
+    px = u[U.p]
+    py = u[U.p + 1]
+    pz = u[U.p + 2]
+    vx = u[U.v]
+    vy = u[U.v + 1]
+    vz = u[U.v + 2]
+    law = int(p[P.law])
+    shear = p[P.shear]
+    rho = p[P.rho]
+    decay = p[P.decay]
+    z_s, gx, gy = height_and_gradient(p, int(p[P.height_map]), px, py)
     nx, ny, nz = surface_normal(gx, gy)
     h = z_s - pz
     delta = h * nz
-    y[Y_HEIGHT] = z_s
-    y[Y_PEN] = delta if delta > 0.0 else 0.0
-    K = y[Y_K:Y_K + 9].reshape((3, 3))
-    S = X_SCRATCH
+    y[Y.height] = z_s
+    y[Y.penetration] = delta if delta > 0.0 else 0.0
+    K = y[Y.stiffness:Y.stiffness + 9].reshape((3, 3))
+    S = X.scratch.start
 
     # the slot of the first cleft that holds the probe
-    reach = probe_reach(h, p[P_RADIUS])
+    reach = probe_reach(h, p[P.radius])
     slot = -1
     tx = 1.0
     ty = 0.0
@@ -285,10 +280,10 @@ def _tissue_output(k, x, u, p, y):
     mu_wall = -1.0
     c_off = 0
     if reach > 0.0:
-        for j in range(int(p[P_NCLEFT])):
+        for j in range(int(p[P.n_clefts])):
             off = int(p[P_CLEFTS + j])
             qtx, qty, qs, qe, qmu = cleft_locate(p, off, px, py)
-            if qe < reach and abs(qs) < reach + p[off + C_HALF_GAP]:
+            if qe < reach and abs(qs) < reach + p[off + CLEFT.half_gap]:
                 slot = j
                 tx = qtx
                 ty = qty
@@ -303,19 +298,19 @@ def _tissue_output(k, x, u, p, y):
     sliding = 0.0
     contact = 0.0
     if slot >= 0:
-        element_release(x, X_SURFACE, S + X_SURFACE, decay)
-        same = x[X_ACTIVE] == slot + 1.0
-        x[S + X_ACTIVE] = slot + 1.0
-        g = p[c_off + C_HALF_GAP]
-        k_wall = p[c_off + C_WALL_K]
-        mu = mu_wall if mu_wall >= 0.0 else p[P_MU]
+        element_release(x, X.surface_contact.start, S + X.surface_contact.start, decay)
+        same = x[X.active_cleft] == slot + 1.0
+        x[S + X.active_cleft] = slot + 1.0
+        g = p[c_off + CLEFT.half_gap]
+        k_wall = p[c_off + CLEFT.wall_stiffness]
+        mu = mu_wall if mu_wall >= 0.0 else p[P.mu]
         mx = -ty
         my = tx
         for i in range(9):
-            y[Y_K + i] = 0.0
-        Kw = x[X_WORK:X_WORK + 9].reshape((3, 3))
+            y[Y.stiffness + i] = 0.0
+        Kw = x[X.scratch.work:X.scratch.work + 9].reshape((3, 3))
         for side in range(2):
-            so = X_WALLS + side * ELEMENT_SIZE
+            so = X.wall_contacts + side * ELEMENT_SIZE
             sign = 1.0 if side == 0 else -1.0  # left wall at +g, pushing along -m; right at -g, along +m
             pen = reach + sign * lateral - g
             if pen > 0.0:
@@ -327,7 +322,7 @@ def _tissue_output(k, x, u, p, y):
                         K[i, j2] += Kw[i, j2]
                 ex_, ey_, ez_, sl = element_force(
                     x, so, S + so, same, px, py, pz, vx, vy, vz, wx, wy, 0.0, pen, Kw,
-                    _normal_damping(law, p[P_DAMPING], pen), mu, rho, decay, 0.0)
+                    _normal_damping(law, p[P.damping], pen), mu, rho, decay, 0.0)
                 fx += ex_
                 fy += ey_
                 fz += ez_
@@ -336,28 +331,28 @@ def _tissue_output(k, x, u, p, y):
             else:
                 element_release(x, so, S + so, decay)
     else:
-        x[S + X_ACTIVE] = 0.0
-        element_release(x, X_WALLS, S + X_WALLS, decay)
-        element_release(x, X_WALLS + ELEMENT_SIZE, S + X_WALLS + ELEMENT_SIZE, decay)
+        x[S + X.active_cleft] = 0.0
+        element_release(x, X.wall_contacts, S + X.wall_contacts, decay)
+        element_release(x, X.wall_contacts + ELEMENT_SIZE, S + X.wall_contacts + ELEMENT_SIZE, decay)
         if delta > 0.0:
-            ax, ay, _ = element_anchor(x, X_SURFACE, True, px, py, pz, nx, ny, nz, delta)
-            _surface_tensor(p, int(p[P_STIFF]), ax, ay, nx, ny, nz, shear, K)
+            ax, ay, _ = element_anchor(x, X.surface_contact.start, True, px, py, pz, nx, ny, nz, delta)
+            _surface_tensor(p, int(p[P.stiffness_map]), ax, ay, nx, ny, nz, shear, K)
             extra = 0.0
-            if x[X_HAVE_V] > 0.0:
-                dv_n = nx * (vx - x[X_V]) + ny * (vy - x[X_V + 1]) + nz * (vz - x[X_V + 2])
-                extra = -p[P_MASS] * dv_n * p[P_INV_T]
-            fx, fy, fz, sliding = element_force(x, X_SURFACE, S + X_SURFACE, True, px, py, pz, vx, vy, vz,
-                                                nx, ny, nz, delta, K, _normal_damping(law, p[P_DAMPING], delta),
-                                                p[P_MU], rho, decay, extra)
+            if x[X.has_previous] > 0.0:
+                dv_n = nx * (vx - x[X.previous_velocity]) + ny * (vy - x[X.previous_velocity + 1]) + nz * (vz - x[X.previous_velocity + 2])
+                extra = -p[P.mass] * dv_n * p[P.inv_T]
+            fx, fy, fz, sliding = element_force(x, X.surface_contact.start, S + X.surface_contact.start, True, px, py, pz, vx, vy, vz,
+                                                nx, ny, nz, delta, K, _normal_damping(law, p[P.damping], delta),
+                                                p[P.mu], rho, decay, extra)
             contact = 1.0
         else:
-            element_release(x, X_SURFACE, S + X_SURFACE, decay)
-            _surface_tensor(p, int(p[P_STIFF]), px, py, nx, ny, nz, shear, K)
-    y[Y_F] = fx
-    y[Y_F + 1] = fy
-    y[Y_F + 2] = fz
-    y[Y_CONTACT] = contact
-    y[Y_SLIDING] = sliding
+            element_release(x, X.surface_contact.start, S + X.surface_contact.start, decay)
+            _surface_tensor(p, int(p[P.stiffness_map]), px, py, nx, ny, nz, shear, K)
+    y[Y.f] = fx
+    y[Y.f + 1] = fy
+    y[Y.f + 2] = fz
+    y[Y.in_contact] = contact
+    y[Y.sliding] = sliding
 
 
 @njit(cache=True)
@@ -365,11 +360,11 @@ def _tissue_update(k, x, u, p):
     # the scratch holds this tick's next contact states, written by the output kernel, which always
     # runs before the update of the same tick
     for i in range(N_COMMITTED):
-        x[i] = x[X_SCRATCH + i]
-    x[X_V] = u[U_V]
-    x[X_V + 1] = u[U_V + 1]
-    x[X_V + 2] = u[U_V + 2]
-    x[X_HAVE_V] = 1.0
+        x[i] = x[X.scratch.start + i]
+    x[X.previous_velocity] = u[U.v]
+    x[X.previous_velocity + 1] = u[U.v + 1]
+    x[X.previous_velocity + 2] = u[U.v + 2]
+    x[X.has_previous] = 1.0
 
 
 # ----------------------------------------------------------------------------

@@ -312,8 +312,6 @@ PENDING: set[str] = {
     "blocks/computed_torque.py", "blocks/estimation.py", "blocks/ode.py",
     "blocks/paper/cleft_following.py", "blocks/paper/estimation.py", "blocks/paper/hybrid.py",
     "blocks/paper/impedance.py", "blocks/paper/paths.py", "blocks/paper/scan_estimation.py",
-    "plants/cleft.py", "plants/contact.py", "plants/fields.py", "plants/robot.py", "plants/sensor.py",
-    "plants/tissue.py",
 }
 
 
