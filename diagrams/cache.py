@@ -551,7 +551,10 @@ def compiled_copy(fn, role: str, memo: Fingerprint | None = None):
     """
     if fn is None or numba.config.DISABLE_JIT:
         return fn
-    if not inspect.isfunction(getattr(fn, "py_func", fn)) or is_library(getattr(fn, "py_func", fn)):
+    py = getattr(fn, "py_func", fn)
+    if not inspect.isfunction(py):
         return fn
+    if is_library(py):
+        return numba.njit(inline="always")(py) if role == "inline" else fn
     memo = memo or Fingerprint()
     return _Copier(memo).copy(fn, role)

@@ -3,7 +3,7 @@
 A constant lives in its own module (``probe_consts``); the blocks' compiled
 code reads it four ways: a small kernel inlined into the loop, a kernel too
 large to inline (called), a kernel calling an ``@njit(cache=True)`` helper, and
-an ODE right-hand side; plus an ``IntEnum`` offset and a ``namedtuple`` of
+an ODE right-hand side, the function of a ``Function`` block; plus an ``IntEnum`` offset and a ``namedtuple`` of
 offsets from that module (the named-field mechanisms). The constant is edited
 between two processes and within one; every expected value is the closed form
 (``y = GAIN * u``; the ODE ``dx/dt = GAIN`` from x = 0, integrated exactly by RK4).
@@ -41,7 +41,7 @@ KERNELS = f'''
 import numpy as np
 from numba import njit
 
-from palpate.blocks import Block, ODE
+from palpate.blocks import Block, Function, ODE
 import probe_consts as consts
 from probe_consts import GAIN, OFFSETS, Slot
 
@@ -81,6 +81,10 @@ def rhs(t, x, u):
     return (GAIN,)
 
 
+def scaled(u):
+    return (GAIN * u[0],)
+
+
 class Probe(Block):
     def __init__(self, kernel, width=1):
         super().__init__()
@@ -104,6 +108,8 @@ def diagram(extra=False):
         d.add(name, Probe(kernel, width))
         d.connect("src.y", name + ".u")
     d.add("ode", ODE.from_function(rhs, x0=[0.0]))
+    d.add("function", Function(scaled))
+    d.connect("src.y", "function.u")
     if extra:
         d.add("extra", Gain(2.0))
         d.connect("src.y", "extra.u")
@@ -112,7 +118,7 @@ def diagram(extra=False):
 
 def outputs(sim, steps):
     res = sim.run(steps=steps)
-    return {{name: res[name + ".y"].tolist() for name in ("inline", "helper", "called", "enum", "ode")}}
+    return {{name: res[name + ".y"].tolist() for name in ("inline", "helper", "called", "enum", "ode", "function")}}
 '''
 
 SCRIPT = '''
@@ -132,7 +138,7 @@ def _expected(gain: float, slot: int) -> dict:
     enum_row[slot] += 1.0
     return {"inline": np.full((STEPS, 1), gain * U), "helper": np.full((STEPS, 1), gain * U),
             "called": np.full((STEPS, 1), gain * U), "enum": np.tile(enum_row, (STEPS, 1)),
-            "ode": (gain * DT * k)[:, None]}
+            "ode": (gain * DT * k)[:, None], "function": np.full((STEPS, 1), gain * U)}
 
 
 def _check(got: dict, gain: float, slot: int) -> None:
