@@ -39,6 +39,10 @@ table with one key that is a tag name is written ``{dict = {...}}``.
 Before writing, every block is rebuilt from what would be written and compared
 with the original (ports, parameters, states, rate): a block changed after its
 constructor ran is refused, since the file could not give it back.
+
+Loading imports the modules a file names and calls the constructors of its
+blocks (Block classes only) and objects (classes that record their arguments,
+or dataclasses): like a pickle, load only files you trust.
 """
 
 from __future__ import annotations
@@ -206,6 +210,11 @@ def decode(data, where: str):
             if not isinstance(args, dict):
                 raise DiagramError(f"{where}: an object's args are a table, got {args!r}")
             cls = resolve(data["object"])
+            from palpate.blocks.arguments import RecordsArguments
+
+            if not (isinstance(cls, type) and (issubclass(cls, RecordsArguments) or dataclasses.is_dataclass(cls))):
+                raise DiagramError(f"{where}: {data['object']} is not a class that records its arguments or a "
+                                   "dataclass, so a file does not make one")
             try:
                 return construct(cls, {k: decode(v, f"{where}.{k}") for k, v in args.items()})
             except (TypeError, ValueError) as exc:

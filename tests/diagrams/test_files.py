@@ -583,3 +583,18 @@ def test_a_pickled_block_keeps_its_arguments_unless_they_do_not_pickle():
     assert cleft.friction.tolist() == [0.2, 0.2]  # the object pickles; its constructor call does not
     with pytest.raises(Unsaveable, match=r"c: a Cleft: its constructor arguments did not survive pickling"):
         encode(cleft, "c")
+
+
+def test_a_file_makes_only_blocks_and_recorded_objects(tmp_path):
+    from palpate.blocks import Constant
+
+    d = Diagram(dt=1e-3)
+    d.add("c", Constant(1.0))
+    data = d.to_dict()
+    data["blocks"]["c"] = {"class": "pathlib:Path", "args": {}}
+    with pytest.raises(DiagramError, match=r"pathlib:Path is not a Block class"):
+        Diagram.from_dict(data)
+    data["blocks"]["c"] = {"class": "palpate.blocks.sources:Constant", "args": {"value": {"object": "os:system",
+                                                                                         "args": {}}}}
+    with pytest.raises(DiagramError, match=r"os:system is not a class that records its arguments"):
+        Diagram.from_dict(data)
