@@ -37,7 +37,6 @@ from __future__ import annotations
 import copy
 import numbers
 import types
-import warnings
 
 import numpy as np
 
@@ -217,16 +216,6 @@ class Block(RecordsArguments):
     def declare_no_feedthrough(self) -> None:
         """No input feeds any output directly: ``output`` never reads ``u``, so the block breaks loops."""
         self._set_feedthrough(())
-
-    def declare_feedthrough(self, *pairs: tuple[str, str]) -> None:
-        """Deprecated: use :meth:`declare_direct_feedthrough` (pairs) or :meth:`declare_no_feedthrough` (none).
-
-        ``declare_feedthrough()`` with no arguments means *no* direct feedthrough.
-        """
-        new = "declare_direct_feedthrough(...)" if pairs else "declare_no_feedthrough()"
-        warnings.warn(f"{type(self).__name__}: declare_feedthrough is deprecated and will be removed in palpate 0.3; "
-                      f"call {new}", DeprecationWarning, stacklevel=2)
-        self._set_feedthrough(pairs)
 
     def _set_feedthrough(self, pairs) -> None:
         for pair in pairs:

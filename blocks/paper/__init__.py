@@ -5,7 +5,7 @@ following (Algorithm 2). The generic library in ``palpate.blocks`` never imports
 from here.
 """
 
-from .cleft_following import CleftMonitor, ForceCorrector, LeastConstraint, StickSlipFriction, TargetRamp
+from .cleft_following import CleftMonitor, ForceCorrector, LeastConstraint, TargetRamp
 from .estimation import ImpedanceEstimator
 from .hybrid import FORCE_KI, FORCE_KP, FORCE_KV, HybridForceMotion
 from .impedance import ImpedanceModel
@@ -17,5 +17,5 @@ __all__ = [
     "constraint_projection", "motion_projection", "tangent_frame", "surface_bases",
     "RasterPath", "CycloidPath", "plane_area",
     "ImpedanceModel", "ImpedanceEstimator",
-    "LeastConstraint", "ForceCorrector", "CleftMonitor", "TargetRamp", "StickSlipFriction",
+    "LeastConstraint", "ForceCorrector", "CleftMonitor", "TargetRamp",
 ]

@@ -84,15 +84,6 @@ cycling. Progress along the path (the end condition ``travelled >=
 distance``) sums each node-to-node displacement projected on the predictor
 direction that led to it, so a corrector that pulls the probe back counts
 negative and a cycling follower cannot reach its distance by going to and fro.
-
-Friction that sticks (:class:`StickSlipFriction`, deprecated). The tissue
-itself now sticks and slides (``palpate.plants.tissue``: presliding elastic
-while ``|f_t| < mu f_n``, sliding at ``mu f_n``; a cleft's walls have their own
-friction), which is what makes the follower cycle. This block remains as a
-separate elasto-plastic layer for old scripts: ``f = -k_s P (p - a)`` until
-``k_s |P (p - a)| > mu_s N`` (N the normal force), when the anchor ``a`` slips
-to keep ``k_s |P (p - a)| = mu_s N``; active (``mu_s``) in a rectangle of the
-plane, ``mu_outside`` elsewhere.
 """
 
 from __future__ import annotations
@@ -107,8 +98,8 @@ from ..base import Block, as_float_array
 from ..layout import Fields
 
 __all__ = [
-    "LeastConstraint", "ForceCorrector", "CleftMonitor", "TargetRamp", "StickSlipFriction",
-    "sym_eig3", "least_constraint", "corrector_step", "monitor_node", "stick_slip_anchor",
+    "LeastConstraint", "ForceCorrector", "CleftMonitor", "TargetRamp",
+    "sym_eig3", "least_constraint", "corrector_step", "monitor_node",
     "RECORD_FIELDS", "RECORD_SIZE",
 ]
 
@@ -789,142 +780,3 @@ class TargetRamp(Block):
 
     def pack_params(self, values, dt):
         return _RAMP_PARAMS.pack(T=self.period(dt))
-
-
-# ----------------------------------------------------------------------------
-# StickSlipFriction: presliding adhesion of the tissue to the probe
-
-
-@njit(cache=True)
-def stick_slip_anchor(px, py, pz, ax, ay, az, nx, ny, nz, limit):
-    """The elasto-plastic element's anchor after the probe moved to p (module docstring).
-
-    ``limit`` = ``mu_s N / k_s`` (m), the largest elastic displacement; the
-    displacement is taken in the plane normal to n. Returns the new anchor.
-    """
-    sx = px - ax
-    sy = py - ay
-    sz = pz - az
-    sn = sx * nx + sy * ny + sz * nz
-    sx -= sn * nx
-    sy -= sn * ny
-    sz -= sn * nz
-    s = math.sqrt(sx * sx + sy * sy + sz * sz)
-    if s > limit:
-        r = limit / s
-        # the anchor keeps its own normal coordinate (only the in-plane displacement is elastic)
-        ax = px - r * sx - sn * nx
-        ay = py - r * sy - sn * ny
-        az = pz - r * sz - sn * nz
-    return ax, ay, az
-
-
-_STICK_PARAMS = Fields("StickSlipFriction kernel parameters", ("stiffness", 1), ("mu_stick", 1), ("mu_outside", 1),
-                       ("region", 4), ("normal", 3))
-_STICK_INPUTS = Fields("StickSlipFriction inputs", ("p", 3), ("f_tissue", 3), ("in_contact", 1))
-_STICK_STATE = Fields("StickSlipFriction state", ("anchor", 3), ("attached", 1))
-_SP_K, _SP_MU_IN, _SP_MU_OUT, _SP_REGION, _SP_N = _STICK_PARAMS.offset("stiffness", "mu_stick", "mu_outside",
-                                                                      "region", "normal")
-_SU_P, _SU_F, _SU_CONTACT = _STICK_INPUTS.offset("p", "f_tissue", "in_contact")
-_SX_ANCHOR, _SX_ATTACHED = _STICK_STATE.offset("anchor", "attached")
-
-
-@njit(cache=True)
-def _stick_anchor_now(x, u, p):
-    """The anchor after this tick's slip (attaching at the first tick of a contact)."""
-    px, py, pz = u[_SU_P], u[_SU_P + 1], u[_SU_P + 2]
-    if x[_SX_ATTACHED] < 0.5:
-        return px, py, pz
-    inside = p[_SP_REGION] <= px <= p[_SP_REGION + 1] and p[_SP_REGION + 2] <= py <= p[_SP_REGION + 3]
-    mu = p[_SP_MU_IN] if inside else p[_SP_MU_OUT]
-    nx, ny, nz = p[_SP_N], p[_SP_N + 1], p[_SP_N + 2]
-    normal = abs(u[_SU_F] * nx + u[_SU_F + 1] * ny + u[_SU_F + 2] * nz)
-    return stick_slip_anchor(px, py, pz, x[_SX_ANCHOR], x[_SX_ANCHOR + 1], x[_SX_ANCHOR + 2], nx, ny, nz,
-                             mu * normal / p[_SP_K])
-
-
-@njit(cache=True)
-def _stick_output(k, x, u, p, y):
-    if u[_SU_CONTACT] < 0.5:
-        y[0] = 0.0
-        y[1] = 0.0
-        y[2] = 0.0
-        return
-    ax, ay, az = _stick_anchor_now(x, u, p)
-    nx = p[_SP_N]
-    ny = p[_SP_N + 1]
-    nz = p[_SP_N + 2]
-    sx = u[_SU_P] - ax
-    sy = u[_SU_P + 1] - ay
-    sz = u[_SU_P + 2] - az
-    sn = sx * nx + sy * ny + sz * nz
-    ks = p[_SP_K]
-    y[0] = -ks * (sx - sn * nx)
-    y[1] = -ks * (sy - sn * ny)
-    y[2] = -ks * (sz - sn * nz)
-
-
-@njit(cache=True)
-def _stick_update(k, x, u, p):
-    if u[_SU_CONTACT] < 0.5:
-        x[_SX_ATTACHED] = 0.0
-        return
-    ax, ay, az = _stick_anchor_now(x, u, p)
-    x[_SX_ANCHOR] = ax
-    x[_SX_ANCHOR + 1] = ay
-    x[_SX_ANCHOR + 2] = az
-    x[_SX_ATTACHED] = 1.0
-
-
-class StickSlipFriction(Block):
-    """Tissue that sticks to the probe: an elasto-plastic friction element (module docstring).
-
-    Deprecated: ``palpate.plants.Tissue`` now has stick-slip friction of its own (and a
-    cleft's walls theirs); this block stays as an extra adhesion layer for old scripts.
-
-    ``f = -k_s P (p - a)`` in contact, 0 out of contact (the anchor then resets to
-    the probe at the next contact). After each tick the anchor slips so that
-    ``k_s |P (p - a)| <= mu N``, ``N = |f_tissue . n|`` the normal force, ``mu =
-    mu_stick`` inside ``region`` and ``mu_outside`` elsewhere. Add its force to the
-    tissue's.
-
-    Inputs: ``p`` (3, m), ``f_tissue`` (3, N), ``in_contact`` (1). Output ``f``
-    (3, N; feedthrough from ``p``). Args: ``stiffness`` k_s (N/m, > 0),
-    ``mu_stick`` (>= 0), ``mu_outside`` (>= 0), ``region`` (xmin, xmax, ymin,
-    ymax) in m (default everywhere), ``normal`` (3, the plane's normal).
-    """
-
-    output = staticmethod(_stick_output)
-    update = staticmethod(_stick_update)
-
-    def __init__(self, stiffness, mu_stick, mu_outside=0.0, region=None, normal=(0.0, 0.0, 1.0), **kw):
-        super().__init__(**kw)
-        self.normal = _unit_or_none("StickSlipFriction normal", normal)
-        if self.normal is None:
-            raise ValueError("StickSlipFriction normal: expected a direction, got None")
-        values = dict(stiffness=stiffness, mu_stick=mu_stick, mu_outside=mu_outside,
-                      region=(-np.inf, np.inf, -np.inf, np.inf) if region is None else region)
-        for name, v in self._check(values).items():
-            self.declare_param(name, v)
-        _STICK_INPUTS.declare_inputs(self, units={"p": "m", "f_tissue": "N"})
-        self.declare_output("f", 3, unit="N")
-        self.declare_direct_feedthrough(("p", "f"), ("f_tissue", "f"), ("in_contact", "f"))
-        _STICK_STATE.declare_states(self, anchor=np.zeros(3), attached=0.0)
-
-    @staticmethod
-    def _check(values):
-        region = np.atleast_1d(np.asarray(values["region"], dtype=np.float64)).ravel()
-        if region.size != 4 or np.isnan(region).any() or region[0] > region[1] or region[2] > region[3]:
-            raise ValueError(f"StickSlipFriction region: expected (xmin, xmax, ymin, ymax) with min <= max (m), "
-                             f"got {values['region']!r}")
-        return {
-            "stiffness": _real("StickSlipFriction stiffness (N/m)", values["stiffness"], 0.0, lo_open=True),
-            "mu_stick": _real("StickSlipFriction mu_stick", values["mu_stick"], 0.0),
-            "mu_outside": _real("StickSlipFriction mu_outside", values["mu_outside"], 0.0),
-            "region": region,
-        }
-
-    def pack_params(self, values, dt):
-        v = self._check(values)
-        return _STICK_PARAMS.pack(stiffness=v["stiffness"], mu_stick=v["mu_stick"], mu_outside=v["mu_outside"],
-                                  region=v["region"], normal=self.normal)

@@ -16,7 +16,6 @@ from palpate.blocks.paper.cleft_following import (
     CleftMonitor,
     ForceCorrector,
     LeastConstraint,
-    StickSlipFriction,
     TargetRamp,
     _least_constraint_output,
     _monitor_output,
@@ -26,7 +25,6 @@ from palpate.blocks.paper.cleft_following import (
     corrector_step,
     least_constraint,
     monitor_node,
-    stick_slip_anchor,
     sym_eig3,
 )
 
@@ -373,38 +371,6 @@ def test_target_ramp_moves_in_a_straight_line_at_its_speed_and_lands_exactly():
     assert block.outputs["p"].width == 3
 
 
-def test_stick_slip_anchor_sticks_below_the_limit_and_slips_to_it_above():
-    # stick: displacement 0.3 mm below a 0.5 mm limit
-    a = stick_slip_anchor(0.3 * MM, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.5 * MM)
-    assert a == (0.0, 0.0, 0.0)
-    # slip: 2 mm displacement, the anchor follows to 0.5 mm behind; the normal offset is not elastic
-    a = np.array(stick_slip_anchor(2 * MM, 0.0, 1 * MM, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.5 * MM))
-    np.testing.assert_allclose(a, [1.5 * MM, 0.0, 0.0], atol=1e-18)
-    # zero limit: the anchor follows the probe exactly (no force)
-    a = np.array(stick_slip_anchor(0.7 * MM, -0.2 * MM, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0))
-    np.testing.assert_allclose(a, [0.7 * MM, -0.2 * MM, 0.0])
-
-
-def test_stick_slip_block_force_never_exceeds_mu_n():
-    block = StickSlipFriction(40.0, 0.5, mu_outside=0.0, region=(-1.0, 1.0, -1.0, 1.0))
-    p = block.pack_params(block.params, 2e-4)
-    x = np.zeros(4)
-    y = np.zeros(3)
-    normal = 0.1  # N
-    peak = 0.0
-    for k in range(200):
-        pos = [k * 0.02 * MM, 0.0, -1 * MM]
-        u = np.r_[pos, [0.0, 0.0, normal], 1.0]
-        StickSlipFriction.output(k, x, u, p, y)
-        StickSlipFriction.update(k, x, u, p)
-        peak = max(peak, np.linalg.norm(y))
-        assert y[2] == 0.0 and y[0] <= 0.0
-    assert peak == pytest.approx(0.5 * normal, rel=1e-9)  # sliding at mu N
-    # out of contact: no force, and the anchor re-attaches where contact resumes
-    StickSlipFriction.output(0, x, np.r_[0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0], p, y)
-    np.testing.assert_array_equal(y, 0.0)
-
-
 # -- bad inputs ---------------------------------------------------------------------------------------------------
 
 
@@ -420,10 +386,6 @@ def test_stick_slip_block_force_never_exceeds_mu_n():
     (lambda: CleftMonitor(mu_p=1e-3, distance=1.0, max_nodes=2.5), "max_nodes"),
     (lambda: CleftMonitor(mu_p=1e-3, distance=1.0, boost=1.0), "boost"),
     (lambda: TargetRamp([0.0, np.inf, 0.0]), "x0"),
-    (lambda: StickSlipFriction(0.0, 0.3), "stiffness"),
-    (lambda: StickSlipFriction(40.0, -0.3), "mu_stick"),
-    (lambda: StickSlipFriction(40.0, 0.3, region=(1.0, 0.0, 0.0, 1.0)), "region"),
-    (lambda: StickSlipFriction(40.0, 0.3, normal=None), "normal"),
 ])
 def test_bad_block_arguments_raise_value_errors_naming_the_field(make, field):
     with pytest.raises(ValueError, match=field):
@@ -433,3 +395,10 @@ def test_bad_block_arguments_raise_value_errors_naming_the_field(make, field):
 def test_records_layout_is_consistent():
     block = CleftMonitor(1 * MM, 1.0, max_nodes=3)
     assert block.states["table"].shape == (3, RECORD_SIZE)
+
+
+def test_the_deprecated_stick_slip_friction_is_gone():
+    import palpate.blocks.paper as paper
+    import palpate.blocks.paper.cleft_following as module
+
+    assert not hasattr(paper, "StickSlipFriction") and not hasattr(module, "stick_slip_anchor")

@@ -145,7 +145,7 @@ FACTORIES = {
 
 
 def test_every_public_block_has_a_case():
-    names = {cls.__name__ for _, cls in public_blocks()} - {"StickSlipFriction"}
+    names = {cls.__name__ for _, cls in public_blocks() if issubclass(cls, Block)}
     assert sorted(names - set(FACTORIES)) == []
 
 

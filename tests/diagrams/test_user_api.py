@@ -61,12 +61,8 @@ def test_direct_feedthrough_needs_a_pair_and_names_unknown_ports():
         _Delay(lambda b: b.declare_direct_feedthrough("u"))
 
 
-def test_the_old_spelling_still_works_and_warns():
-    with pytest.warns(DeprecationWarning, match=r"declare_no_feedthrough\(\)"):
-        old_none = _Delay(lambda b: b.declare_feedthrough())
-    with pytest.warns(DeprecationWarning, match=r"declare_direct_feedthrough"):
-        old_pair = _Delay(lambda b: b.declare_feedthrough(("u", "y")))
-    assert old_none.feedthrough == set() and old_pair.feedthrough == {("u", "y")}
+def test_the_old_spelling_is_gone_in_0_4():
+    assert not hasattr(Block, "declare_feedthrough")
 
 
 def test_the_library_uses_the_new_spelling():
