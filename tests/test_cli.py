@@ -440,3 +440,28 @@ def test_run_keeps_the_samples_before_a_blow_up(tmp_path, capsys):
     assert f"wrote {out}: the {len(rows) - 1} samples before the run stopped" in err and "run failed" in err
     assert rows[0] == "t,z.y[0]" and rows[1] == "0.0,1.0" and rows[2] == "0.001,10000000000.0"
     assert 2 < len(rows) - 1 < 100
+
+
+def test_run_finds_a_users_block_in_the_current_folder(tmp_path, monkeypatch, capsys):
+    import subprocess
+    import sys
+
+    (tmp_path / "my_blocks.py").write_text(
+        "from palpate.blocks import Gain\n\n\n"
+        "class Doubled(Gain):\n"
+        "    def __init__(self, k, **kw):\n"
+        "        super().__init__(2.0 * k, **kw)\n")
+    build = ("import sys; sys.path.insert(0, '.')\n"
+             "from my_blocks import Doubled\n"
+             "from palpate.blocks import Constant\n"
+             "from palpate.diagrams import Diagram\n"
+             "d = Diagram(dt=1e-3)\n"
+             "d.add('c', Constant(1.5))\n"
+             "d.add('g', Doubled(3.0))\n"
+             "d.connect('c.y', 'g.u')\n"
+             "d.save('mine.toml')\n")
+    subprocess.run([sys.executable, "-c", build], cwd=tmp_path, check=True, timeout=120)
+    monkeypatch.chdir(tmp_path)
+    monkeypatch.setattr(sys, "path", [p for p in sys.path if p not in ("", str(tmp_path))])
+    assert main(["run", "mine.toml", "--steps", "3", "--log", "g.y", "--out", "r.csv"]) == 0
+    assert (tmp_path / "r.csv").read_text().splitlines()[1:] == ["0.0,9.0", "0.001,9.0", "0.002,9.0"]

@@ -20,8 +20,14 @@ LOG_EVERY = Param("log_every", "int", 1, "ticks between logged samples", "", 1, 
 
 
 def _diagram(path: Path):
+    """The diagram in ``path``; the classes and functions it names may come from modules of the
+    current folder, as for ``python -m``."""
+    import os
+
     from palpate.diagrams import Diagram, DiagramError
 
+    if "" not in sys.path and os.getcwd() not in sys.path:
+        sys.path.insert(0, os.getcwd())
     try:
         return Diagram.load(path)
     except DiagramError as exc:
