@@ -465,3 +465,17 @@ def test_run_finds_a_users_block_in_the_current_folder(tmp_path, monkeypatch, ca
     monkeypatch.setattr(sys, "path", [p for p in sys.path if p not in ("", str(tmp_path))])
     assert main(["run", "mine.toml", "--steps", "3", "--log", "g.y", "--out", "r.csv"]) == 0
     assert (tmp_path / "r.csv").read_text().splitlines()[1:] == ["0.0,9.0", "0.001,9.0", "0.002,9.0"]
+
+
+def test_run_names_a_bad_parameter_file_and_an_unwritable_out(tmp_path, capsys):
+    import json
+
+    _, path = _saved_loop(tmp_path)
+    params = tmp_path / "p.json"
+    params.write_text(json.dumps({"pid.kq": [1.0]}))
+    assert main(["run", str(path), "--steps", "5", "--params", str(params), "--out", str(tmp_path / "r.csv")]) == 2
+    assert _one_line_error(capsys).startswith(f"palpate: error: --params {params}: unknown parameters ['pid.kq']")
+    blocker = tmp_path / "file"
+    blocker.write_text("x")
+    assert main(["run", str(path), "--steps", "5", "--out", str(blocker / "r.csv")]) == 2
+    assert "exists and is not a folder" in _one_line_error(capsys)

@@ -12,7 +12,7 @@ import math
 import sys
 from pathlib import Path
 
-from .cli import Param, UsageError
+from .cli import Param, UsageError, writable_folder
 
 STEPS = Param("steps", "int", None, "ticks to run", "", 1, 10**12)
 DURATION = Param("duration", "float", None, "simulated seconds", "s", 0.0, None, low_open=True)
@@ -98,6 +98,7 @@ def run(args) -> int:
     out = Path(args.out)
     if out.suffix.lower() not in (".csv", ".npz"):
         raise UsageError(f"--out must end in .csv or .npz, got {str(out)!r}")
+    writable_folder(out.parent if str(out.parent) else Path("."), "--out")
     settings = _settings(args.set)
     diagram = _diagram(args.file)
     if diagram.dt is None:
@@ -112,13 +113,16 @@ def run(args) -> int:
         sim = diagram.compile(log=log, log_every=every, progress=progress)
     except DiagramError as exc:
         raise UsageError(f"{args.file}: {exc}") from None
-    try:
-        if args.params is not None:
+    if args.params is not None:
+        try:
             sim.load_params(args.params)
-        for name, value in settings:
+        except (DiagramError, ValueError) as exc:
+            raise UsageError(f"--params {exc}") from None
+    for name, value in settings:
+        try:
             sim.set_param(name, value)
-    except (DiagramError, ValueError) as exc:
-        raise UsageError(f"--set: {exc}" if args.params is None else str(exc)) from None
+        except (DiagramError, ValueError) as exc:
+            raise UsageError(f"--set: {exc}") from None
     from palpate.diagrams import SimulationError, SimulationInterrupted
 
     try:
