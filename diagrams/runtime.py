@@ -490,7 +490,21 @@ class Simulator:
                 if slot is None:
                     self._prepare_inputs(inputs)  # raises, naming the known inputs
                 start, width = slot
-                v = value if type(value) is float and value == value else _fast_input(value, width)
+                kind = type(value)
+                if width != 1:
+                    v = _fast_input(value, width)
+                elif kind is float:
+                    v = value if value == value else None
+                elif kind in _NUMBERS and kind is not int:  # numpy numbers: no overflow converting
+                    v = float(value)
+                    v = v if v == v else None
+                elif kind is np.ndarray and value.size == 1 and (value.dtype.kind == "f" or value.dtype.kind in "iu"):
+                    v = float(value.item())
+                    v = v if v == v else None
+                elif (kind is list or kind is tuple) and len(value) == 1 and type(value[0]) is float:
+                    v = value[0] if value[0] == value[0] else None
+                else:
+                    v = _fast_input(value, 1)
                 if v is None:
                     self._apply_inputs(self._prepare_inputs(inputs))
                 elif width == 1:
