@@ -8,13 +8,13 @@ from importlib import import_module as _import_module
 
 _WHERE = {
     "Diagram": ".diagram", "BlockHandle": ".diagram", "PortRef": ".diagram",
-    "DiagramError": ".errors", "SimulationError": ".errors", "SimulationInterrupted": ".errors",
+    "DiagramError": ".errors", "SimulationError": ".errors", "SimulationInterrupted": ".errors", "CacheWarning": ".errors",
     "Results": ".results", "Simulator": ".runtime",
 }
 
 __all__ = [
     "Diagram", "BlockHandle", "PortRef", "Simulator", "Results",
-    "DiagramError", "SimulationError", "SimulationInterrupted",
+    "DiagramError", "SimulationError", "SimulationInterrupted", "CacheWarning",
 ]
 
 
