@@ -150,8 +150,6 @@ def _factories() -> dict:
         "LeastConstraint": lambda: P.LeastConstraint(plane_normal=(0.0, 0.6, 0.8), anisotropy_max=0.7),
         "ForceCorrector": lambda: P.ForceCorrector(plane_normal=None, shrink=0.4),
         "CleftMonitor": lambda: P.CleftMonitor(1e-3, 0.05, max_nodes=50, window=4, remedy=False),
-        "StickSlipFriction": lambda: P.StickSlipFriction(300.0, 0.3, mu_outside=0.1, region=(-0.01, 0.0, -0.01, 0.01),
-                                                         normal=(0.0, 0.0, 1.0)),
         "TargetRamp": lambda: P.TargetRamp([0.001, 0.002, 0.0]),
         "ImpedanceEstimator": lambda: P.ImpedanceEstimator(2e-3, force_noise_std=0.02, forgetting=0.999,
                                                    covariance_cap=None, with_reset=True, initial_bias=[0.0, 0.0, 0.01]),
@@ -180,7 +178,7 @@ SERIALISABLE = (
     "UnitDelay", "FirstOrderLowPass", "MovingAverage", "Decimate", "DiscreteStateSpace", "StateSpace",
     "DiscreteTransferFunction", "TransferFunction", "PID", "DiscreteIntegrator", "ComputedTorque", "RLS", "ODE",
     "StateMachine", "Delay", "Function", "KalmanFilter", "WhiteNoise", "BandLimitedNoise", "DeadZone", "Quantizer",
-    "RateLimiter", "Relay", "Switch", "LookupTable", "LookupTable2D", "LeastConstraint", "ForceCorrector", "CleftMonitor", "StickSlipFriction", "TargetRamp", "ImpedanceEstimator",
+    "RateLimiter", "Relay", "Switch", "LookupTable", "LookupTable2D", "LeastConstraint", "ForceCorrector", "CleftMonitor", "TargetRamp", "ImpedanceEstimator",
     "HybridForceMotion", "ImpedanceModel", "RasterPath", "CycloidPath", "NormalRegressor", "IndentationCorrection",
     "CartesianRobot", "ForceSensor", "Tissue",
 )
