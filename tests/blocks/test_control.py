@@ -401,8 +401,12 @@ def test_a_switch_between_tracking_pids_jumps_at_most_5_percent_of_one_without()
     from tests.test_examples import _load
 
     example = _load("bumpless_switch")
-    jumps = {tracking: example.switch_jump(example.simulate(tracking, duration=1.2)) for tracking in (False, True)}
-    (t_without, without), (t_with, with_tracking) = jumps[False], jumps[True]
+    sim = example.build(tracking=True).compile(log=["actuator.y", "mode.select"])
+    t_with, with_tracking = example.switch_jump(sim.run(duration=1.2))
+    for pid in ("coarse", "fine"):                # kt = 0: no tracking (and, unsaturated here, a plain PID)
+        sim.set_param(f"{pid}.kt", 0.0)
+    sim.reset()
+    t_without, without = example.switch_jump(sim.run(duration=1.2))
     assert 0.9 < t_without < 1.2 and 0.9 < t_with < 1.2
     assert without > 0.5                          # N: the idle PID's integrator had wound up
     assert with_tracking <= 0.05 * without

@@ -50,14 +50,14 @@ def not_numba(u):
     return (CONFIG.gain * u[0],)
 
 
-def returns_a_dict(u):
-    return {"a": u[0]}
+def returns_a_matrix(u):
+    return ((u[0], u[0]),)
 
 
 @pytest.mark.parametrize("make, match", [
     (lambda: Function(wrong_width, inputs=1, outputs=2), "Function 'wrong_width' fn returned 3 values, but outputs=2"),
     (lambda: Function(not_numba), r"Function 'not_numba' fn: calling not_numba\(zeros\(1\)\) failed: TypingError"),
-    (lambda: Function(returns_a_dict), "Function 'returns_a_dict' fn must return numbers"),
+    (lambda: Function(returns_a_matrix, outputs=2), r"Function 'returns_a_matrix' fn returned \(1, 2\) values"),
     (lambda: Function(42), "Function fn must be callable"),
     (lambda: Function(polar, inputs=0), "Function 'polar' inputs must be an integer >= 1"),
     (lambda: Function(polar, inputs=[1] * 9), "Function 'polar' inputs must be a width or a list of 1 to 8"),

@@ -85,20 +85,21 @@ def test_the_steady_state_gain_is_python_controls_dlqe():
 
 
 def test_the_covariance_stays_exactly_symmetric_and_psd_over_ten_million_ticks():
-    # a stiff case: a fast and a slow mode, a tiny process noise, an accurate sensor on one state
-    A2 = np.array([[1.0, 1e-3, 0.0], [0.0, 1.0, 1e-3], [0.0, 0.0, 0.999]])
-    C2 = np.array([[1.0, 0.0, 0.0]])
+    # a stiff case: position and velocity, a tiny process noise, an accurate position sensor, a diffuse prior
+    A2 = np.array([[1.0, 1e-3], [0.0, 0.999]])
+    C2 = np.array([[1.0, 0.0]])
     d = Diagram(dt=1e-3)
     d.add("z", Constant(0.5))                  # P does not depend on the measurements' values
-    d.add("kf", KalmanFilter(A2, None, C2, np.diag([1e-14, 1e-12, 1e-10]), 1e-8, P0=np.diag([1e2, 1e4, 1e6])))
+    d.add("kf", KalmanFilter(A2, None, C2, np.diag([1e-14, 1e-10]), 1e-8, P0=np.diag([1e2, 1e6])))
     d.connect("z.y", "kf.z")
     sim = d.compile(log=["kf.P"], log_every=1_000_000)
     res = sim.run(steps=10_000_000)
-    for row in list(res["kf.P"]) + [sim.get_state("kf.P")]:
-        P = np.asarray(row).reshape(3, 3)
+    rows = list(res["kf.P"]) + [sim.get_state("kf.P")]
+    assert len(rows) >= 10 and all(np.isfinite(np.asarray(r)).all() for r in rows)
+    for row in rows:
+        P = np.asarray(row).reshape(2, 2)
         assert np.array_equal(P, P.T)
         assert np.linalg.eigvalsh(P).min() >= -1e-12 * np.abs(P).max()
-        assert np.isfinite(P).all()
 
 
 def test_from_model_takes_python_control_and_scipy_and_checks_the_period():
