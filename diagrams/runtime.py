@@ -173,7 +173,7 @@ class Simulator:
         self._loop = load_loop(layout.kinds, layout if specialize else None, self.checked, layout.variants)
         self._replay = None
         self._stacked = self.specialized and not self.checked and stack_fits(layout)
-        self._values = {fb.name: {n: v.copy() for n, v in fb.block.params.items()} for fb in layout.blocks}
+        self._declared = {fb.name: {n: v.copy() for n, v in fb.block.params.items()} for fb in layout.blocks}
         self.P = layout.p0.copy()
         self._aliases = dict(layout.nested_outputs)
         self._aliases.update(layout.exported_outputs)
@@ -298,8 +298,6 @@ class Simulator:
 
     def get_param(self, name: str):
         """Parameter ``"block.param"`` as declared (a copy); ``"block"`` alone: all its parameters by name."""
-        if self._inputs_pending:
-            self._sync_inputs()
         if name in self._values:
             return {param: value.copy() for param, value in self._values[name].items()}
         _, values, param = self._block_param(name)
@@ -359,7 +357,7 @@ class Simulator:
         """Per ``"block.param"``: (flat block, its declared values, name, declared shape, finite, packed shape)."""
         slots = {}
         for fb in self.layout.blocks:
-            values = self._values[fb.name]
+            values = self._declared[fb.name]
             for param, value in values.items():
                 slots[f"{fb.name}.{param}"] = (fb, values, param, value.shape, param in fb.block.finite_params,
                                                (fb.p.stop - fb.p.start,))
@@ -416,11 +414,18 @@ class Simulator:
         if prepared:
             self._inputs_pending = True
 
+    @property
+    def _values(self) -> dict[str, dict[str, np.ndarray]]:
+        """Every block's parameters as declared, by name; exported inputs as the run reads them."""
+        if self._inputs_pending:
+            self._sync_inputs()
+        return self._declared
+
     def _sync_inputs(self) -> None:
         """The declared ``value`` of every exported input from P, where :meth:`step` writes it."""
         self._inputs_pending = False
         for name, (start, width) in self._input_slots.items():
-            declared = self._values[name]["value"]
+            declared = self._declared[name]["value"]
             declared[...] = self.P[start:start + width].reshape(declared.shape)
 
     def read(self, name: str) -> np.ndarray:
