@@ -67,13 +67,10 @@ import struct
 from dataclasses import dataclass
 from pathlib import Path
 
-import numpy as np
-
-from palpate.blocks.base import Block
-from palpate.blocks.checks import one_of
-
 from .errors import DiagramError
 from .io import write_atomically, write_text_atomically
+
+# numpy, numba, llvmlite and the blocks are imported where used, so ``palpate export --help`` starts quickly
 
 __all__ = ["export_c", "CExport", "CPort", "CParam", "TARGETS"]
 
@@ -399,7 +396,9 @@ def _ir_cstring(text: str) -> str:
     return _ir_string(text.encode() + bytes(1))
 
 
-def _ir_doubles(values: np.ndarray) -> str:
+def _ir_doubles(values) -> str:
+    import numpy as np
+
     values = np.ascontiguousarray(values, dtype=np.float64)
     if values.size == 0:
         return "[0 x double] zeroinitializer"
@@ -408,6 +407,8 @@ def _ir_doubles(values: np.ndarray) -> str:
 
 
 def _ir_ints(values, bits: int) -> str:
+    import numpy as np
+
     values = [int(v) for v in np.ravel(values)]
     if not values:
         return f"[0 x i{bits}] zeroinitializer"
@@ -628,10 +629,16 @@ class _Glue:
 # -- what the header says ------------------------------------------------------------------------
 
 
+def _default_packing():
+    from palpate.blocks.base import Block
+
+    return Block.pack_params
+
+
 def _params(sim) -> list[CParam]:
     params = []
     for fb in sim.layout.blocks:
-        identity = type(fb.block).pack_params is Block.pack_params
+        identity = type(fb.block).pack_params is _default_packing()
         offset = fb.p.start
         for name, value in sim._values[fb.name].items():
             params.append(CParam(f"{fb.name}.{name}", offset if identity else fb.p.start, int(value.size), identity,
@@ -1002,6 +1009,8 @@ def export_c(sim_or_diagram, directory, name: str = "loop", target: str = "host"
     naming the blocks whose kernels need Python or numba's runtime.
     """
     name = _check_name(name)
+    from palpate.blocks.checks import one_of
+
     target = one_of("export_c target", target, TARGETS)
     sim = _simulator(sim_or_diagram)
     machine, cpu = _target_machine(target)
