@@ -132,7 +132,8 @@ def load_example():
 
 
 def multirate_nested() -> Diagram:
-    """A nested diagram at twice the base period, a held delay at rate 3 (offset 1), a decimator by 5."""
+    """A nested diagram at twice the base period, a held delay at rate 3 (offset 1), a decimator by 5, and
+    an ODE whose right-hand side returns a new array (numba's allocation, provided in the object)."""
     inner = Diagram(dt=2e-3, name="inner")
     inner.add("lp", FirstOrderLowPass(cutoff=30.0))
     inner.add("gain", Gain(1.5))
@@ -150,10 +151,16 @@ def multirate_nested() -> Diagram:
     d.connect("inner.y", "hold.u")
     d.add("dec", Decimate(5))
     d.connect("hold.y", "dec.u")
+    d.add("swing", ODE.from_function(_pendulum, x0=[0.5, 0.0], substeps=2))  # allocates its result every call
     d.export_output("inner", "inner.y")
     d.export_output("hold", "hold.y")
     d.export_output("dec", "dec.y")
+    d.export_output("swing", "swing.y")
     return d
+
+
+def _pendulum(t, x, u):
+    return np.array([x[1], -9.81 * np.sin(x[0])])
 
 
 @njit(cache=True)
@@ -277,6 +284,8 @@ def test_a_multirate_nested_diagram_with_an_input_is_bit_identical(cc, multirate
     assert not codes.any() and same_bits(outputs, python)
     held = python[:, 1]
     assert np.array_equal(held[1:], np.repeat(held[1::3], 3)[:len(held) - 1]), "hold changes every 3rd tick from 1"
+    energy = 0.5 * python[:, 4] ** 2 + 9.81 * (1 - np.cos(python[:, 3]))
+    assert np.ptp(energy) < 1e-6 * energy[0], "the pendulum keeps its energy (RK4, 2 substeps of 1 ms)"
 
 
 def test_the_rigs_robot_tissue_and_sensor_are_bit_identical(cc, out_dir, tmp_path):
@@ -311,7 +320,7 @@ def test_the_rigs_robot_tissue_and_sensor_are_bit_identical(cc, out_dir, tmp_pat
 def test_the_header_documents_ports_and_every_parameter_as_laid_out(multirate):
     sim, export, _ = multirate
     text = export.header_path.read_text()
-    assert "#define MR_N_INPUTS  1" in text and "#define MR_N_OUTPUTS 3" in text
+    assert "#define MR_N_INPUTS  1" in text and "#define MR_N_OUTPUTS 5" in text
     assert re.search(r"#define MR_DT\s+0\.001\b", text)
     for name in ("mr_new(void)", "mr_reset(mr_state *s)", "mr_step(mr_state *s, const double *in, double *out)",
                  "mr_last_error(const mr_state *s)", "mr_free(mr_state *s)",
@@ -320,12 +329,13 @@ def test_the_header_documents_ports_and_every_parameter_as_laid_out(multirate):
     assert re.search(r"in\[0\.\.1\)\s+u\b", text)
     for at, name in enumerate(["inner", "hold", "dec"]):
         assert re.search(rf"out\[{at}\.\.{at + 1}\)\s+{name}\b", text)
+    assert re.search(r"out\[3\.\.5\)\s+swing\s+\(width 2\)", text)
     for block in sim.layout.blocks:
         offset = block.p.start
         for param, value in block.block.params.items():
             line = re.search(rf"^ \*\s+{re.escape(block.name)}\.{param}\s+width (\d+)\s+(.*)$", text, re.M)
             assert line and int(line.group(1)) == value.size, f"{block.name}.{param} missing from the header"
-            if type(block.block).__name__ in ("Sine", "FirstOrderLowPass", "Decimate"):  # they pack in Python
+            if type(block.block).__name__ in ("Sine", "FirstOrderLowPass", "Decimate", "ODE"):  # they pack in Python
                 assert f"packed by Python with its block into P[{block.p.start}..{block.p.stop})" in line.group(2)
             else:
                 assert line.group(2).startswith(f"offset {offset} "), line.group(0)
@@ -508,3 +518,16 @@ def test_palpate_export_takes_a_saved_diagram_or_a_function(cc, readme, tmp_path
     exe = build(cc, tmp_path / "loop", [EXAMPLE / "main.c", tmp_path / "saved" / "loop.o"], [tmp_path / "saved"])
     printed = np.loadtxt(subprocess.run([str(exe)], capture_output=True, text=True, check=True).stdout.splitlines())
     assert same_bits(printed[:, 1:], run_python(readme[0], W1_TICKS)), "the saved diagram runs the README loop"
+
+
+def test_export_help_imports_no_numba_or_numpy():
+    code = ("import sys\n"
+            "from palpate.diagrams.exploration.cli import main\n"
+            "try:\n"
+            "    main(['export', '--help'])\n"
+            "except SystemExit:\n"
+            "    pass\n"
+            "print(sorted(m for m in ('numba', 'numpy', 'llvmlite') if m in sys.modules))\n")
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert done.returncode == 0, done.stderr
+    assert "FILE_OR_MODULE:FUNCTION" in done.stdout and done.stdout.strip().splitlines()[-1] == "[]"
