@@ -170,6 +170,9 @@ class ShapeScanResult:
     along w, ``estimates`` per point ``stiffness``, ``stiffness_std`` (N/m), ``damping``,
     ``damping_std`` (N s/m), ``indentation`` (m), ``p_filtered`` (m, 3), and
     ``stiffness_map`` the scan's stiffness map; without, these are None / empty.
+    off_map: the probe went past the edge of the surface's grid during the run (a logged
+    robot position outside ``surface.bounds``), where the compiled map kept the edge's
+    values; the area itself must lie inside the grid (ValueError otherwise).
     """
 
     pattern: str
@@ -192,6 +195,7 @@ class ShapeScanResult:
     point_std: np.ndarray | None = None
     estimates: dict = field(default_factory=dict)
     stiffness_map: ScanStiffnessMap | None = None
+    off_map: bool = False
 
     @property
     def real_time_factor(self) -> float:
@@ -398,7 +402,10 @@ def shape_scan(surface: HeightMap, area, pattern: str = "cycloid", normal=(0.0, 
                "normal_force": normal_force[in_contact],
                "motion_force": np.linalg.norm(res["rig.ctrl.motion_force"][in_contact], axis=1),
                "t": res.t[in_contact]}
-    del res, normal_force, in_contact, velocity, speed_now
+    gx0, gx1, gy0, gy1 = surface.bounds
+    robot = res["rig.robot.p"]
+    off_map = bool(np.any((robot[:, 0] < gx0) | (robot[:, 0] > gx1) | (robot[:, 1] < gy0) | (robot[:, 1] > gy1)))
+    del res, normal_force, in_contact, velocity, speed_now, robot
     settings = dict(force=force, spacing=spacing, a=a, b=b, friction=float(friction), seed=seed, speed=speed,
                     filter_points=bool(filter_points), threshold=threshold, grid_step=grid_step,
                     smoothness=smoothness, noise=noise, truth=truth, surface=surface,
@@ -407,6 +414,7 @@ def shape_scan(surface: HeightMap, area, pattern: str = "cycloid", normal=(0.0, 
     if contact.shape[0] < 3:
         raise ValueError(f"the scan made contact at {contact.shape[0]} controller ticks; nothing to fit")
     kept, grid, Z_true, errors = _fit(contact, samples["motion_force"], area, settings)
+    extra["off_map"] = off_map
     return ShapeScanResult(pattern, contact[kept], contact, kept, grid, Z_true, errors, samples, e_w, area,
                            simulated_time, wall, compile_time, int(sim.get_state("rig.ctrl")["retractions"]),
                            sim.stopped_by, settings, **extra)

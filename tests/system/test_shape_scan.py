@@ -26,7 +26,7 @@ def test_flat_frictionless_surface_is_recovered_within_the_deflection(pattern):
     k = 100.0
     r = shape_scan(plane(), (-5e-3, 5e-3, -3e-3, 3e-3), pattern, friction=0.0, stiffness=k, seed=2,
                    compensate=False)
-    assert r.stopped_by == "path" and r.retractions == 0
+    assert r.stopped_by == "path" and r.retractions == 0 and not r.off_map
     x, y, Z = r.grid
     assert Z.shape == (y.size, x.size) == r.truth.shape
     # the probe rests F_d / k below the surface; the force settles within the resolution, so the
@@ -39,6 +39,15 @@ def test_flat_frictionless_surface_is_recovered_within_the_deflection(pattern):
         assert r.settings["filter_points"] and 0.5 < r.kept.mean() < 1.0
     else:
         assert r.kept.all()
+
+
+def test_a_scan_whose_probe_drifts_past_the_grid_says_so():
+    """The cycloid's loops reach b = 2 mm beyond its lines: on a grid that just covers the area the probe leaves
+    the grid (issue 24, item 3); the compiled map keeps its edge values there and the result says so."""
+    x, y = np.linspace(-5e-3, 5e-3, 21), np.linspace(-3e-3, 3e-3, 13)
+    r = shape_scan(HeightMap(x, y, np.zeros((y.size, x.size))), (-5e-3, 5e-3, -3e-3, 3e-3), "cycloid", friction=0.0,
+                   seed=2, compensate=False)
+    assert r.off_map
 
 
 def test_raster_lines_are_biased_in_opposite_directions_uphill_and_downhill():
