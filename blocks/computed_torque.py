@@ -77,21 +77,20 @@ def coulomb_sign(v, eps):
 _CT_INPUTS = Fields("ComputedTorque inputs", ("p_d", 3), ("v_d", 3), ("a_d", 3), ("p", 3), ("v", 3), ("f_extra", 3))
 _CT_PARAMS = Fields("ComputedTorque kernel parameters", ("mass", 3), ("kp", 3), ("kd", 3), ("viscous", 3),
                     ("coulomb", 3), ("coulomb_smoothing", 1), ("measured", 1))
-_U_PD, _U_VD, _U_AD, _U_P, _U_V, _U_F = _CT_INPUTS.offset("p_d", "v_d", "a_d", "p", "v", "f_extra")
-_P_M, _P_KP, _P_KD, _P_B, _P_FC, _P_EPS, _P_MEASURED = _CT_PARAMS.offset(
-    "mass", "kp", "kd", "viscous", "coulomb", "coulomb_smoothing", "measured")
+_U = _CT_INPUTS.at
+_P = _CT_PARAMS.at
 
 
 @njit(cache=True)
 def _computed_torque_output(k, x, u, p, y):
-    eps = p[_P_EPS]
-    measured = p[_P_MEASURED] != 0.0
+    eps = p[_P.coulomb_smoothing]
+    measured = p[_P.measured] != 0.0
     for i in range(3):
-        acc = (u[_U_AD + i] + p[_P_KD + i] * (u[_U_VD + i] - u[_U_V + i])
-               + p[_P_KP + i] * (u[_U_PD + i] - u[_U_P + i]))
-        vc = u[_U_V + i] if measured else u[_U_VD + i]
+        acc = (u[_U.a_d + i] + p[_P.kd + i] * (u[_U.v_d + i] - u[_U.v + i])
+               + p[_P.kp + i] * (u[_U.p_d + i] - u[_U.p + i]))
+        vc = u[_U.v + i] if measured else u[_U.v_d + i]
         s = coulomb_sign(vc, eps)
-        y[i] = p[_P_M + i] * acc + p[_P_B + i] * u[_U_V + i] + p[_P_FC + i] * s + u[_U_F + i]
+        y[i] = p[_P.mass + i] * acc + p[_P.viscous + i] * u[_U.v + i] + p[_P.coulomb + i] * s + u[_U.f_extra + i]
 
 
 class ComputedTorque(Block):

@@ -149,15 +149,23 @@ class RLSOverflowError(FloatingPointError):
     reached :data:`RLS_VARIANCE_LIMIT` times its scale, or ``h P h^T`` overflowed.
 
     ``owner``: 0 RLS, 1 ImpedanceEstimator; ``index``: the parameter with the largest
-    scaled variance; ``value``: that variance over its scale.
+    scaled variance; ``value``: that variance over its scale; ``forgetting``: the block's
+    lambda (1: none, so the overflow came from ``h P h^T``, not from forgetting).
     """
 
-    def __init__(self, owner, index, value):
-        super().__init__(owner, index, value)
+    def __init__(self, owner, index, value, forgetting=0.0):
+        super().__init__(owner, index, value, forgetting)
         self.owner, self.index, self.value = int(owner), int(index), float(value)
+        self.forgetting = float(forgetting)
 
     def __str__(self) -> str:
         who = _OWNERS[self.owner] if 0 <= self.owner < len(_OWNERS) else "RLS"
+        if self.forgetting >= 1.0:
+            return (f"{who}: the covariance reached its overflow limit with no forgetting (forgetting = 1): "
+                    "h P h^T overflowed to inf, so a regressor row (or the prior covariance) is too large for "
+                    f"float64 (parameter {self.index} has variance {self.value:.3g} times its scale). Rescale h "
+                    "and z, or give a smaller initial_covariance; on_overflow='hold' skips such rows and counts "
+                    "them in the 'overflow' output")
         return (f"{who}: the covariance reached its overflow limit: parameter {self.index} has variance "
                 f"{self.value:.3g} times its scale (the limit is {RLS_VARIANCE_LIMIT:.0e}; beyond it P would "
                 "overflow to inf), because forgetting winds up the directions "
@@ -491,61 +499,71 @@ def _on_overflow(owner: str, value) -> float:
 # -- the generic RLS block ---------------------------------------------------------------
 
 _RLS_COUNTS = Fields("RLS counts", ("updates", 1), ("skipped", 1), ("overflow", 1))
-_RLS_STATE = Fields("RLS state", ("counts", _RLS_COUNTS), ("floor_bounds", 3), ("theta", None), ("P", None),
-                    ("innovation", None), ("scratch", None), ("work", None))
-_RLS_PARAMS = Fields("RLS kernel parameters", ("n_params", 1), ("n_outputs", 1), ("forgetting", 1),
-                     ("raise_on_overflow", 1), ("weights", None), ("covariance_cap", None), ("scale", None))
-_RLS_OUTPUTS = Fields("RLS outputs", ("theta", None), ("P_diag", None), ("innovation", None), ("skipped", 1),
+_RLS_STATE = Fields("RLS state", ("counts", _RLS_COUNTS), ("floor_bounds", 3), ("theta", "n"), ("P", ("n", "n")),
+                    ("innovation", "m"), ("scratch", "n"), ("work", ("work_rows", "n")))
+"""n parameters, m outputs; work: the (n + 3, n) work space of :func:`rls_update`."""
+_RLS_OUTPUTS = Fields("RLS outputs", ("theta", "n"), ("P_diag", "n"), ("innovation", "m"), ("skipped", 1),
                       ("overflow", 1))
-_RLS_INPUTS = Fields("RLS inputs", ("h", None), ("z", None))
-_RX_UPDATES, _RX_SKIPPED, _RX_OVERFLOW = _RLS_STATE.offset("counts.updates", "counts.skipped", "counts.overflow")
-_RX_BOUNDS, _RX_THETA = _RLS_STATE.offset("floor_bounds", "theta")
-_RP_N, _RP_M, _RP_LAM, _RP_RAISE, _RP_W = _RLS_PARAMS.offset("n_params", "n_outputs", "forgetting",
-                                                             "raise_on_overflow", "weights")
+_RLS_INPUTS = Fields("RLS inputs", ("h", ("m", "n")), ("z", "m"))
+_RLS_PARAMS = Fields.headed("RLS kernel parameters", ("n_params", 1), ("n_outputs", 1), ("forgetting", 1),
+                            ("raise_on_overflow", 1), ("state", _RLS_STATE.header()),
+                            ("outputs", _RLS_OUTPUTS.header()), ("inputs", _RLS_INPUTS.header()),
+                            ("weights", "m"), ("covariance_cap", "n"), ("scale", "n"))
+_RX = _RLS_STATE.at
+_RY = _RLS_OUTPUTS.at
+_RU = _RLS_INPUTS.at
+_RP = _RLS_PARAMS.at
 
 
 @njit(cache=True)
 def _rls_output(k, x, u, p, y):
-    n = int(p[_RP_N])
-    m = int(p[_RP_M])
-    P0 = _RX_THETA + n
+    n = int(p[_RP.n_params])
+    m = int(p[_RP.n_outputs])
+    P0 = int(p[_RP.state.P])
+    diagonal = int(p[_RP.outputs.P_diag])
     for i in range(n):
-        y[i] = x[_RX_THETA + i]
-        y[n + i] = x[P0 + i * n + i]
-    base = P0 + n * n
+        y[_RY.theta + i] = x[_RX.theta + i]
+        y[diagonal + i] = x[P0 + i * n + i]
+    base = int(p[_RP.state.innovation])
+    innovation = int(p[_RP.outputs.innovation])
     for i in range(m):
-        y[2 * n + i] = x[base + i]
-    y[2 * n + m] = x[_RX_SKIPPED]
-    y[2 * n + m + 1] = x[_RX_OVERFLOW]
+        y[innovation + i] = x[base + i]
+    y[int(p[_RP.outputs.skipped])] = x[_RX.counts.skipped]
+    y[int(p[_RP.outputs.overflow])] = x[_RX.counts.overflow]
 
 
 @njit(cache=True)
 def _rls_update(k, x, u, p):
-    n = int(p[_RP_N])
-    m = int(p[_RP_M])
-    theta = x[_RX_THETA:_RX_THETA + n]
-    P0 = _RX_THETA + n
+    n = int(p[_RP.n_params])
+    m = int(p[_RP.n_outputs])
+    theta = x[_RX.theta:_RX.theta + n]
+    P0 = int(p[_RP.state.P])
     P = x[P0:P0 + n * n].reshape((n, n))
-    base = P0 + n * n
+    base = int(p[_RP.state.innovation])
     innovation = x[base:base + m]
-    g = x[base + m:base + m + n]
-    work = x[base + m + n:base + m + n + (n + 3) * n].reshape((n + 3, n))
-    h = u[0:m * n].reshape((m, n))
-    z = u[m * n:m * n + m]
-    w = p[_RP_W:_RP_W + m]
-    p_cap = p[_RP_W + m:_RP_W + m + n]
-    scale = p[_RP_W + m + n:_RP_W + m + 2 * n]
-    flag = rls_update(theta, P, h, z, w, p[_RP_LAM], p_cap, scale, x[_RX_BOUNDS:_RX_BOUNDS + 3], g, innovation,
-                      work)
+    scratch = int(p[_RP.state.scratch])
+    g = x[scratch:scratch + n]
+    at = int(p[_RP.state.work])
+    work = x[at:at + (n + 3) * n].reshape((n + 3, n))
+    h = u[_RU.h:_RU.h + m * n].reshape((m, n))
+    z_at = int(p[_RP.inputs.z])
+    z = u[z_at:z_at + m]
+    w = p[_RP.weights:_RP.weights + m]
+    cap_at = int(p[_RP.at.covariance_cap])
+    p_cap = p[cap_at:cap_at + n]
+    scale_at = int(p[_RP.at.scale])
+    scale = p[scale_at:scale_at + n]
+    flag = rls_update(theta, P, h, z, w, p[_RP.forgetting], p_cap, scale, x[_RX.floor_bounds:_RX.floor_bounds + 3], g,
+                      innovation, work)
     if flag == RLS_SKIPPED_NONFINITE:
-        x[_RX_SKIPPED] += 1.0
+        x[_RX.counts.skipped] += 1.0
         return
-    x[_RX_UPDATES] += 1.0
+    x[_RX.counts.updates] += 1.0
     if flag == RLS_OVERFLOW:
-        x[_RX_OVERFLOW] += 1.0
-        if p[_RP_RAISE] > 0.5:
+        x[_RX.counts.overflow] += 1.0
+        if p[_RP.raise_on_overflow] > 0.5:
             j, value = _worst_scaled_variance(P, scale)
-            raise RLSOverflowError(0, j, value)
+            raise RLSOverflowError(0, j, value, p[_RP.forgetting])
 
 
 def _positive_int(field: str, value) -> int:
@@ -652,14 +670,16 @@ class RLS(Block):
         self.declare_param("forgetting", _forgetting(owner, forgetting))
         self.declare_param("weights", w)
         self.declare_param("covariance_cap", cap)
-        self.declare_input("h", m * n)
-        self.declare_input("z", m)
-        _RLS_INPUTS.check(self, "input", h=m * n, z=m)
-        _RLS_OUTPUTS.declare_outputs(self, sizes=dict(theta=n, P_diag=n, innovation=m))
+        dims = self._dims()
+        _RLS_INPUTS.declare_inputs(self, dims=dims)
+        _RLS_OUTPUTS.declare_outputs(self, dims=dims)
         self.declare_no_feedthrough()
-        _RLS_STATE.declare_states(self, counts=np.zeros(_RLS_COUNTS.size), floor_bounds=rls_bounds(P0, self._scale),
-                                  theta=theta0, P=P0, innovation=np.zeros(m), scratch=np.zeros(n),
-                                  work=np.zeros((n + 3) * n))
+        _RLS_STATE.declare_states(self, dims=dims, counts=np.zeros(_RLS_COUNTS.size),
+                                  floor_bounds=rls_bounds(P0, self._scale), theta=theta0, P=P0, innovation=np.zeros(m),
+                                  scratch=np.zeros(n), work=np.zeros((n + 3) * n))
+
+    def _dims(self) -> dict[str, int]:
+        return {"n": self.n_params, "m": self.n_outputs, "work_rows": self.n_params + 3}
 
     def pack_params(self, values, dt):
         lam = float(values["forgetting"])
@@ -669,8 +689,11 @@ class RLS(Block):
         cap = np.broadcast_to(values["covariance_cap"], (self.n_params,))
         if np.any(w < 0) or np.any(~(cap > 0)):
             raise ValueError("RLS weights must be >= 0 and covariance_cap > 0")
-        return _RLS_PARAMS.pack(n_params=self.n_params, n_outputs=self.n_outputs, forgetting=lam,
-                                raise_on_overflow=self._raise, weights=w, covariance_cap=cap, scale=self._scale)
+        dims = self._dims()
+        return _RLS_PARAMS.pack(dims=dims, at=_RLS_PARAMS.bases(**dims), n_params=self.n_params,
+                                n_outputs=self.n_outputs, forgetting=lam, raise_on_overflow=self._raise,
+                                state=_RLS_STATE.bases(**dims), outputs=_RLS_OUTPUTS.bases(**dims),
+                                inputs=_RLS_INPUTS.bases(**dims), weights=w, covariance_cap=cap, scale=self._scale)
 
 
 def _sized(owner: str, name: str, value, n: int) -> np.ndarray:

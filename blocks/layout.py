@@ -85,7 +85,7 @@ class Fields:
     (``("n", "w")``, ``"n*w"``): sized by the instance's counts (:meth:`resolve`).
     """
 
-    __slots__ = ("owner", "_names", "_sizes", "_offsets", "_at")
+    __slots__ = ("owner", "_names", "_sizes", "_offsets", "_at", "_shapes")
 
     def __init__(self, owner: str, *fields: tuple[str, int | Fields | None], **more: int | Fields | None):
         if not isinstance(owner, str) or not owner:
@@ -94,6 +94,7 @@ class Fields:
         pairs = list(fields) + list(more.items())
         names: list[str] = []
         sizes: list[int | Fields | None] = []
+        shapes: dict[str, tuple] = {}
         for pair in pairs:
             if not (isinstance(pair, tuple) and len(pair) == 2):
                 raise ValueError(f"{owner}: a field is a (name, size) pair, got {pair!r}")
@@ -102,6 +103,8 @@ class Fields:
                 raise ValueError(f"{owner}: field names are identifiers, got {name!r}")
             if name in names:
                 raise ValueError(f"{owner}: field {name!r} appears twice")
+            if isinstance(size, (tuple, str)) and len(_factors(size)) > 1:
+                shapes[name] = _factors(size)
             if not isinstance(size, Fields) and size is not None:
                 size = _size_expression(owner, name, size)
             names.append(name)
@@ -116,6 +119,7 @@ class Fields:
             at = None if at is None or width is None else at + width
         self._offsets = offsets
         self._at = None
+        self._shapes = shapes
 
     # -- the layout ------------------------------------------------------------------
 
@@ -203,6 +207,18 @@ class Fields:
         with :meth:`bases` of the result; the kernel reads ``p[_P.at.<field>]``."""
         body = cls(owner, *fields)
         return cls(owner, (name, body.header(f"{owner} bases")), *fields)
+
+    @property
+    def strides(self):
+        """The row strides of fields declared with a shape (``("K", (3, 3))``: 3; ``(5, "sections")``:
+        none, its rows are counted), as a namedtuple: row r of field f starts at ``at.f + r * strides.f``."""
+        names, values = [], []
+        for name, shape in self._shapes.items():
+            trailing = shape[1:]
+            if all(not isinstance(f, str) for f in trailing):
+                names.append(name)
+                values.append(int(np.prod(trailing)))
+        return namedtuple(_type_name(self.owner) + "_strides", names)(*values)
 
     def header(self, owner: str | None = None) -> Fields:
         """The record of this layout's instance-dependent bases: one value per field whose offset is not a
@@ -441,6 +457,12 @@ def _width(size) -> int | None:
     if isinstance(size, tuple):
         return None
     return size
+
+
+def _factors(size) -> tuple:
+    if isinstance(size, str):
+        return tuple(int(f.strip()) if f.strip().isdigit() else f.strip() for f in size.split("*"))
+    return tuple(size)
 
 
 def _size_expression(owner: str, name: str, size):

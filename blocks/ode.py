@@ -81,6 +81,7 @@ import numpy as np
 from numba import njit
 
 from .base import Block, as_float_array
+from .layout import Fields
 
 __all__ = ["ODE", "ODEError", "METHODS"]
 
@@ -165,40 +166,52 @@ def _arity(fn) -> int | None:
 
 
 # -- kernels --------------------------------------------------------------------------------
-# p = [user parameters (npu), base period dt, sub-step h, substeps, serial];
-# x = [state (n), scratch]; the scratch is xs, xt, kk, acc (n each) for rk4 and heun, xs, kk for
-# semi-implicit Euler. The update integrates xs and commits it to x only when it is finite.
+# The update integrates xs and commits it to x only when it is finite.
+
+_ODE_PARAMS = Fields("ODE kernel parameters", ("user", "npu"), ("dt", 1), ("h", 1), ("substeps", 1), ("serial", 1))
+"""The user's parameters (npu values), the base period dt, the sub-step h, the sub-step count, the block's serial."""
+_ODE_SCRATCH = Fields("ODE scratch", ("xs", "n"), ("xt", "n"), ("kk", "n"), ("acc", "n"))
+"""The work space of rk4 and heun: the integrated state, a trial state, a slope, the accumulated step."""
+_ODE_SCRATCH_SEMI = Fields("ODE scratch (semi-implicit Euler)", ("xs", "n"), ("kk", "n"))
+_ODE_STATE = Fields("ODE state", ("x", "n"), ("scratch", _ODE_SCRATCH))
+_ODE_STATE_SEMI = Fields("ODE state (semi-implicit Euler)", ("x", "n"), ("scratch", _ODE_SCRATCH_SEMI))
+
+
+def _state_layout(method: str) -> Fields:
+    return _ODE_STATE_SEMI if method == "semi-implicit-euler" else _ODE_STATE
 
 
 def _make_kernels(derivative, output, n: int, npu: int, nq: int, method: str):
     f = derivative
     g = output
-    i_dt, i_h, i_n, i_serial = npu, npu + 1, npu + 2, npu + 3
+    P = _ODE_PARAMS.resolve(npu=npu).at
+    X = _state_layout(method).resolve(n=n).at
 
     if g is None:
         def ode_output(k, x, u, p, y):
             for i in range(n):
-                y[i] = x[i]
+                y[i] = x[X.x + i]
     else:
         def ode_output(k, x, u, p, y):
-            g(k * p[i_dt], x[:n], u, p[:npu], y)
+            g(k * p[P.dt], x[X.x:X.x + n], u, p[P.user:P.user + npu], y)
 
     def commit(x, xs, t0, p):
         for i in range(n):
             if not (xs[i] - xs[i] == 0.0):
-                raise ODEError(NON_FINITE, int(p[i_serial]), t0, i, xs[i])
+                raise ODEError(NON_FINITE, int(p[P.serial]), t0, i, xs[i])
         for i in range(n):
-            x[i] = xs[i]
+            x[X.x + i] = xs[i]
 
     if method == "rk4":
         def ode_update(k, x, u, p):
-            pu = p[:npu]
-            h = p[i_h]
-            t0 = k * p[i_dt]
-            xs, xt, kk, acc = x[n:2 * n], x[2 * n:3 * n], x[3 * n:4 * n], x[4 * n:5 * n]
+            pu = p[P.user:P.user + npu]
+            h = p[P.h]
+            t0 = k * p[P.dt]
+            xs, xt = x[X.scratch.xs:X.scratch.xs + n], x[X.scratch.xt:X.scratch.xt + n]
+            kk, acc = x[X.scratch.kk:X.scratch.kk + n], x[X.scratch.acc:X.scratch.acc + n]
             for i in range(n):
-                xs[i] = x[i]
-            for s in range(int(p[i_n])):
+                xs[i] = x[X.x + i]
+            for s in range(int(p[P.substeps])):
                 t = t0 + s * h
                 f(t, xs, u, pu, kk)
                 for i in range(n):
@@ -218,13 +231,14 @@ def _make_kernels(derivative, output, n: int, npu: int, nq: int, method: str):
             commit(x, xs, t0, p)
     elif method == "heun":
         def ode_update(k, x, u, p):
-            pu = p[:npu]
-            h = p[i_h]
-            t0 = k * p[i_dt]
-            xs, xt, kk, acc = x[n:2 * n], x[2 * n:3 * n], x[3 * n:4 * n], x[4 * n:5 * n]
+            pu = p[P.user:P.user + npu]
+            h = p[P.h]
+            t0 = k * p[P.dt]
+            xs, xt = x[X.scratch.xs:X.scratch.xs + n], x[X.scratch.xt:X.scratch.xt + n]
+            kk, acc = x[X.scratch.kk:X.scratch.kk + n], x[X.scratch.acc:X.scratch.acc + n]
             for i in range(n):
-                xs[i] = x[i]
-            for s in range(int(p[i_n])):
+                xs[i] = x[X.x + i]
+            for s in range(int(p[P.substeps])):
                 t = t0 + s * h
                 f(t, xs, u, pu, kk)
                 for i in range(n):
@@ -236,13 +250,13 @@ def _make_kernels(derivative, output, n: int, npu: int, nq: int, method: str):
             commit(x, xs, t0, p)
     else:
         def ode_update(k, x, u, p):
-            pu = p[:npu]
-            h = p[i_h]
-            t0 = k * p[i_dt]
-            xs, kk = x[n:2 * n], x[2 * n:3 * n]
+            pu = p[P.user:P.user + npu]
+            h = p[P.h]
+            t0 = k * p[P.dt]
+            xs, kk = x[X.scratch.xs:X.scratch.xs + n], x[X.scratch.kk:X.scratch.kk + n]
             for i in range(n):
-                xs[i] = x[i]
-            for s in range(int(p[i_n])):
+                xs[i] = x[X.x + i]
+            for s in range(int(p[P.substeps])):
                 t = t0 + s * h
                 f(t, xs, u, pu, kk)
                 for i in range(nq, n):
@@ -387,8 +401,9 @@ class ODE(Block):
         if m:
             self.declare_input("u", m)
         self.declare_output("y", q)
-        self.declare_state("x", x0)
-        self.declare_state("scratch", np.zeros((2 if method == "semi-implicit-euler" else 4) * n))
+        layout = _state_layout(method)
+        scratch = np.zeros(layout.resolve(n=n).size_of("scratch"))
+        layout.declare_states(self, dims={"n": n}, x=x0, scratch=scratch)
         if m and feedthrough:
             self.declare_direct_feedthrough(("u", "y"))
         else:
@@ -484,7 +499,9 @@ class ODE(Block):
                              f"got {np.asarray(substeps).tolist()!r}")
         T = self.period(dt)
         n_sub = float(substeps)
-        return np.concatenate([self._flat_user(values), [float(dt), T / n_sub, n_sub, float(self.serial)]])
+        user = self._flat_user(values)
+        return _ODE_PARAMS.pack(dims={"npu": user.size}, user=user, dt=float(dt), h=T / n_sub, substeps=n_sub,
+                                serial=float(self.serial))
 
     # -- analysis ------------------------------------------------------------------------------
 
@@ -605,7 +622,14 @@ class ODE(Block):
             first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
             raise ValueError(f"{owner} {field}: calling it with t = 0.0, x = x0, u = zeros({m}) failed: "
                              f"{type(exc).__name__}: {first}") from exc
-        r = np.asarray(r, dtype=np.float64)
+        expected = "a tuple of floats or a non-empty 1-D array of numbers"
+        if hasattr(r, "keys") or isinstance(r, (str, bytes)):
+            kind = "a dict" if hasattr(r, "keys") else f"a {type(r).__name__}"
+            raise ValueError(f"{owner} {field} must return {expected} (one value per entry), got {kind}: {r!r}")
+        try:
+            r = np.asarray(r, dtype=np.float64)
+        except (TypeError, ValueError) as exc:
+            raise ValueError(f"{owner} {field} must return {expected}, got {type(r).__name__} {r!r}") from exc
         if r.ndim != 1 or r.size == 0:
             raise ValueError(f"{owner} {field} must return a non-empty 1-D array, got shape {r.shape}")
         return r.size

@@ -14,6 +14,7 @@ import numpy as np
 from numba import njit
 
 from .base import Block, StateSpaceLTI
+from .layout import Fields
 
 __all__ = ["Mux", "Demux", "Selector"]
 
@@ -131,10 +132,15 @@ class Demux(Block):
         return _stateless_lti(np.eye(_known_width(self, "u")))
 
 
+_SELECTOR_PARAMS = Fields("Selector kernel parameters", ("indices", "w"))
+"""One index into u per output element (normalized: 0 <= index < the width of u)."""
+_SELECTOR = _SELECTOR_PARAMS.at
+
+
 @njit(cache=True)
 def _selector_output(k, x, u, p, y):
     for i in range(y.size):
-        y[i] = u[int(p[i])]
+        y[i] = u[int(p[_SELECTOR.indices + i])]
 
 
 class Selector(Block):
@@ -196,7 +202,7 @@ class Selector(Block):
         self._normalized(self.params["indices"], self.input_width("u"))
 
     def pack_params(self, values, dt):
-        return self._normalized(values["indices"], self.input_width("u"))
+        return _SELECTOR_PARAMS.pack(indices=self._normalized(values["indices"], self.input_width("u")))
 
     def selection_matrix(self) -> np.ndarray:
         """The matrix ``M`` with ``y = M u``."""

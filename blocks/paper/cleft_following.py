@@ -144,7 +144,7 @@ def _count(field: str, value, lo: int = 1) -> int:
 
 _PLANE_FIELDS = Fields("plane of motion", ("has_plane", 1), ("normal", 3))
 _PLANE = _PLANE_FIELDS.size
-_PL_HAS, _PL_N = _PLANE_FIELDS.offset("has_plane", "normal")
+_PL = _PLANE_FIELDS.at
 
 
 def _plane_params(n: np.ndarray | None) -> np.ndarray:
@@ -260,10 +260,10 @@ def least_constraint(K, plane, prev, direction, sv, S, W, V, w):
                 acc += K[3 * k + i] * K[3 * k + j]
             S[3 * i + j] = acc
         trace += S[4 * i]
-    has_plane = plane[_PL_HAS] > 0.5
-    nx = plane[_PL_N]
-    ny = plane[_PL_N + 1]
-    nz = plane[_PL_N + 2]
+    has_plane = plane[_PL.has_plane] > 0.5
+    nx = plane[_PL.normal]
+    ny = plane[_PL.normal + 1]
+    nz = plane[_PL.normal + 2]
     if has_plane:
         # W = P S P + c n n^T, P = I - n n^T; use V as scratch for P
         V[0] = 1.0 - nx * nx
@@ -337,11 +337,11 @@ def corrector_step(f, plane, prev_dir, length, shrink, step, direction):
     gx = f[0]
     gy = f[1]
     gz = f[2]
-    if plane[_PL_HAS] > 0.5:
-        gn = gx * plane[_PL_N] + gy * plane[_PL_N + 1] + gz * plane[_PL_N + 2]
-        gx -= gn * plane[_PL_N]
-        gy -= gn * plane[_PL_N + 1]
-        gz -= gn * plane[_PL_N + 2]
+    if plane[_PL.has_plane] > 0.5:
+        gn = gx * plane[_PL.normal] + gy * plane[_PL.normal + 1] + gz * plane[_PL.normal + 2]
+        gx -= gn * plane[_PL.normal]
+        gy -= gn * plane[_PL.normal + 1]
+        gz -= gn * plane[_PL.normal + 2]
     mag = math.sqrt(gx * gx + gy * gy + gz * gz)
     if mag > 0.0 and np.isfinite(mag):
         gx /= mag
@@ -374,25 +374,24 @@ _LC_OUTPUTS = Fields("LeastConstraint outputs", ("direction", 3), ("step", 3), (
                      ("anisotropy", 1), ("wall_ratio", 1), ("valid", 1))
 _LC_SCRATCH = Fields("LeastConstraint scratch", ("S", 9), ("W", 9), ("V", 9), ("w", 3))
 _LC_STATE = Fields("LeastConstraint state", ("scratch", _LC_SCRATCH))
-_LC_PLANE, _LC_ANIS, _LC_WALL = _LC_PARAMS.offset("plane", "anisotropy_max", "wall_ratio_min")
-_LC_UK, _LC_UPREV, _LC_ULEN = _LC_INPUTS.offset("K", "previous", "length")
-_LC_DIR, _LC_STEP, _LC_SV, _LC_ANI, _LC_WR, _LC_VALID = _LC_OUTPUTS.offset(
-    "direction", "step", "singular_values", "anisotropy", "wall_ratio", "valid")
-_LC_S, _LC_W, _LC_V, _LC_EIG = _LC_STATE.offset("scratch.S", "scratch.W", "scratch.V", "scratch.w")
+_LC_P = _LC_PARAMS.at
+_LC_U = _LC_INPUTS.at
+_LC_Y = _LC_OUTPUTS.at
+_LC_X = _LC_STATE.at
 
 
 @njit(cache=True)
 def _least_constraint_output(k, x, u, p, y):
-    anis, wall = least_constraint(u[_LC_UK:_LC_UK + 9], p[_LC_PLANE:_LC_PLANE + _PLANE],
-                                  u[_LC_UPREV:_LC_UPREV + 3], y[_LC_DIR:_LC_DIR + 3], y[_LC_SV:_LC_SV + 3],
-                                  x[_LC_S:_LC_S + 9], x[_LC_W:_LC_W + 9], x[_LC_V:_LC_V + 9], x[_LC_EIG:_LC_EIG + 3])
-    length = u[_LC_ULEN]
+    anis, wall = least_constraint(u[_LC_U.K:_LC_U.K + 9], p[_LC_P.plane:_LC_P.plane + _PLANE],
+                                  u[_LC_U.previous:_LC_U.previous + 3], y[_LC_Y.direction:_LC_Y.direction + 3], y[_LC_Y.singular_values:_LC_Y.singular_values + 3],
+                                  x[_LC_X.scratch.S:_LC_X.scratch.S + 9], x[_LC_X.scratch.W:_LC_X.scratch.W + 9], x[_LC_X.scratch.V:_LC_X.scratch.V + 9], x[_LC_X.scratch.w:_LC_X.scratch.w + 3])
+    length = u[_LC_U.length]
     for i in range(3):
-        y[_LC_STEP + i] = length * y[_LC_DIR + i]
-    y[_LC_ANI] = anis
-    y[_LC_WR] = wall
-    ok = anis <= p[_LC_ANIS] and wall >= p[_LC_WALL]
-    y[_LC_VALID] = 1.0 if ok else 0.0
+        y[_LC_Y.step + i] = length * y[_LC_Y.direction + i]
+    y[_LC_Y.anisotropy] = anis
+    y[_LC_Y.wall_ratio] = wall
+    ok = anis <= p[_LC_P.anisotropy_max] and wall >= p[_LC_P.wall_ratio_min]
+    y[_LC_Y.valid] = 1.0 if ok else 0.0
 
 
 class LeastConstraint(Block):
@@ -439,18 +438,18 @@ class LeastConstraint(Block):
 _FC_PARAMS = Fields("ForceCorrector kernel parameters", ("plane", _PLANE), ("shrink", 1))
 _FC_INPUTS = Fields("ForceCorrector inputs", ("f", 3), ("previous", 3), ("length", 1))
 _FC_OUTPUTS = Fields("ForceCorrector outputs", ("step", 3), ("direction", 3), ("magnitude", 1), ("length_next", 1))
-_FC_PLANE, _FC_SHRINK = _FC_PARAMS.offset("plane", "shrink")
-_FC_UF, _FC_UPREV, _FC_ULEN = _FC_INPUTS.offset("f", "previous", "length")
-_FC_STEP, _FC_DIR, _FC_MAG, _FC_NEXT = _FC_OUTPUTS.offset("step", "direction", "magnitude", "length_next")
+_FC_P = _FC_PARAMS.at
+_FC_U = _FC_INPUTS.at
+_FC_Y = _FC_OUTPUTS.at
 
 
 @njit(cache=True)
 def _force_corrector_output(k, x, u, p, y):
-    mag, new_length = corrector_step(u[_FC_UF:_FC_UF + 3], p[_FC_PLANE:_FC_PLANE + _PLANE],
-                                     u[_FC_UPREV:_FC_UPREV + 3], u[_FC_ULEN], p[_FC_SHRINK],
-                                     y[_FC_STEP:_FC_STEP + 3], y[_FC_DIR:_FC_DIR + 3])
-    y[_FC_MAG] = mag
-    y[_FC_NEXT] = new_length
+    mag, new_length = corrector_step(u[_FC_U.f:_FC_U.f + 3], p[_FC_P.plane:_FC_P.plane + _PLANE],
+                                     u[_FC_U.previous:_FC_U.previous + 3], u[_FC_U.length], p[_FC_P.shrink],
+                                     y[_FC_Y.step:_FC_Y.step + 3], y[_FC_Y.direction:_FC_Y.direction + 3])
+    y[_FC_Y.magnitude] = mag
+    y[_FC_Y.length_next] = new_length
 
 
 class ForceCorrector(Block):
@@ -500,21 +499,15 @@ RECORD_FIELDS = (
 )
 RECORD = Fields("CleftMonitor node record", *RECORD_FIELDS)
 RECORD_SIZE = RECORD.size
-R_NODE, R_CORR, R_FORCE, R_PROG, R_CYC, R_MULT, R_TRAV = RECORD.offset(
-    "node", "corrections", "force", "progress", "cycling", "multiplier", "travelled")
-R_K, R_DIR, R_STEP, R_SV, R_VALID, R_PALP = RECORD.offset("K", "direction", "step", "singular_values", "valid",
-                                                          "palpated")
+R = RECORD.at
 
 MONITOR_PARAMS = Fields("CleftMonitor kernel parameters", ("mu_p", 1), ("distance", 1), ("window", 1),
                         ("progress_fraction", 1), ("boost", 1), ("boost_max", 1), ("remedy", 1), ("max_nodes", 1))
-M_MU_P, M_DISTANCE, M_WINDOW, M_FRACTION, M_BOOST, M_BOOST_MAX, M_REMEDY, M_MAX_NODES = MONITOR_PARAMS.offset(
-    "mu_p", "distance", "window", "progress_fraction", "boost", "boost_max", "remedy", "max_nodes")
+M = MONITOR_PARAMS.at
 MONITOR_HEADER = Fields("CleftMonitor state header", ("seen", 1), ("multiplier", 1), ("travelled", 1),
                         ("cycling", 1), ("progress", 1), ("hold", 1), ("spare", 2))
 MONITOR_STATE = Fields("CleftMonitor state", ("header", MONITOR_HEADER), ("ring", None), ("table", None))
-X_SEEN, X_MULT, X_TRAV, X_CYC, X_PROG, X_HOLD = MONITOR_STATE.offset(
-    "header.seen", "header.multiplier", "header.travelled", "header.cycling", "header.progress", "header.hold")
-X_RING = MONITOR_STATE.offset("ring")
+X = MONITOR_STATE.at
 _HEADER_INITIAL = MONITOR_HEADER.pack(seen=0.0, multiplier=1.0, travelled=0.0, cycling=0.0, progress=-1.0, hold=0.0,
                                       spare=(0.0, 0.0))
 
@@ -571,68 +564,66 @@ def monitor_node(ring, n_seen, window, node, direction, travelled, multiplier, h
 MONITOR_INPUTS = Fields("CleftMonitor inputs", ("n_nodes", 1), ("node", 3), ("corrections", 1), ("force", 1),
                         ("palpating", 1), ("K", 9), ("direction", 3), ("step", 3), ("singular_values", 3),
                         ("valid", 1))
-_U_NN, _U_NODE, _U_CORR, _U_FORCE, _U_PALP, _U_K, _U_DIR, _U_STEP, _U_SV, _U_VALID = MONITOR_INPUTS.offset(
-    "n_nodes", "node", "corrections", "force", "palpating", "K", "direction", "step", "singular_values", "valid")
+_U = MONITOR_INPUTS.at
 MONITOR_OUTPUTS = Fields("CleftMonitor outputs", ("step_length", 1), ("travelled", 1), ("done", 1), ("cycling", 1),
                          ("progress", 1), ("nodes", 1))
-_Y_STEP, _Y_TRAV, _Y_DONE, _Y_CYC, _Y_PROG, _Y_NODES = MONITOR_OUTPUTS.offset(
-    "step_length", "travelled", "done", "cycling", "progress", "nodes")
+_Y = MONITOR_OUTPUTS.at
 
 
 @njit(cache=True)
 def _monitor_output(k, x, u, p, y):
-    y[_Y_STEP] = p[M_MU_P] * x[X_MULT]
-    y[_Y_TRAV] = x[X_TRAV]
-    max_nodes = int(p[M_MAX_NODES])
-    y[_Y_DONE] = 1.0 if (x[X_TRAV] >= p[M_DISTANCE] or x[X_SEEN] >= max_nodes) else 0.0
-    y[_Y_CYC] = x[X_CYC]
-    y[_Y_PROG] = x[X_PROG]
-    y[_Y_NODES] = x[X_SEEN]
+    y[_Y.step_length] = p[M.mu_p] * x[X.header.multiplier]
+    y[_Y.travelled] = x[X.header.travelled]
+    max_nodes = int(p[M.max_nodes])
+    y[_Y.done] = 1.0 if (x[X.header.travelled] >= p[M.distance] or x[X.header.seen] >= max_nodes) else 0.0
+    y[_Y.cycling] = x[X.header.cycling]
+    y[_Y.progress] = x[X.header.progress]
+    y[_Y.nodes] = x[X.header.seen]
 
 
 @njit(cache=True)
 def _monitor_update(k, x, u, p):
-    window = int(p[M_WINDOW])
-    max_nodes = int(p[M_MAX_NODES])
+    window = int(p[M.window])
+    max_nodes = int(p[M.max_nodes])
     ring_size = 3 * (window + 1)
-    table = X_RING + ring_size
-    n_nodes = int(u[_U_NN] + 0.5)
-    seen = int(x[X_SEEN])
+    table = X.ring + ring_size
+    n_nodes = int(u[_U.n_nodes] + 0.5)
+    seen = int(x[X.header.seen])
     if n_nodes > seen and seen < max_nodes:
         # a new node (the state machine counts them; one per tick at most)
         # the direction that led here: the one recorded while palpating the previous node
-        prev = table + (seen - 1) * RECORD_SIZE + R_DIR if seen > 0 else table + R_DIR
-        trav, prog, cyc, mult, hold = monitor_node(x[X_RING:X_RING + ring_size], seen, window,
-                                                   u[_U_NODE:_U_NODE + 3], x[prev:prev + 3], x[X_TRAV],
-                                                   x[X_MULT], x[X_HOLD], p[M_MU_P], p[M_FRACTION], p[M_BOOST],
-                                                   p[M_BOOST_MAX], p[M_REMEDY])
-        x[X_HOLD] = hold
+        prev = table + (seen - 1) * RECORD_SIZE + R.direction if seen > 0 else table + R.direction
+        trav, prog, cyc, mult, hold = monitor_node(x[X.ring:X.ring + ring_size], seen, window,
+                                                   u[_U.node:_U.node + 3], x[prev:prev + 3], x[X.header.travelled],
+                                                   x[X.header.multiplier], x[X.header.hold], p[M.mu_p], p[M.progress_fraction], p[M.boost],
+                                                   p[M.boost_max], p[M.remedy])
+        x[X.header.hold] = hold
         row = table + seen * RECORD_SIZE
         for i in range(3):
-            x[row + R_NODE + i] = u[_U_NODE + i]
-        x[row + R_CORR] = u[_U_CORR]
-        x[row + R_FORCE] = u[_U_FORCE]
-        x[row + R_PROG] = prog
-        x[row + R_CYC] = cyc
-        x[row + R_MULT] = mult
-        x[row + R_TRAV] = trav
-        x[X_TRAV] = trav
-        x[X_PROG] = prog
-        x[X_CYC] = cyc
-        x[X_MULT] = mult
-        x[X_SEEN] = seen + 1
-    seen = int(x[X_SEEN])
-    if u[_U_PALP] > 0.5 and seen > 0:
+            x[row + R.node + i] = u[_U.node + i]
+        x[row + R.corrections] = u[_U.corrections]
+        x[row + R.force] = u[_U.force]
+        x[row + R.progress] = prog
+        x[row + R.cycling] = cyc
+        x[row + R.multiplier] = mult
+        x[row + R.travelled] = trav
+        x[X.header.travelled] = trav
+        x[X.header.progress] = prog
+        x[X.header.cycling] = cyc
+        x[X.header.multiplier] = mult
+        x[X.header.seen] = seen + 1
+    seen = int(x[X.header.seen])
+    if u[_U.palpating] > 0.5 and seen > 0:
         # while palpating node seen - 1, keep its latest estimate (the last write is what the machine used)
         row = table + (seen - 1) * RECORD_SIZE
         for i in range(9):
-            x[row + R_K + i] = u[_U_K + i]
+            x[row + R.K + i] = u[_U.K + i]
         for i in range(3):
-            x[row + R_DIR + i] = u[_U_DIR + i]
-            x[row + R_STEP + i] = u[_U_STEP + i]
-            x[row + R_SV + i] = u[_U_SV + i]
-        x[row + R_VALID] = u[_U_VALID]
-        x[row + R_PALP] = 1.0
+            x[row + R.direction + i] = u[_U.direction + i]
+            x[row + R.step + i] = u[_U.step + i]
+            x[row + R.singular_values + i] = u[_U.singular_values + i]
+        x[row + R.valid] = u[_U.valid]
+        x[row + R.palpated] = 1.0
 
 
 class CleftMonitor(Block):
@@ -717,42 +708,42 @@ _RAMP_STATE = Fields("TargetRamp state", ("motion", _RAMP_MOTION))
 _RAMP_INPUTS = Fields("TargetRamp inputs", ("target", 3), ("speed", 1))
 _RAMP_OUTPUTS = Fields("TargetRamp outputs", ("p", 3), ("v", 3), ("arrived", 1))
 _RAMP_PARAMS = Fields("TargetRamp kernel parameters", ("T", 1))
-_RX_P, _RX_V, _RX_ARRIVED = _RAMP_STATE.offset("motion.p", "motion.v", "motion.arrived")
-_RU_TARGET, _RU_SPEED = _RAMP_INPUTS.offset("target", "speed")
-_RY_P, _RY_V, _RY_ARRIVED = _RAMP_OUTPUTS.offset("p", "v", "arrived")
-_RP_T = _RAMP_PARAMS.offset("T")
+_RAMP_X = _RAMP_STATE.at
+_RAMP_U = _RAMP_INPUTS.at
+_RAMP_Y = _RAMP_OUTPUTS.at
+_RAMP_P = _RAMP_PARAMS.at
 
 
 @njit(cache=True)
 def _ramp_output(k, x, u, p, y):
     for i in range(3):
-        y[_RY_P + i] = x[_RX_P + i]
-        y[_RY_V + i] = x[_RX_V + i]
-    y[_RY_ARRIVED] = x[_RX_ARRIVED]
+        y[_RAMP_Y.p + i] = x[_RAMP_X.motion.p + i]
+        y[_RAMP_Y.v + i] = x[_RAMP_X.motion.v + i]
+    y[_RAMP_Y.arrived] = x[_RAMP_X.motion.arrived]
 
 
 @njit(cache=True)
 def _ramp_update(k, x, u, p):
-    T = p[_RP_T]
-    dx = u[_RU_TARGET] - x[_RX_P]
-    dy = u[_RU_TARGET + 1] - x[_RX_P + 1]
-    dz = u[_RU_TARGET + 2] - x[_RX_P + 2]
+    T = p[_RAMP_P.T]
+    dx = u[_RAMP_U.target] - x[_RAMP_X.motion.p]
+    dy = u[_RAMP_U.target + 1] - x[_RAMP_X.motion.p + 1]
+    dz = u[_RAMP_U.target + 2] - x[_RAMP_X.motion.p + 2]
     dist = math.sqrt(dx * dx + dy * dy + dz * dz)
-    reach = u[_RU_SPEED] * T
+    reach = u[_RAMP_U.speed] * T
     if dist <= reach * (1.0 + 1e-9) or dist == 0.0:
         for i in range(3):
-            x[_RX_V + i] = (u[_RU_TARGET + i] - x[_RX_P + i]) / T
-            x[_RX_P + i] = u[_RU_TARGET + i]
-        x[_RX_ARRIVED] = 1.0
+            x[_RAMP_X.motion.v + i] = (u[_RAMP_U.target + i] - x[_RAMP_X.motion.p + i]) / T
+            x[_RAMP_X.motion.p + i] = u[_RAMP_U.target + i]
+        x[_RAMP_X.motion.arrived] = 1.0
     else:
         scale = reach / dist
-        x[_RX_P] += scale * dx
-        x[_RX_P + 1] += scale * dy
-        x[_RX_P + 2] += scale * dz
-        x[_RX_V] = scale * dx / T
-        x[_RX_V + 1] = scale * dy / T
-        x[_RX_V + 2] = scale * dz / T
-        x[_RX_ARRIVED] = 0.0
+        x[_RAMP_X.motion.p] += scale * dx
+        x[_RAMP_X.motion.p + 1] += scale * dy
+        x[_RAMP_X.motion.p + 2] += scale * dz
+        x[_RAMP_X.motion.v] = scale * dx / T
+        x[_RAMP_X.motion.v + 1] = scale * dy / T
+        x[_RAMP_X.motion.v + 2] = scale * dz / T
+        x[_RAMP_X.motion.arrived] = 0.0
 
 
 class TargetRamp(Block):

@@ -44,22 +44,11 @@ _OUTPUTS = Fields("ImpedanceEstimator outputs", ("K", 9), ("B", 9), ("M", 9), ("
 _INPUTS = Fields("ImpedanceEstimator inputs", ("p", 3), ("f", 3), ("reset", 1))
 _INPUTS_NO_RESET = Fields("ImpedanceEstimator inputs", *((n, w) for n, w in _INPUTS.sizes().items() if n != "reset"))
 
-_QK, _QB, _QM, _QBIAS = _Q_FIELDS.offset("K", "B", "M", "bias")
-_Q, _P, _BOUNDS = _STATE.offset("q_scaled", "P_scaled", "floor_bounds")
-_P1, _P2, _F1, _F2 = _STATE.offset("p_history.previous", "p_history.before", "f_history.previous",
-                                   "f_history.before")
-_VALID, _UPDATES, _SKIPPED, _SINCE, _OVERFLOW = _STATE.offset(
-    "counters.valid", "counters.updates", "counters.skipped", "counters.since", "counters.overflow")
-_SNAPSHOT, _CONVERGED = _STATE.offset("K_snapshot", "converged")
-_H, _Z, _G, _INNOVATION, _WORK = _STATE.offset("scratch.h", "scratch.z", "scratch.g", "scratch.innovation",
-                                                "scratch.work")
-_T, _LAM, _WINDOW, _CHANGE_TOL, _STD_TOL, _RAISE, _W, _CAP, _Q0, _P0, _SIGMA, _SCALE = _PARAMS.offset(
-    "T", "forgetting", "window", "change_tol", "std_tol", "raise_on_overflow", "weights", "covariance_cap", "q0",
-    "P0", "sigma", "scale")
-_Y_K, _Y_B, _Y_M, _Y_K_STD, _Y_B_STD, _Y_M_STD = _OUTPUTS.offset("K", "B", "M", "K_std", "B_std", "M_std")
-_Y_PDIAG, _Y_CONVERGED, _Y_SKIPPED, _Y_UPDATES, _Y_BIAS, _Y_BIAS_STD, _Y_OVERFLOW = _OUTPUTS.offset(
-    "P_diag", "converged", "skipped", "updates", "bias", "bias_std", "overflow")
-_U_P, _U_F, _U_RESET = _INPUTS.offset("p", "f", "reset")
+_QF = _Q_FIELDS.at
+_EX = _STATE.at
+_EP = _PARAMS.at
+_EY = _OUTPUTS.at
+_EU = _INPUTS.at
 # Row-major 3x3 index -> index among the six unique entries (lower triangle by columns).
 _VECH_OF_ROW_MAJOR = np.array([0, 1, 2, 1, 3, 4, 2, 4, 5], dtype=np.int64)
 
@@ -69,49 +58,49 @@ def _put_symmetric(x, p, y, q0, y_value, y_std):
     """Write one symmetric 3x3 estimate (row-major) and its std, unscaled, from the entries at ``q0``."""
     for i in range(9):
         j = q0 + _VECH_OF_ROW_MAJOR[i]
-        sigma = p[_SIGMA + j]
-        y[y_value + i] = sigma * x[_Q + j]
-        y[y_std + i] = sigma * np.sqrt(x[_P + (_NQ + 1) * j])
+        sigma = p[_EP.sigma + j]
+        y[y_value + i] = sigma * x[_EX.q_scaled.start + j]
+        y[y_std + i] = sigma * np.sqrt(x[_EX.P_scaled + (_NQ + 1) * j])
 
 
 @njit(cache=True)
 def _impedance_estimator_output(k, x, u, p, y):
-    _put_symmetric(x, p, y, _QK, _Y_K, _Y_K_STD)
-    _put_symmetric(x, p, y, _QB, _Y_B, _Y_B_STD)
-    _put_symmetric(x, p, y, _QM, _Y_M, _Y_M_STD)
-    for j in range(_QBIAS):
-        sigma = p[_SIGMA + j]
-        y[_Y_PDIAG + j] = sigma * sigma * x[_P + (_NQ + 1) * j]
-    y[_Y_CONVERGED] = x[_CONVERGED]
-    y[_Y_SKIPPED] = x[_SKIPPED]
-    y[_Y_UPDATES] = x[_UPDATES]
+    _put_symmetric(x, p, y, _QF.K, _EY.K, _EY.K_std)
+    _put_symmetric(x, p, y, _QF.B, _EY.B, _EY.B_std)
+    _put_symmetric(x, p, y, _QF.M, _EY.M, _EY.M_std)
+    for j in range(_QF.bias):
+        sigma = p[_EP.sigma + j]
+        y[_EY.P_diag + j] = sigma * sigma * x[_EX.P_scaled + (_NQ + 1) * j]
+    y[_EY.converged] = x[_EX.converged]
+    y[_EY.skipped] = x[_EX.counters.skipped]
+    y[_EY.updates] = x[_EX.counters.updates]
     for i in range(3):
-        j = _QBIAS + i
-        sigma = p[_SIGMA + j]
-        y[_Y_BIAS + i] = sigma * x[_Q + j]
-        y[_Y_BIAS_STD + i] = sigma * np.sqrt(x[_P + (_NQ + 1) * j])
-    y[_Y_OVERFLOW] = x[_OVERFLOW]
+        j = _QF.bias + i
+        sigma = p[_EP.sigma + j]
+        y[_EY.bias + i] = sigma * x[_EX.q_scaled.start + j]
+        y[_EY.bias_std + i] = sigma * np.sqrt(x[_EX.P_scaled + (_NQ + 1) * j])
+    y[_EY.overflow] = x[_EX.counters.overflow]
 
 
 @njit(cache=True)
 def _impedance_estimator_reset(x, p):
     for j in range(_NQ):
-        x[_Q + j] = p[_Q0 + j]
+        x[_EX.q_scaled.start + j] = p[_EP.q0 + j]
     for j in range(_NQ * _NQ):
-        x[_P + j] = 0.0
+        x[_EX.P_scaled + j] = 0.0
     for j in range(_NQ):
-        x[_P + (_NQ + 1) * j] = p[_P0 + j]
-    x[_BOUNDS] = 1.0
-    x[_BOUNDS + 1] = 1.0
-    x[_BOUNDS + 2] = 0.0
+        x[_EX.P_scaled + (_NQ + 1) * j] = p[_EP.P0 + j]
+    x[_EX.floor_bounds] = 1.0
+    x[_EX.floor_bounds + 1] = 1.0
+    x[_EX.floor_bounds + 2] = 0.0
     for j in range(6):
-        x[_SNAPSHOT + j] = p[_SIGMA + _QK + j] * p[_Q0 + _QK + j]
-    x[_VALID] = 0.0
-    x[_UPDATES] = 0.0
-    x[_SKIPPED] = 0.0
-    x[_SINCE] = 0.0
-    x[_OVERFLOW] = 0.0
-    x[_CONVERGED] = 0.0
+        x[_EX.K_snapshot + j] = p[_EP.sigma + _QF.K + j] * p[_EP.q0 + _QF.K + j]
+    x[_EX.counters.valid] = 0.0
+    x[_EX.counters.updates] = 0.0
+    x[_EX.counters.skipped] = 0.0
+    x[_EX.counters.since] = 0.0
+    x[_EX.counters.overflow] = 0.0
+    x[_EX.converged] = 0.0
 
 
 @njit(cache=True)
@@ -119,64 +108,64 @@ def _impedance_estimator_check_convergence(x, p):
     k_max = 0.0
     change = 0.0
     var_max = 0.0
-    for j in range(_QK, _QK + 6):
-        sigma = p[_SIGMA + j]
-        value = sigma * x[_Q + j]
+    for j in range(_QF.K, _QF.K + 6):
+        sigma = p[_EP.sigma + j]
+        value = sigma * x[_EX.q_scaled.start + j]
         k_max = max(k_max, abs(value))
-        change = max(change, abs(value - x[_SNAPSHOT + j]))
-        var_max = max(var_max, sigma * sigma * x[_P + (_NQ + 1) * j])
-        x[_SNAPSHOT + j] = value
-    settled = x[_UPDATES] >= 2.0 * p[_WINDOW] and k_max > 0.0
-    settled = settled and change <= p[_CHANGE_TOL] * k_max and np.sqrt(var_max) <= p[_STD_TOL] * k_max
-    x[_CONVERGED] = 1.0 if settled else 0.0
-    x[_SINCE] = 0.0
+        change = max(change, abs(value - x[_EX.K_snapshot + j]))
+        var_max = max(var_max, sigma * sigma * x[_EX.P_scaled + (_NQ + 1) * j])
+        x[_EX.K_snapshot + j] = value
+    settled = x[_EX.counters.updates] >= 2.0 * p[_EP.window] and k_max > 0.0
+    settled = settled and change <= p[_EP.change_tol] * k_max and np.sqrt(var_max) <= p[_EP.std_tol] * k_max
+    x[_EX.converged] = 1.0 if settled else 0.0
+    x[_EX.counters.since] = 0.0
 
 
 @njit(cache=True)
 def _impedance_estimator_update(k, x, u, p):
-    if u.size > _U_RESET and u[_U_RESET] > 0.5:
+    if u.size > _EU.reset and u[_EU.reset] > 0.5:
         _impedance_estimator_reset(x, p)
     for i in range(3):
-        if not (np.isfinite(u[_U_P + i]) and np.isfinite(u[_U_F + i])):
-            x[_SKIPPED] += 1.0
-            x[_VALID] = 0.0
+        if not (np.isfinite(u[_EU.p + i]) and np.isfinite(u[_EU.f + i])):
+            x[_EX.counters.skipped] += 1.0
+            x[_EX.counters.valid] = 0.0
             return
-    if x[_VALID] >= 2.0:
-        h = x[_H:_H + 3 * _NQ].reshape((3, _NQ))
-        z = x[_Z:_Z + 3]
+    if x[_EX.counters.valid] >= 2.0:
+        h = x[_EX.scratch.h:_EX.scratch.z].reshape((3, _NQ))
+        z = x[_EX.scratch.z:_EX.scratch.z + 3]
         for i in range(3):
-            z[i] = u[_U_F + i] + 2.0 * x[_F1 + i] + x[_F2 + i]
-        impedance_regressor_into(u[_U_P:_U_P + 3], x[_P1:_P1 + 3], x[_P2:_P2 + 3], p[_T], h)
+            z[i] = u[_EU.f + i] + 2.0 * x[_EX.f_history.previous + i] + x[_EX.f_history.before + i]
+        impedance_regressor_into(u[_EU.p:_EU.p + 3], x[_EX.p_history.previous:_EX.p_history.previous + 3], x[_EX.p_history.before:_EX.p_history.before + 3], p[_EP.T], h)
         for i in range(3):
             for j in range(3):
-                h[i, _QBIAS + j] = 4.0 if i == j else 0.0  # the bias passes z = f_k + 2 f_k-1 + f_k-2 as 4 f_0
+                h[i, _QF.bias + j] = 4.0 if i == j else 0.0  # the bias passes z = f_k + 2 f_k-1 + f_k-2 as 4 f_0
         for i in range(3):
             for j in range(_NQ):
-                h[i, j] *= p[_SIGMA + j]
-        P = x[_P:_P + _NQ * _NQ].reshape((_NQ, _NQ))
-        scale = p[_SCALE:_SCALE + _NQ]
-        flag = rls_update(x[_Q:_Q + _NQ], P, h, z, p[_W:_W + 3], p[_LAM], p[_CAP:_CAP + _NQ], scale,
-                          x[_BOUNDS:_BOUNDS + 3], x[_G:_G + _NQ], x[_INNOVATION:_INNOVATION + 3],
-                          x[_WORK:_WORK + (_NQ + 3) * _NQ].reshape((_NQ + 3, _NQ)))
+                h[i, j] *= p[_EP.sigma + j]
+        P = x[_EX.P_scaled:_EX.P_scaled + _NQ * _NQ].reshape((_NQ, _NQ))
+        scale = p[_EP.scale:_EP.scale + _NQ]
+        flag = rls_update(x[_EX.q_scaled.start:_EX.q_scaled.start + _NQ], P, h, z, p[_EP.weights:_EP.weights + 3], p[_EP.forgetting], p[_EP.covariance_cap:_EP.covariance_cap + _NQ], scale,
+                          x[_EX.floor_bounds:_EX.floor_bounds + 3], x[_EX.scratch.g:_EX.scratch.g + _NQ], x[_EX.scratch.innovation:_EX.scratch.innovation + 3],
+                          x[_EX.scratch.work:_EX.scratch.work + (_NQ + 3) * _NQ].reshape((_NQ + 3, _NQ)))
         if flag == RLS_SKIPPED_NONFINITE:
-            x[_SKIPPED] += 1.0
+            x[_EX.counters.skipped] += 1.0
         else:
-            x[_UPDATES] += 1.0
-            x[_SINCE] += 1.0
-            if x[_SINCE] >= p[_WINDOW]:
+            x[_EX.counters.updates] += 1.0
+            x[_EX.counters.since] += 1.0
+            if x[_EX.counters.since] >= p[_EP.window]:
                 _impedance_estimator_check_convergence(x, p)
             if flag == RLS_OVERFLOW:
-                x[_OVERFLOW] += 1.0
-                if p[_RAISE] > 0.5:
+                x[_EX.counters.overflow] += 1.0
+                if p[_EP.raise_on_overflow] > 0.5:
                     j, value = _worst_scaled_variance(P, scale)
-                    raise RLSOverflowError(1, j, value)
+                    raise RLSOverflowError(1, j, value, p[_EP.forgetting])
     else:
-        x[_VALID] += 1.0
+        x[_EX.counters.valid] += 1.0
     for i in range(3):
-        x[_P2 + i] = x[_P1 + i]
-        x[_P1 + i] = u[_U_P + i]
-        x[_F2 + i] = x[_F1 + i]
-        x[_F1 + i] = u[_U_F + i]
+        x[_EX.p_history.before + i] = x[_EX.p_history.previous + i]
+        x[_EX.p_history.previous + i] = u[_EU.p + i]
+        x[_EX.f_history.before + i] = x[_EX.f_history.previous + i]
+        x[_EX.f_history.previous + i] = u[_EU.f + i]
 
 
 def _positive_real(field: str, value) -> float:

@@ -31,7 +31,7 @@ HYBRID_MODES = {APPROACH: "approach", FORCE_CONTROL: "force control", RETRACT: "
 
 _HYBRID_PARAMS = Fields(
     "HybridForceMotion kernel parameters", ("mass", 3), ("kp", 1), ("kd", 1), ("viscous", 3), ("coulomb", 3),
-    ("coulomb_smoothing", 1), ("w", 3), ("w_bar", 9), ("force", 1), ("force_kp", 1), ("force_ki_T", 1),
+    ("coulomb_smoothing", 1), ("w", 3), ("w_bar", (3, 3)), ("force", 1), ("force_kp", 1), ("force_ki_T", 1),
     ("force_kv", 1), ("integral_limit", 1), ("force_limit", 1), ("approach_speed", 1), ("retract_speed", 1),
     ("contact_force", 1), ("release_force", 1), ("T", 1), ("has_force_offset", 1))
 _HYBRID_INPUTS = Fields("HybridForceMotion inputs", ("p_d", 3), ("v_d", 3), ("a_d", 3), ("p", 3), ("v", 3),
@@ -42,18 +42,12 @@ _HYBRID_OUTPUTS = Fields("HybridForceMotion outputs", ("f", 3), ("mode", 1), ("n
                          ("motion_force", 3), ("scanning", 1))
 _HYBRID_STATE = Fields("HybridForceMotion state", ("mode", 1), ("integral", 1), ("retractions", 1), ("w_ref", 1),
                        ("w_ref_valid", 1))
-_HP_MASS, _HP_KP, _HP_KD, _HP_VISC, _HP_COUL, _HP_EPS, _HP_W, _HP_OMB = _HYBRID_PARAMS.offset(
-    "mass", "kp", "kd", "viscous", "coulomb", "coulomb_smoothing", "w", "w_bar")
-_HP_FD, _HP_FKP, _HP_FKIT, _HP_FKV, _HP_IMAX, _HP_FMAX, _HP_VAPP, _HP_VRET, _HP_ON, _HP_OFF, _HP_T = (
-    _HYBRID_PARAMS.offset("force", "force_kp", "force_ki_T", "force_kv", "integral_limit", "force_limit",
-                          "approach_speed", "retract_speed", "contact_force", "release_force", "T"))
-_HP_HAS_OFFSET = _HYBRID_PARAMS.offset("has_force_offset")
-_HU_PD, _HU_VD, _HU_AD, _HU_P, _HU_V, _HU_F = _HYBRID_INPUTS.offset("p_d", "v_d", "a_d", "p", "v", "f_sensed")
-_HU_FOFF = _HYBRID_INPUTS_OFFSET.offset("force_offset")
-_HY_F, _HY_MODE, _HY_NORMAL, _HY_MOTION, _HY_SCAN = _HYBRID_OUTPUTS.offset("f", "mode", "normal_force",
-                                                                         "motion_force", "scanning")
-_HX_MODE, _HX_I, _HX_RETRACTIONS, _HX_REF, _HX_REF_VALID = _HYBRID_STATE.offset("mode", "integral", "retractions",
-                                                                                 "w_ref", "w_ref_valid")
+_HP = _HYBRID_PARAMS.at
+_HP_ROW = _HYBRID_PARAMS.strides
+_HU = _HYBRID_INPUTS.at
+_HU_OFFSET = _HYBRID_INPUTS_OFFSET.at
+_HY = _HYBRID_OUTPUTS.at
+_HX = _HYBRID_STATE.at
 
 
 @njit(cache=True)
@@ -63,75 +57,75 @@ def _hybrid_output(k, x, u, p, y):
     pw = 0.0
     mw = 0.0
     for i in range(3):
-        w = p[_HP_W + i]
-        wf += w * u[_HU_F + i]
-        vw += w * u[_HU_V + i]
-        pw += w * u[_HU_P + i]
-        mw += p[_HP_MASS + i] * w * w
-    kp = p[_HP_KP]
-    kd = p[_HP_KD]
-    mode = int(x[_HX_MODE])
-    ref = x[_HX_REF] if x[_HX_REF_VALID] != 0.0 else pw
+        w = p[_HP.w + i]
+        wf += w * u[_HU.f_sensed + i]
+        vw += w * u[_HU.v + i]
+        pw += w * u[_HU.p + i]
+        mw += p[_HP.mass + i] * w * w
+    kp = p[_HP.kp]
+    kd = p[_HP.kd]
+    mode = int(x[_HX.mode])
+    ref = x[_HX.w_ref] if x[_HX.w_ref_valid] != 0.0 else pw
     if mode == FORCE_CONTROL:
-        fd = p[_HP_FD] + u[_HU_FOFF] if p[_HP_HAS_OFFSET] != 0.0 else p[_HP_FD]
+        fd = p[_HP.force] + u[_HU_OFFSET.force_offset] if p[_HP.has_force_offset] != 0.0 else p[_HP.force]
         e = fd - wf
-        fw = -(fd + p[_HP_FKP] * e + x[_HX_I]) - mw * p[_HP_FKV] * vw
+        fw = -(fd + p[_HP.force_kp] * e + x[_HX.integral]) - mw * p[_HP.force_kv] * vw
     elif mode == APPROACH:
-        fw = mw * (kp * (ref - pw) + kd * (-p[_HP_VAPP] - vw))
+        fw = mw * (kp * (ref - pw) + kd * (-p[_HP.approach_speed] - vw))
     else:
-        fw = mw * (kp * (ref - pw) + kd * (p[_HP_VRET] - vw))
-    eps = p[_HP_EPS]
+        fw = mw * (kp * (ref - pw) + kd * (p[_HP.retract_speed] - vw))
+    eps = p[_HP.coulomb_smoothing]
     for i in range(3):
         a_free = 0.0
         f_free = 0.0
         for j in range(3):
-            om = p[_HP_OMB + 3 * i + j]
-            a_free += om * (u[_HU_AD + j] + kd * (u[_HU_VD + j] - u[_HU_V + j]) + kp * (u[_HU_PD + j] - u[_HU_P + j]))
-            f_free += om * u[_HU_F + j]
-        vi = u[_HU_V + i]
+            om = p[_HP.w_bar + _HP_ROW.w_bar * i + j]
+            a_free += om * (u[_HU.a_d + j] + kd * (u[_HU.v_d + j] - u[_HU.v + j]) + kp * (u[_HU.p_d + j] - u[_HU.p + j]))
+            f_free += om * u[_HU.f_sensed + j]
+        vi = u[_HU.v + i]
         s = coulomb_sign(vi, eps)
-        y[_HY_F + i] = (p[_HP_MASS + i] * a_free + fw * p[_HP_W + i]
-                        + p[_HP_VISC + i] * vi + p[_HP_COUL + i] * s)
-        y[_HY_MOTION + i] = f_free
-    y[_HY_MODE] = x[_HX_MODE]
-    y[_HY_NORMAL] = wf
-    y[_HY_SCAN] = 1.0 if mode == FORCE_CONTROL else 0.0
+        y[_HY.f + i] = (p[_HP.mass + i] * a_free + fw * p[_HP.w + i]
+                        + p[_HP.viscous + i] * vi + p[_HP.coulomb + i] * s)
+        y[_HY.motion_force + i] = f_free
+    y[_HY.mode] = x[_HX.mode]
+    y[_HY.normal_force] = wf
+    y[_HY.scanning] = 1.0 if mode == FORCE_CONTROL else 0.0
 
 
 @njit(cache=True)
 def _hybrid_update(k, x, u, p):
-    wf = p[_HP_W] * u[_HU_F] + p[_HP_W + 1] * u[_HU_F + 1] + p[_HP_W + 2] * u[_HU_F + 2]
-    pw = p[_HP_W] * u[_HU_P] + p[_HP_W + 1] * u[_HU_P + 1] + p[_HP_W + 2] * u[_HU_P + 2]
-    if x[_HX_REF_VALID] == 0.0:
-        x[_HX_REF] = pw
-        x[_HX_REF_VALID] = 1.0
-    mode = int(x[_HX_MODE])
+    wf = p[_HP.w] * u[_HU.f_sensed] + p[_HP.w + 1] * u[_HU.f_sensed + 1] + p[_HP.w + 2] * u[_HU.f_sensed + 2]
+    pw = p[_HP.w] * u[_HU.p] + p[_HP.w + 1] * u[_HU.p + 1] + p[_HP.w + 2] * u[_HU.p + 2]
+    if x[_HX.w_ref_valid] == 0.0:
+        x[_HX.w_ref] = pw
+        x[_HX.w_ref_valid] = 1.0
+    mode = int(x[_HX.mode])
     if mode == FORCE_CONTROL:
-        if wf > p[_HP_FMAX]:
-            x[_HX_MODE] = float(RETRACT)
-            x[_HX_I] = 0.0
-            x[_HX_RETRACTIONS] += 1.0
-            x[_HX_REF] = pw
+        if wf > p[_HP.force_limit]:
+            x[_HX.mode] = float(RETRACT)
+            x[_HX.integral] = 0.0
+            x[_HX.retractions] += 1.0
+            x[_HX.w_ref] = pw
         else:
-            fd = p[_HP_FD] + u[_HU_FOFF] if p[_HP_HAS_OFFSET] != 0.0 else p[_HP_FD]
-            i = x[_HX_I] + p[_HP_FKIT] * (fd - wf)
-            lim = p[_HP_IMAX]
+            fd = p[_HP.force] + u[_HU_OFFSET.force_offset] if p[_HP.has_force_offset] != 0.0 else p[_HP.force]
+            i = x[_HX.integral] + p[_HP.force_ki_T] * (fd - wf)
+            lim = p[_HP.integral_limit]
             if i > lim:
                 i = lim
             elif i < -lim:
                 i = -lim
-            x[_HX_I] = i
+            x[_HX.integral] = i
     elif mode == APPROACH:
-        if wf >= p[_HP_ON]:
-            x[_HX_MODE] = float(FORCE_CONTROL)
-            x[_HX_I] = 0.0
+        if wf >= p[_HP.contact_force]:
+            x[_HX.mode] = float(FORCE_CONTROL)
+            x[_HX.integral] = 0.0
         else:
-            x[_HX_REF] -= p[_HP_VAPP] * p[_HP_T]
-    elif wf <= p[_HP_OFF]:
-        x[_HX_MODE] = float(APPROACH)
-        x[_HX_REF] = pw
+            x[_HX.w_ref] -= p[_HP.approach_speed] * p[_HP.T]
+    elif wf <= p[_HP.release_force]:
+        x[_HX.mode] = float(APPROACH)
+        x[_HX.w_ref] = pw
     else:
-        x[_HX_REF] += p[_HP_VRET] * p[_HP_T]
+        x[_HX.w_ref] += p[_HP.retract_speed] * p[_HP.T]
 
 
 class HybridForceMotion(Block):

@@ -657,17 +657,19 @@ def estimate_impedance(positions, forces, T, weights=None, prior_std=DEFAULT_PRI
 
 
 _MODEL_STATE = Fields("ImpedanceModel state", ("p_km1", 3), ("p_km2", 3), ("f_km1", 3), ("f_km2", 3))
-_MODEL_PARAMS = Fields("ImpedanceModel kernel parameters", ("A1", 9), ("A2", 9), ("A3", 9))
-_X_P1, _X_P2, _X_F1, _X_F2 = _MODEL_STATE.offset("p_km1", "p_km2", "f_km1", "f_km2")
-_P_A1, _P_A2, _P_A3 = _MODEL_PARAMS.offset("A1", "A2", "A3")
+_MODEL_PARAMS = Fields("ImpedanceModel kernel parameters", ("A1", (3, 3)), ("A2", (3, 3)), ("A3", (3, 3)))
+_X = _MODEL_STATE.at
+_P = _MODEL_PARAMS.at
+_ROW = _MODEL_PARAMS.strides
 
 
 @njit(cache=True)
 def _impedance_model_force(u, x, p, i):
     """Row i of f_k = A1 p_k + A2 p_{k-1} + A3 p_{k-2} - 2 f_{k-1} - f_{k-2} (A row-major)."""
-    acc = -2.0 * x[_X_F1 + i] - x[_X_F2 + i]
+    acc = -2.0 * x[_X.f_km1 + i] - x[_X.f_km2 + i]
     for j in range(3):
-        acc += p[_P_A1 + 3 * i + j] * u[j] + p[_P_A2 + 3 * i + j] * x[_X_P1 + j] + p[_P_A3 + 3 * i + j] * x[_X_P2 + j]
+        acc += (p[_P.A1 + _ROW.A1 * i + j] * u[j] + p[_P.A2 + _ROW.A2 * i + j] * x[_X.p_km1 + j]
+                + p[_P.A3 + _ROW.A3 * i + j] * x[_X.p_km2 + j])
     return acc
 
 
@@ -683,12 +685,12 @@ def _impedance_model_update(k, x, u, p):
     f1 = _impedance_model_force(u, x, p, 1)
     f2 = _impedance_model_force(u, x, p, 2)
     for i in range(3):
-        x[_X_P2 + i] = x[_X_P1 + i]
-        x[_X_P1 + i] = u[i]
-        x[_X_F2 + i] = x[_X_F1 + i]
-    x[_X_F1] = f0
-    x[_X_F1 + 1] = f1
-    x[_X_F1 + 2] = f2
+        x[_X.p_km2 + i] = x[_X.p_km1 + i]
+        x[_X.p_km1 + i] = u[i]
+        x[_X.f_km2 + i] = x[_X.f_km1 + i]
+    x[_X.f_km1] = f0
+    x[_X.f_km1 + 1] = f1
+    x[_X.f_km1 + 2] = f2
 
 
 def _matrix3(owner: str, name: str, value) -> np.ndarray:

@@ -78,20 +78,18 @@ _GL_WEIGHTS = np.array([0.2369268850561891, 0.4786286704993665, 0.56888888888888
 # kernel parameters: the header, then TABLE_CELLS + 1 arc lengths, then the segments
 _PATH_HEADER = Fields("ScanPath kernel header", ("n_segments", 1), ("stop", 1), ("gated", 1), ("T", 1), ("total", 1),
                       ("origin", 3), ("e_u", 3), ("e_v", 3), ("a", 1), ("b", 1), ("cells", 1))
-_H_NSEG, _H_STOP, _H_GATED, _H_T, _H_TOTAL, _H_O, _H_U, _H_V, _H_A, _H_B, _H_CELLS = _PATH_HEADER.offset(
-    "n_segments", "stop", "gated", "T", "total", "origin", "e_u", "e_v", "a", "b", "cells")
+_H = _PATH_HEADER.at
 _HEADER = _PATH_HEADER.size
 SEGMENT = Fields("ScanPath segment", ("kind", 1), ("t_start", 1), ("duration", 1), ("length", 1), ("u0", 1),
                  ("v0", 1), ("du", 1), ("dv", 1), ("line", 1), ("peak_speed", 1), ("accel", 1))
-_S_KIND, _S_T0, _S_DUR, _S_LEN, _S_U0, _S_V0, _S_DU, _S_DV, _S_LINE, _S_PEAK, _S_ACC = SEGMENT.offset(
-    "kind", "t_start", "duration", "length", "u0", "v0", "du", "dv", "line", "peak_speed", "accel")
+_S = SEGMENT.at
 _STRIDE = SEGMENT.size
 _PATH_OUTPUTS = Fields("ScanPath outputs", ("p", 3), ("v", 3), ("a", 3), ("line", 1), ("phase", 1))
-_Y_P, _Y_V, _Y_A, _Y_LINE, _Y_PHASE = _PATH_OUTPUTS.offset("p", "v", "a", "line", "phase")
+_Y = _PATH_OUTPUTS.at
 _PATH_STATE = Fields("ScanPath state", ("clock", 1))
-_X_CLOCK = _PATH_STATE.offset("clock")
+_X = _PATH_STATE.at
 _PATH_INPUTS = Fields("ScanPath inputs (gated)", ("go", 1))
-_U_GO = _PATH_INPUTS.offset("go")
+_U = _PATH_INPUTS.at
 
 
 # -- closed forms and helpers (numpy) --------------------------------------------------
@@ -267,30 +265,30 @@ def _phi_of_arc(s, p, table, cells, a, b):
 
 @njit(cache=True)
 def _scan_path_output(k, x, u, p, y):
-    n_seg = int(p[_H_NSEG])
-    cells = int(p[_H_CELLS])
+    n_seg = int(p[_H.n_segments])
+    cells = int(p[_H.cells])
     table = _HEADER
     seg0 = table + cells + 1
-    clock = x[_X_CLOCK]
+    clock = x[_X.clock]
     lo = 0
     hi = n_seg
     while hi - lo > 1:
         mid = (lo + hi) // 2
-        if p[seg0 + mid * _STRIDE + _S_T0] <= clock:
+        if p[seg0 + mid * _STRIDE + _S.t_start] <= clock:
             lo = mid
         else:
             hi = mid
     s_off = seg0 + lo * _STRIDE
-    t = clock - p[s_off + _S_T0]
-    s, sd, sdd = _trapezoid(t, p[s_off + _S_DUR], p[s_off + _S_LEN], p[s_off + _S_PEAK], p[s_off + _S_ACC])
-    u0 = p[s_off + _S_U0]
-    v0 = p[s_off + _S_V0]
-    du = p[s_off + _S_DU]
-    dv = p[s_off + _S_DV]
+    t = clock - p[s_off + _S.t_start]
+    s, sd, sdd = _trapezoid(t, p[s_off + _S.duration], p[s_off + _S.length], p[s_off + _S.peak_speed], p[s_off + _S.accel])
+    u0 = p[s_off + _S.u0]
+    v0 = p[s_off + _S.v0]
+    du = p[s_off + _S.du]
+    dv = p[s_off + _S.dv]
     phase = 0.0
-    if p[s_off + _S_KIND] == TROCHOID:
-        a = p[_H_A]
-        b = p[_H_B]
+    if p[s_off + _S.kind] == TROCHOID:
+        a = p[_H.a]
+        b = p[_H.b]
         phi = _phi_of_arc(s, p, table, cells, a, b)
         c = math.cos(phi)
         sn = math.sin(phi)
@@ -316,21 +314,21 @@ def _scan_path_output(k, x, u, p, y):
         au = sdd * du
         av = sdd * dv
     for i in range(3):
-        eu = p[_H_U + i]
-        ev = p[_H_V + i]
-        y[_Y_P + i] = p[_H_O + i] + pu * eu + pv * ev
-        y[_Y_V + i] = vu * eu + vv * ev
-        y[_Y_A + i] = au * eu + av * ev
-    y[_Y_LINE] = p[s_off + _S_LINE]
-    y[_Y_PHASE] = phase
+        eu = p[_H.e_u + i]
+        ev = p[_H.e_v + i]
+        y[_Y.p + i] = p[_H.origin + i] + pu * eu + pv * ev
+        y[_Y.v + i] = vu * eu + vv * ev
+        y[_Y.a + i] = au * eu + av * ev
+    y[_Y.line] = p[s_off + _S.line]
+    y[_Y.phase] = phase
 
 
 @njit(cache=True)
 def _scan_path_update(k, x, u, p):
-    if x[_X_CLOCK] >= p[_H_TOTAL]:
-        return 1 if p[_H_STOP] != 0.0 else 0
-    if p[_H_GATED] == 0.0 or u[_U_GO] > 0.5:
-        x[_X_CLOCK] += p[_H_T]
+    if x[_X.clock] >= p[_H.total]:
+        return 1 if p[_H.stop] != 0.0 else 0
+    if p[_H.gated] == 0.0 or u[_U.go] > 0.5:
+        x[_X.clock] += p[_H.T]
     return 0
 
 

@@ -68,21 +68,23 @@ HIGHPASS_ORDER = 4
 """Order of the Butterworth high-pass H of (C2)."""
 _SECTIONS = HIGHPASS_ORDER // 2
 
-_REG_PARAMS = Fields("NormalRegressor kernel parameters", ("w", 3), ("sos", 5 * _SECTIONS), ("T", 1),
+_SOS_FIELDS = Fields("second-order section", ("b0", 1), ("b1", 1), ("b2", 1), ("a1", 1), ("a2", 1))
+"""A section as the kernel stores it: scipy's (b0, b1, b2, 1, a1, a2) without the leading 1 of a."""
+_REG_PARAMS = Fields("NormalRegressor kernel parameters", ("w", 3), ("sos", (_SECTIONS, _SOS_FIELDS.size)), ("T", 1),
                      ("gate_force", 1), ("settle", 1))
 _REG_INPUTS = Fields("NormalRegressor inputs", ("p", 3), ("f", 3), ("gate", 1))
 _REG_OUTPUTS = Fields("NormalRegressor outputs", ("h", 2), ("z", 1), ("s", 1), ("phi", 1), ("s_dot", 1),
                       ("position", 3), ("valid", 1))
-_REG_STATE = Fields("NormalRegressor state", ("hs", 2 * _SECTIONS), ("hf", 2 * _SECTIONS), ("s_ref", 1),
+_REG_STATE = Fields("NormalRegressor state", ("hs", (_SECTIONS, 2)), ("hf", (_SECTIONS, 2)), ("s_ref", 1),
                     ("phi_ref", 1), ("open", 1), ("hs_1", 1), ("hs_2", 1), ("hf_1", 1), ("s_1", 1), ("s_2", 1),
                     ("phi_1", 1), ("p_1", 3), ("count", 1))
-_RP_W, _RP_SOS, _RP_T, _RP_GATE, _RP_SETTLE = _REG_PARAMS.offset("w", "sos", "T", "gate_force", "settle")
-_RU_P, _RU_F, _RU_G = _REG_INPUTS.offset("p", "f", "gate")
-_RY_H, _RY_Z, _RY_S, _RY_PHI, _RY_SD, _RY_P, _RY_VALID = _REG_OUTPUTS.offset("h", "z", "s", "phi", "s_dot",
-                                                                           "position", "valid")
-(_RX_HS, _RX_HF, _RX_SREF, _RX_FREF, _RX_OPEN, _RX_HS1, _RX_HS2, _RX_HF1, _RX_S1, _RX_S2, _RX_F1, _RX_P1,
- _RX_COUNT) = _REG_STATE.offset("hs", "hf", "s_ref", "phi_ref", "open", "hs_1", "hs_2", "hf_1", "s_1", "s_2",
-                                "phi_1", "p_1", "count")
+_RP = _REG_PARAMS.at
+_RU = _REG_INPUTS.at
+_RY = _REG_OUTPUTS.at
+_RX = _REG_STATE.at
+_RP_ROW = _REG_PARAMS.strides
+_RX_ROW = _REG_STATE.strides
+_SOS = _SOS_FIELDS.at
 
 
 def highpass_sos(cutoff: float, sample_time: float) -> np.ndarray:
@@ -98,17 +100,19 @@ def _sos_step(p, off, x, xo, u, commit):
     """One sample through the cascaded sections (direct form II transposed); states committed if ``commit``."""
     y = u
     for j in range(_SECTIONS):
-        b0 = p[off + 5 * j]
-        b1 = p[off + 5 * j + 1]
-        b2 = p[off + 5 * j + 2]
-        a1 = p[off + 5 * j + 3]
-        a2 = p[off + 5 * j + 4]
-        z1 = x[xo + 2 * j]
-        z2 = x[xo + 2 * j + 1]
+        s = off + _SOS.b0 + _RP_ROW.sos * j
+        b0 = p[s]
+        b1 = p[s + _SOS.b1]
+        b2 = p[s + _SOS.b2]
+        a1 = p[s + _SOS.a1]
+        a2 = p[s + _SOS.a2]
+        z = xo + _RX_ROW.hs * j
+        z1 = x[z]
+        z2 = x[z + 1]
         out = b0 * y + z1
         if commit:
-            x[xo + 2 * j] = b1 * y - a1 * out + z2
-            x[xo + 2 * j + 1] = b2 * y - a2 * out
+            x[z] = b1 * y - a1 * out + z2
+            x[z + 1] = b2 * y - a2 * out
         y = out
     return y
 
@@ -119,66 +123,66 @@ def _reg_now(x, u, p):
     s = 0.0
     phi = 0.0
     for i in range(3):
-        s += p[_RP_W + i] * u[_RU_P + i]
-        phi += p[_RP_W + i] * u[_RU_F + i]
-    is_open = u[_RU_G] >= 0.5
+        s += p[_RP.w + i] * u[_RU.p + i]
+        phi += p[_RP.w + i] * u[_RU.f + i]
+    is_open = u[_RU.gate] >= 0.5
     if not is_open:
         return s, phi, False, 0.0, 0.0
-    if x[_RX_OPEN] == 0.0:
+    if x[_RX.open] == 0.0:
         return s, phi, True, 0.0, 0.0
-    hs = _sos_step(p, _RP_SOS, x, _RX_HS, s - x[_RX_SREF], False)
-    hf = _sos_step(p, _RP_SOS, x, _RX_HF, phi - x[_RX_FREF], False)
+    hs = _sos_step(p, _RP.sos, x, _RX.hs, s - x[_RX.s_ref], False)
+    hf = _sos_step(p, _RP.sos, x, _RX.hf, phi - x[_RX.phi_ref], False)
     return s, phi, True, hs, hf
 
 
 @njit(cache=True)
 def _regressor_output(k, x, u, p, y):
     s, phi, is_open, hs, hf = _reg_now(x, u, p)
-    T = p[_RP_T]
-    count = x[_RX_COUNT] + 1.0 if is_open else 0.0
-    valid = is_open and count >= p[_RP_SETTLE] and count >= 3.0 and x[_RX_F1] >= p[_RP_GATE]
+    T = p[_RP.T]
+    count = x[_RX.count] + 1.0 if is_open else 0.0
+    valid = is_open and count >= p[_RP.settle] and count >= 3.0 and x[_RX.phi_1] >= p[_RP.gate_force]
     if valid:
-        y[_RY_H] = -x[_RX_HS1]
-        y[_RY_H + 1] = -(hs - x[_RX_HS2]) / (2.0 * T)
-        y[_RY_Z] = x[_RX_HF1]
+        y[_RY.h] = -x[_RX.hs_1]
+        y[_RY.h + 1] = -(hs - x[_RX.hs_2]) / (2.0 * T)
+        y[_RY.z] = x[_RX.hf_1]
     else:
-        y[_RY_H] = np.nan
-        y[_RY_H + 1] = np.nan
-        y[_RY_Z] = np.nan
-    y[_RY_S] = x[_RX_S1]
-    y[_RY_PHI] = x[_RX_F1]
-    y[_RY_SD] = (s - x[_RX_S2]) / (2.0 * T)
+        y[_RY.h] = np.nan
+        y[_RY.h + 1] = np.nan
+        y[_RY.z] = np.nan
+    y[_RY.s] = x[_RX.s_1]
+    y[_RY.phi] = x[_RX.phi_1]
+    y[_RY.s_dot] = (s - x[_RX.s_2]) / (2.0 * T)
     for i in range(3):
-        y[_RY_P + i] = x[_RX_P1 + i]
-    y[_RY_VALID] = 1.0 if valid else 0.0
+        y[_RY.position + i] = x[_RX.p_1 + i]
+    y[_RY.valid] = 1.0 if valid else 0.0
 
 
 @njit(cache=True)
 def _regressor_update(k, x, u, p):
     s, phi, is_open, _, _ = _reg_now(x, u, p)
     if is_open:
-        if x[_RX_OPEN] == 0.0:
+        if x[_RX.open] == 0.0:
             for i in range(4 * _SECTIONS):
-                x[_RX_HS + i] = 0.0
-            x[_RX_SREF] = s
-            x[_RX_FREF] = phi
-            x[_RX_OPEN] = 1.0
-        hs = _sos_step(p, _RP_SOS, x, _RX_HS, s - x[_RX_SREF], True)
-        hf = _sos_step(p, _RP_SOS, x, _RX_HF, phi - x[_RX_FREF], True)
-        x[_RX_COUNT] += 1.0
+                x[_RX.hs + i] = 0.0
+            x[_RX.s_ref] = s
+            x[_RX.phi_ref] = phi
+            x[_RX.open] = 1.0
+        hs = _sos_step(p, _RP.sos, x, _RX.hs, s - x[_RX.s_ref], True)
+        hf = _sos_step(p, _RP.sos, x, _RX.hf, phi - x[_RX.phi_ref], True)
+        x[_RX.count] += 1.0
     else:
         hs = 0.0
         hf = 0.0
-        x[_RX_OPEN] = 0.0
-        x[_RX_COUNT] = 0.0
-    x[_RX_HS2] = x[_RX_HS1]
-    x[_RX_HS1] = hs
-    x[_RX_HF1] = hf
-    x[_RX_S2] = x[_RX_S1]
-    x[_RX_S1] = s
-    x[_RX_F1] = phi
+        x[_RX.open] = 0.0
+        x[_RX.count] = 0.0
+    x[_RX.hs_2] = x[_RX.hs_1]
+    x[_RX.hs_1] = hs
+    x[_RX.hf_1] = hf
+    x[_RX.s_2] = x[_RX.s_1]
+    x[_RX.s_1] = s
+    x[_RX.phi_1] = phi
     for i in range(3):
-        x[_RX_P1 + i] = u[_RU_P + i]
+        x[_RX.p_1 + i] = u[_RU.p + i]
 
 
 class NormalRegressor(Block):
@@ -243,38 +247,36 @@ _COR_INPUTS = Fields("IndentationCorrection inputs", ("theta", 2), ("P_diag", 2)
                      ("fed", 1))
 _COR_OUTPUTS = Fields("IndentationCorrection outputs", ("stiffness", 1), ("damping", 1), ("stiffness_std", 1),
                       ("damping_std", 1), ("indentation", 1), ("indentation_std", 1), ("surface", 3), ("valid", 1))
-_CP_W, _CP_VF, _CP_NV, _CP_KMIN = _COR_PARAMS.offset("w", "variance_factor", "force_noise_var", "min_stiffness")
-_CU_TH, _CU_P, _CU_SD, _CU_PHI, _CU_POS, _CU_VALID = _COR_INPUTS.offset("theta", "P_diag", "s_dot", "phi", "p",
-                                                                        "fed")
-_CY_K, _CY_C, _CY_KS, _CY_CS, _CY_D, _CY_DS, _CY_SURF, _CY_VALID = _COR_OUTPUTS.offset(
-    "stiffness", "damping", "stiffness_std", "damping_std", "indentation", "indentation_std", "surface", "valid")
+_CP = _COR_PARAMS.at
+_CU = _COR_INPUTS.at
+_CY = _COR_OUTPUTS.at
 
 
 @njit(cache=True)
 def _correction_output(k, x, u, p, y):
-    kk = u[_CU_TH]
-    c = u[_CU_TH + 1]
-    vf = p[_CP_VF]
-    var_k = vf * u[_CU_P]
-    var_c = vf * u[_CU_P + 1]
-    y[_CY_K] = kk
-    y[_CY_C] = c
-    y[_CY_KS] = math.sqrt(var_k) if var_k > 0.0 else 0.0
-    y[_CY_CS] = math.sqrt(var_c) if var_c > 0.0 else 0.0
-    sd = u[_CU_SD]
-    if kk > p[_CP_KMIN]:
-        d = (u[_CU_PHI] + c * sd) / kk
-        var_d = (d * d * var_k + sd * sd * var_c + p[_CP_NV]) / (kk * kk)
-        ok = u[_CU_VALID] >= 0.5
+    kk = u[_CU.theta]
+    c = u[_CU.theta + 1]
+    vf = p[_CP.variance_factor]
+    var_k = vf * u[_CU.P_diag]
+    var_c = vf * u[_CU.P_diag + 1]
+    y[_CY.stiffness] = kk
+    y[_CY.damping] = c
+    y[_CY.stiffness_std] = math.sqrt(var_k) if var_k > 0.0 else 0.0
+    y[_CY.damping_std] = math.sqrt(var_c) if var_c > 0.0 else 0.0
+    sd = u[_CU.s_dot]
+    if kk > p[_CP.min_stiffness]:
+        d = (u[_CU.phi] + c * sd) / kk
+        var_d = (d * d * var_k + sd * sd * var_c + p[_CP.force_noise_var]) / (kk * kk)
+        ok = u[_CU.fed] >= 0.5
     else:
         d = np.nan
         var_d = np.inf
         ok = False
-    y[_CY_D] = d
-    y[_CY_DS] = math.sqrt(var_d)
+    y[_CY.indentation] = d
+    y[_CY.indentation_std] = math.sqrt(var_d)
     for i in range(3):
-        y[_CY_SURF + i] = u[_CU_POS + i] + d * p[_CP_W + i]
-    y[_CY_VALID] = 1.0 if ok else 0.0
+        y[_CY.surface + i] = u[_CU.p + i] + d * p[_CP.w + i]
+    y[_CY.valid] = 1.0 if ok else 0.0
 
 
 class IndentationCorrection(Block):

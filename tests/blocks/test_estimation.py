@@ -647,3 +647,16 @@ def test_long_well_posed_run_still_equals_batch_least_squares():
     batch, covariance = batch_reference(h, z, w)
     np.testing.assert_allclose(theta, batch, rtol=1e-9, atol=1e-9 * np.abs(batch).max())
     np.testing.assert_allclose(P, covariance, rtol=1e-7, atol=1e-9 * np.abs(P).max())
+
+
+def test_an_overflow_without_forgetting_does_not_blame_forgetting():
+    d = Diagram(dt=0.01)
+    d.add("h", Constant([1e160, 1.0]))
+    d.add("z", Constant([1.0]))
+    d.add("rls", RLS(2, 1, initial_covariance=1e6))
+    d.connect("h.y", "rls.h")
+    d.connect("z.y", "rls.z")
+    with pytest.raises(SimulationError, match=r"with no forgetting \(forgetting = 1\): h P h\^T overflowed") as info:
+        d.compile(log=None).run(steps=3)
+    assert "forgetting winds up" not in str(info.value)
+    assert isinstance(info.value.__cause__, RLSOverflowError) and info.value.__cause__.forgetting == 1.0

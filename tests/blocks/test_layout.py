@@ -306,12 +306,7 @@ LAYOUT_COMMENT = re.compile(r"^\s*#\s*[xupy]\s*=\s*\[", re.MULTILINE)
 # Files another engineer is converting to named fields right now (issue 23 item 1): scanned, their
 # findings reported by test_pending_files_are_still_pending, not failed. Remove a file once converted.
 PENDING: set[str] = {
-    # other engineers' files, being converted now
-    "blocks/supervisory/kernel.py",
-    # being converted in this change, file by file
-    "blocks/computed_torque.py", "blocks/estimation.py", "blocks/ode.py",
-    "blocks/paper/cleft_following.py", "blocks/paper/estimation.py", "blocks/paper/hybrid.py",
-    "blocks/paper/impedance.py", "blocks/paper/paths.py", "blocks/paper/scan_estimation.py",
+    "blocks/supervisory/kernel.py",  # helper H-C's split of supervisory.py
 }
 
 

@@ -454,3 +454,12 @@ def test_the_documented_five_line_example_runs_and_matches_solve_ivp():
     res = ns["res"]
     ref = reference(lambda x: np.array([x[1], -9.81 * np.sin(x[0])]), [1.0, 0.0], res.t)
     np.testing.assert_allclose(res["pendulum.y"], ref, rtol=0, atol=1e-7)
+
+
+def test_a_right_hand_side_returning_a_dict_says_so():
+    def rhs(t, x, u):
+        return {"dx": -x[0]}
+
+    with pytest.raises(ValueError, match=r"ODE 'rhs' rhs must return a tuple of floats or a non-empty 1-D array of "
+                                         r"numbers \(one value per entry\), got a dict"):
+        ODE.from_function(rhs, [1.0])
