@@ -198,6 +198,10 @@ def model_transfer_function(field: str, sys):
         tf = sys if isinstance(sys, control.TransferFunction) else control.tf(sys)
         num, den = tf.num[0][0], tf.den[0][0]
     else:
+        inputs = int(sys.inputs)
+        if inputs != 1:
+            raise ValueError(f"{field}: a transfer-function block is SISO (applied to each channel), but the model "
+                             f"has {inputs} inputs; give a MIMO model to DiscreteStateSpace or StateSpace")
         tf = sys.to_tf()
         num = np.asarray(tf.num, dtype=np.float64)
         if num.ndim > 1 and num.shape[0] != 1:
