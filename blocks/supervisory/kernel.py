@@ -26,99 +26,94 @@ _SECTIONS = ("frequencies", "terminal", "output_index", "output_entries", "trans
 HEADER = Fields("StateMachine kernel header", ("n_inputs", 1), ("n_registers", 1), ("n_outputs", 1), ("n_modes", 1),
                 ("n_frequencies", 1), ("n_transitions", 1), ("dt", 1), ("rate", 1), ("n_z", 1),
                 *((name, 1) for name in _SECTIONS))
-H_NIN, H_NREG, H_NOUT, H_NMODES, H_NFREQ, H_NTRANS, H_DT, H_RATE, H_NZ = HEADER.offset(
-    "n_inputs", "n_registers", "n_outputs", "n_modes", "n_frequencies", "n_transitions", "dt", "rate", "n_z")
-H_FREQ, H_TERM, H_OUTIDX, H_OUT, H_TRANS, H_ATOM, H_AENT, H_LATCH = HEADER.offset(*_SECTIONS)
+_H = HEADER.at
 H_SIZE = HEADER.size
 ENTRY = Fields("StateMachine table entry", ("row", 1), ("column", 1), ("coefficient", 1))
-E_ROW, E_COL, E_COEF = ENTRY.offset("row", "column", "coefficient")
+_E = ENTRY.at
 E_SIZE = ENTRY.size
 ATOM = Fields("StateMachine atom row", ("kind", 1), ("op", 1), ("entry_lo", 1), ("entry_hi", 1), ("threshold", 1))
-A_KIND, A_OP, A_LO, A_HI, A_THRESHOLD = ATOM.offset("kind", "op", "entry_lo", "entry_hi", "threshold")
+_A = ATOM.at
 A_SIZE = ATOM.size
 TRANSITION = Fields("StateMachine transition row", ("src", 1), ("dst", 1), ("atom_lo", 1), ("atom_hi", 1),
                     ("latch_lo", 1), ("latch_hi", 1), ("index", 1))
-T_SRC, T_DST, T_ATOM_LO, T_ATOM_HI, T_LATCH_LO, T_LATCH_HI, T_INDEX = TRANSITION.offset(
-    "src", "dst", "atom_lo", "atom_hi", "latch_lo", "latch_hi", "index")
+_T = TRANSITION.at
 T_SIZE = TRANSITION.size
 Z_TAIL = Fields("StateMachine signal vector after u and r", ("one", 1), ("t", 1), ("clock", 1), ("waves", None))
-Z_ONE, Z_T, Z_CLOCK, Z_WAVES = Z_TAIL.offset("one", "t", "clock", "waves")
+_Z = Z_TAIL.at
 WAVE = Fields("StateMachine waveform pair", ("sin", 1), ("cos", 1))
-W_SIN, W_COS = WAVE.offset("sin", "cos")
+_W = WAVE.at
 W_SIZE = WAVE.size
 INFO = Fields("StateMachine built-in outputs", ("mode", 1), ("t_mode", 1), ("t_transition", 1), ("transition", 1),
               ("n_transitions", 1), ("entry_times", None))
-I_MODE, I_T_MODE, I_T_TRANSITION, I_TRANSITION, I_COUNT, I_ENTRY = INFO.offset(
-    "mode", "t_mode", "t_transition", "transition", "n_transitions", "entry_times")
+_I = INFO.at
 STATE = Fields("StateMachine state", ("mode", 1), ("k_entry", 1), ("last", 1), ("t_last", 1), ("count", 1),
                ("registers", None), ("entry_times", None), ("scratch", None))
-S_MODE, S_KENTRY, S_LAST, S_TLAST, S_COUNT, S_REG = STATE.offset("mode", "k_entry", "last", "t_last", "count",
-                                                                 "registers")
+_S = STATE.at
 _TOL = 1e-9
 
 
 @njit(cache=True)
 def _fill_z(k, x, u, p, z):
-    n_in = int(p[H_NIN])
-    n_reg = int(p[H_NREG])
-    n_freq = int(p[H_NFREQ])
-    dt = p[H_DT]
+    n_in = int(p[_H.n_inputs])
+    n_reg = int(p[_H.n_registers])
+    n_freq = int(p[_H.n_frequencies])
+    dt = p[_H.dt]
     for i in range(n_in):
         z[i] = u[i]
     for i in range(n_reg):
-        z[n_in + i] = x[S_REG + i]
+        z[n_in + i] = x[_S.registers + i]
     j = n_in + n_reg
-    t = (k - x[S_KENTRY]) * dt
-    z[j + Z_ONE] = 1.0
-    z[j + Z_T] = t
-    z[j + Z_CLOCK] = k * dt
-    fo = int(p[H_FREQ])
+    t = (k - x[_S.k_entry]) * dt
+    z[j + _Z.one] = 1.0
+    z[j + _Z.t] = t
+    z[j + _Z.clock] = k * dt
+    fo = int(p[_H.frequencies])
     for i in range(n_freq):
         wt = 2.0 * np.pi * p[fo + i] * t
-        z[j + Z_WAVES + W_SIZE * i + W_SIN] = np.sin(wt)
-        z[j + Z_WAVES + W_SIZE * i + W_COS] = np.cos(wt)
+        z[j + _Z.waves + W_SIZE * i + _W.sin] = np.sin(wt)
+        z[j + _Z.waves + W_SIZE * i + _W.cos] = np.cos(wt)
     return t
 
 
 @njit(cache=True)
 def _state_machine_output(k, x, u, p, y):
-    n_reg = int(p[H_NREG])
-    n_out = int(p[H_NOUT])
-    n_modes = int(p[H_NMODES])
-    nz = int(p[H_NZ])
-    z_off = S_REG + n_reg + n_modes
+    n_reg = int(p[_H.n_registers])
+    n_out = int(p[_H.n_outputs])
+    n_modes = int(p[_H.n_modes])
+    nz = int(p[_H.n_z])
+    z_off = _S.registers + n_reg + n_modes
     z = x[z_off:z_off + nz]
     t = _fill_z(k, x, u, p, z)
-    mode = int(x[S_MODE])
+    mode = int(x[_S.mode])
     for i in range(n_out):
         y[i] = 0.0
-    idx = int(p[H_OUTIDX])
-    base = int(p[H_OUT])
+    idx = int(p[_H.output_index])
+    base = int(p[_H.output_entries])
     for e in range(int(p[idx + mode]), int(p[idx + mode + 1])):
         q = base + E_SIZE * e
-        y[int(p[q + E_ROW])] += p[q + E_COEF] * z[int(p[q + E_COL])]
-    y[n_out + I_MODE] = x[S_MODE]
-    y[n_out + I_T_MODE] = t
-    y[n_out + I_T_TRANSITION] = x[S_TLAST]
-    y[n_out + I_TRANSITION] = x[S_LAST]
-    y[n_out + I_COUNT] = x[S_COUNT]
+        y[int(p[q + _E.row])] += p[q + _E.coefficient] * z[int(p[q + _E.column])]
+    y[n_out + _I.mode] = x[_S.mode]
+    y[n_out + _I.t_mode] = t
+    y[n_out + _I.t_transition] = x[_S.t_last]
+    y[n_out + _I.transition] = x[_S.last]
+    y[n_out + _I.n_transitions] = x[_S.count]
     for m in range(n_modes):
-        y[n_out + I_ENTRY + m] = x[S_REG + n_reg + m]
+        y[n_out + _I.entry_times + m] = x[_S.registers + n_reg + m]
 
 
 @njit(cache=True)
 def _atom_holds(p, z, a):
-    kind = p[a + A_KIND]
-    op = int(p[a + A_OP])
-    base = int(p[H_AENT])
-    lo = int(p[a + A_LO])
-    hi = int(p[a + A_HI])
+    kind = p[a + _A.kind]
+    op = int(p[a + _A.op])
+    base = int(p[_H.atom_entries])
+    lo = int(p[a + _A.entry_lo])
+    hi = int(p[a + _A.entry_hi])
     if kind == 0.0:
         s = 0.0
         scale = 0.0
         for e in range(lo, hi):
             q = base + E_SIZE * e
-            v = p[q + E_COEF] * z[int(p[q + E_COL])]
+            v = p[q + _E.coefficient] * z[int(p[q + _E.column])]
             s += v
             scale += abs(v)
         c = 0.0
@@ -129,14 +124,14 @@ def _atom_holds(p, z, a):
         acc = 0.0
         for e in range(lo, hi):
             q = base + E_SIZE * e
-            if p[q + E_ROW] != row:
+            if p[q + _E.row] != row:
                 ss += acc * acc
                 acc = 0.0
-                row = p[q + E_ROW]
-            acc += p[q + E_COEF] * z[int(p[q + E_COL])]
+                row = p[q + _E.row]
+            acc += p[q + _E.coefficient] * z[int(p[q + _E.column])]
         ss += acc * acc
         s = np.sqrt(ss)
-        c = p[a + A_THRESHOLD]
+        c = p[a + _A.threshold]
         scale = s + abs(c)
     tol = _TOL * scale
     if np.isnan(s):
@@ -152,49 +147,49 @@ def _atom_holds(p, z, a):
 
 @njit(cache=True)
 def _state_machine_update(k, x, u, p):
-    n_reg = int(p[H_NREG])
-    n_modes = int(p[H_NMODES])
-    nz = int(p[H_NZ])
-    z_off = S_REG + n_reg + n_modes
+    n_reg = int(p[_H.n_registers])
+    n_modes = int(p[_H.n_modes])
+    nz = int(p[_H.n_z])
+    z_off = _S.registers + n_reg + n_modes
     z = x[z_off:z_off + nz]
     scratch = x[z_off + nz:z_off + nz + n_reg]
     _fill_z(k, x, u, p, z)
-    mode = int(x[S_MODE])
-    term = int(p[H_TERM])
+    mode = int(x[_S.mode])
+    term = int(p[_H.terminal])
     if p[term + mode] != 0.0:
         return 1
-    tr = int(p[H_TRANS])
-    atom_base = int(p[H_ATOM])
-    latch_base = int(p[H_LATCH])
-    for i in range(int(p[H_NTRANS])):
+    tr = int(p[_H.transitions])
+    atom_base = int(p[_H.atoms])
+    latch_base = int(p[_H.latch_entries])
+    for i in range(int(p[_H.n_transitions])):
         q = tr + T_SIZE * i
-        if int(p[q + T_SRC]) != mode:
+        if int(p[q + _T.src]) != mode:
             continue
         ok = True
-        for a in range(int(p[q + T_ATOM_LO]), int(p[q + T_ATOM_HI])):
+        for a in range(int(p[q + _T.atom_lo]), int(p[q + _T.atom_hi])):
             if not _atom_holds(p, z, atom_base + A_SIZE * a):
                 ok = False
                 break
         if not ok:
             continue
-        lo = int(p[q + T_LATCH_LO])
-        hi = int(p[q + T_LATCH_HI])
+        lo = int(p[q + _T.latch_lo])
+        hi = int(p[q + _T.latch_hi])
         for e in range(lo, hi):
-            scratch[int(p[latch_base + E_SIZE * e + E_ROW])] = 0.0
+            scratch[int(p[latch_base + E_SIZE * e + _E.row])] = 0.0
         for e in range(lo, hi):
             L = latch_base + E_SIZE * e
-            scratch[int(p[L + E_ROW])] += p[L + E_COEF] * z[int(p[L + E_COL])]
+            scratch[int(p[L + _E.row])] += p[L + _E.coefficient] * z[int(p[L + _E.column])]
         for e in range(lo, hi):
-            r = int(p[latch_base + E_SIZE * e + E_ROW])
-            x[S_REG + r] = scratch[r]
-        dst = int(p[q + T_DST])
-        rate = p[H_RATE]
-        x[S_MODE] = dst
-        x[S_KENTRY] = k + rate
-        x[S_LAST] = p[q + T_INDEX]
-        x[S_TLAST] = (k + rate) * p[H_DT]
-        x[S_COUNT] += 1.0
-        x[S_REG + n_reg + dst] = (k + rate) * p[H_DT]
+            r = int(p[latch_base + E_SIZE * e + _E.row])
+            x[_S.registers + r] = scratch[r]
+        dst = int(p[q + _T.dst])
+        rate = p[_H.rate]
+        x[_S.mode] = dst
+        x[_S.k_entry] = k + rate
+        x[_S.last] = p[q + _T.index]
+        x[_S.t_last] = (k + rate) * p[_H.dt]
+        x[_S.count] += 1.0
+        x[_S.registers + n_reg + dst] = (k + rate) * p[_H.dt]
         if p[term + dst] != 0.0:
             return 1
         return 0

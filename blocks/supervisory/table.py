@@ -10,8 +10,8 @@ import numpy as np
 from ..base import Block
 from .expressions import _OPS, ONE, Sym, _ev
 from .kernel import (
-    ATOM, ENTRY, HEADER, H_SIZE, INFO, STATE, TRANSITION, W_COS, W_SIN, W_SIZE, Z_CLOCK, Z_ONE, Z_T, Z_WAVES,
-    _SECTIONS, _state_machine_output, _state_machine_update, pack_rows,
+    ATOM, ENTRY, HEADER, H_SIZE, INFO, STATE, TRANSITION, W_SIZE, WAVE, Z_TAIL, _SECTIONS, _state_machine_output,
+    _state_machine_update, pack_rows,
 )
 from .machine import Machine
 
@@ -61,7 +61,7 @@ class StateMachine(Block):
         self.register_widths = dict(m.registers)
         self._register_offset = dict(m._register_offset)
         n_freq = m.frequencies.size
-        nz = m.n_inputs + m.n_registers + Z_WAVES + W_SIZE * n_freq
+        nz = m.n_inputs + m.n_registers + Z_TAIL.at.waves + W_SIZE * n_freq
         self._nz = nz
         self._n_freq = n_freq
 
@@ -73,12 +73,12 @@ class StateMachine(Block):
                 return m.n_inputs + key[1]
             j = m.n_inputs + m.n_registers
             if kind == "one":
-                return j + Z_ONE
+                return j + Z_TAIL.at.one
             if kind == "t":
-                return j + Z_T
+                return j + Z_TAIL.at.t
             if kind == "clock":
-                return j + Z_CLOCK
-            return j + Z_WAVES + W_SIZE * key[1] + (W_SIN if kind == "sin" else W_COS)
+                return j + Z_TAIL.at.clock
+            return j + Z_TAIL.at.waves + W_SIZE * key[1] + (WAVE.at.sin if kind == "sin" else WAVE.at.cos)
 
         out_offset, off = {}, 0
         for name, w in m.outputs.items():

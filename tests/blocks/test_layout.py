@@ -305,9 +305,7 @@ LAYOUT_COMMENT = re.compile(r"^\s*#\s*[xupy]\s*=\s*\[", re.MULTILINE)
 
 # Files another engineer is converting to named fields right now (issue 23 item 1): scanned, their
 # findings reported by test_pending_files_are_still_pending, not failed. Remove a file once converted.
-PENDING: set[str] = {
-    "blocks/supervisory/kernel.py",  # helper H-C's split of supervisory.py
-}
+PENDING: set[str] = set()
 
 
 def _literal_stride(index) -> bool:
