@@ -27,7 +27,7 @@ class Results:
                  stopped_by=None, stop_tick=None, complete=True, units: dict[str, str] | None = None):
         self.dt = dt
         self.k = k
-        self.t = k * dt
+        self._t = None
         self._data = data
         self._columns = columns
         self._aliases = aliases
@@ -35,6 +35,13 @@ class Results:
         self.stop_tick = stop_tick
         self.complete = complete
         self.units = {name: unit for name, unit in (units or {}).items() if name in columns}
+
+    @property
+    def t(self) -> np.ndarray:
+        """Sample times in seconds, ``k * dt`` (computed on first use)."""
+        if self._t is None:
+            self._t = self.k * self.dt
+        return self._t
 
     @property
     def signals(self) -> list[str]:

@@ -500,9 +500,13 @@ class Simulator:
                     v = _fast_input(value, width)
                 elif kind is float:
                     v = value if value == value else None
-                elif kind in _NUMBERS and kind is not int:  # numpy numbers: no overflow converting
-                    v = float(value)
-                    v = v if v == v else None
+                elif kind in _NUMBERS:
+                    try:
+                        v = float(value)
+                    except OverflowError:  # an int beyond float's range
+                        v = None
+                    else:
+                        v = v if v == v else None
                 elif kind is np.ndarray and value.size == 1 and (value.dtype.kind == "f" or value.dtype.kind in "iu"):
                     v = float(value.item())
                     v = v if v == v else None
@@ -809,7 +813,7 @@ class Simulator:
     def _results(self, k0, columns, rows, every, complete) -> Results:
         n = int(self._status[1])
         first = -(-k0 // every) * every
-        k = first + every * np.arange(n, dtype=np.int64)
+        k = np.arange(first, first + every * n, every, dtype=np.int64)
         if not complete:
             n = int(np.searchsorted(k, self._status[0]))
             k = k[:n]
