@@ -1,6 +1,6 @@
 """Frequency and stability analysis of the 1 kHz force loop against the environment's stiffness.
 
-The hybrid controller's force loop (``palpate.diagrams.exploration.force_loop``: the rig's robot,
+The hybrid controller's force loop (``palpate.diagrams.exploration.force_stability``: the rig's robot,
 Kelvin-Voigt tissue and sensor chain around PI force control) is linearized at 1 kHz around its contact
 equilibrium for stiffnesses from liver-like 10 N/m to silicone-like 5000 N/m. The example prints
 the gain and phase margins for the recommended gains and for a faster PI, finds the stiffness at
@@ -28,7 +28,7 @@ import control  # noqa: E402
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from palpate.diagrams.exploration import force_loop as fl  # noqa: E402
+from palpate.diagrams.exploration import force_stability as fl  # noqa: E402
 
 GAINS = {"recommended": (fl.FORCE_KP, fl.FORCE_KI), "fast": (fl.FAST_FORCE_KP, fl.FAST_FORCE_KI)}
 
@@ -93,13 +93,14 @@ def main(out_dir: str | Path = ".", quick: bool = False) -> dict:
     fig.savefig(out / "force_loop_margins.png", dpi=120)
     plt.close(fig)
 
-    # python-control's Bode plot of the loop at the ends of the range, with margins
+    # python-control's Bode plot of the loop at the ends of the range, with margins, in dB over Hz
     loops = [fl.loop_transfer(k, *recommended) for k in fl.STIFFNESS_RANGE]
     for L, k in zip(loops, fl.STIFFNESS_RANGE):
         L.name = f"L_{k:g}_N_per_m"
     omega = np.pi / fl.CONTROL_PERIOD * np.logspace(-4.5, -0.001, 1500)
     plt.figure(figsize=(7, 6))
-    control.bode_plot(loops, omega, display_margins=True, title="loop transfer at 10 and 5000 N/m (recommended PI)")
+    control.bode_plot(loops, omega, display_margins=True, dB=True, Hz=True,
+                      title="loop transfer at 10 and 5000 N/m (recommended PI)")
     plt.savefig(out / "force_loop_bode.png", dpi=120)
     plt.close("all")
 

@@ -176,8 +176,8 @@ def test_no_package_attribute_shadows_its_submodule():
     assert not shadowed, f"package attributes hide these submodules: {shadowed}"
 
 
-NAMED_LIKE_A_FUNCTION = {"palpate.diagrams.exploration.force_loop"}
-"""Modules that still define a function of their own name (to be renamed; see the CHANGELOG)."""
+NAMED_LIKE_A_FUNCTION: set[str] = set()
+"""Modules that still define a function of their own name (none: each was renamed, see the CHANGELOG)."""
 
 
 def test_no_module_defines_a_function_or_class_of_its_own_name():

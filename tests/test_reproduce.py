@@ -151,7 +151,7 @@ sys.exit(main({argv!r}))
 """
 
 
-@pytest.mark.parametrize("module, name", [("shape", "shape_scan"), ("force_loop", "critical_stiffness"),
+@pytest.mark.parametrize("module, name", [("shape", "shape_scan"), ("force_stability", "critical_stiffness"),
                                           ("pipeline", "explore_phantom"), ("kernel", "fig6_study")])
 def test_a_renamed_entry_point_fails_reproduce(tmp_path, module, name):
     """The registry is plain imports: an experiment whose function is gone is an error, never a skip."""

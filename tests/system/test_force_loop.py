@@ -1,4 +1,4 @@
-"""The 1 kHz force loop in contact (palpate.diagrams.exploration.force_loop): margins over the stiffness range,
+"""The 1 kHz force loop in contact (palpate.diagrams.exploration.force_stability): margins over the stiffness range,
 the predicted stability boundary against nonlinear simulation, and the structure against the shape scan's
 HybridForceMotion block."""
 
@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from palpate.diagrams.analysis import evaluate, linearize, margins
-from palpate.diagrams.exploration import force_loop as fl
+from palpate.diagrams.exploration import force_stability as fl
 from tests.diagrams.test_analysis import padded as pad
 
 W = np.pi / fl.CONTROL_PERIOD * np.logspace(-5, -0.01, 300)

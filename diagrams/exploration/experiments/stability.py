@@ -13,7 +13,7 @@ brackets are the stiffness grid's neighbouring samples), ``margins`` (per stiffn
 from __future__ import annotations
 
 
-from ..force_loop import (
+from ..force_stability import (
     FAST_FORCE_KI, FAST_FORCE_KP, FORCE_KI, FORCE_KP, FORCE_SETPOINT, STIFFNESS_RANGE, boundary_bracket,
     critical_stiffness, margin_sweep, simulate,
 )
