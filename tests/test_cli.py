@@ -479,3 +479,19 @@ def test_run_names_a_bad_parameter_file_and_an_unwritable_out(tmp_path, capsys):
     blocker.write_text("x")
     assert main(["run", str(path), "--steps", "5", "--out", str(blocker / "r.csv")]) == 2
     assert "exists and is not a folder" in _one_line_error(capsys)
+
+
+def test_a_reader_that_went_away_ends_the_command_quietly():
+    """``palpate blocks | head``: a closed pipe is no error to report (exit 141, as SIGPIPE would give)."""
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    read_end, write_end = os.pipe()
+    os.close(read_end)  # the reader is gone before the command writes anything
+    try:
+        done = subprocess.run([str(Path(sys.executable).parent / "palpate"), "blocks"], stdout=write_end,
+                              stderr=subprocess.PIPE, text=True, timeout=120)
+    finally:
+        os.close(write_end)
+    assert done.returncode == 141 and done.stderr == ""

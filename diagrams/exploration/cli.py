@@ -654,6 +654,9 @@ def _main(argv: list[str] | None) -> int:
         if not isinstance(exc, Terminated):
             print("palpate: interrupted", file=sys.stderr)
         return 130
+    except BrokenPipeError:  # the reader went away (palpate blocks | head): stop quietly, as a C tool would
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return 141
     except Exception as exc:  # noqa: BLE001 - a failed experiment: one line, exit 1
         if args.debug or os.environ.get("PALPATE_DEBUG"):
             traceback.print_exc()
