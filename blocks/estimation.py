@@ -101,11 +101,11 @@ and the 18-parameter update takes about 25 us instead of 0.7 us.
 
 from __future__ import annotations
 
-import numbers
 
 import numpy as np
 from numba import njit
 
+from . import checks
 from .base import Block, as_float_array
 from .layout import Fields
 
@@ -566,12 +566,6 @@ def _rls_update(k, x, u, p):
             raise RLSOverflowError(0, j, value, p[_RP.forgetting])
 
 
-def _positive_int(field: str, value) -> int:
-    if isinstance(value, bool) or not isinstance(value, numbers.Integral) or value < 1:
-        raise ValueError(f"{field} must be a positive integer, got {value!r}")
-    return int(value)
-
-
 def _forgetting(owner: str, value) -> float:
     lam = float(as_float_array(f"{owner} forgetting", value, ()))
     if not 0.0 < lam <= 1.0:
@@ -654,8 +648,8 @@ class RLS(Block):
                  weights=1.0, forgetting=1.0, covariance_cap=None, on_overflow="raise", **kw):
         super().__init__(**kw)
         owner = "RLS"
-        n = self.n_params = _positive_int(f"{owner} n_params", n_params)
-        m = self.n_outputs = _positive_int(f"{owner} n_outputs", n_outputs)
+        n = self.n_params = checks.count(f"{owner} n_params", n_params)
+        m = self.n_outputs = checks.count(f"{owner} n_outputs", n_outputs)
         P0 = _covariance(owner, initial_covariance, n)
         theta0 = _sized(owner, "initial_estimate", initial_estimate, n)
         w = _sized(owner, "weights", weights, m)

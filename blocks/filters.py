@@ -82,7 +82,7 @@ def _state_output(k, x, u, p, y):
 
 @njit(cache=True)
 def _store_input_update(k, x, u, p):
-    for i in range(u.size):
+    for i in range(x.size):
         x[_DELAY_X.x + i] = u[i]
 
 
@@ -142,7 +142,7 @@ def _lowpass_output(k, x, u, p, y):
 @njit(cache=True)
 def _lowpass_update(k, x, u, p):
     a = p[_LP.alpha]
-    for i in range(u.size):
+    for i in range(x.size):
         x[_LP_X.x + i] = x[_LP_X.x + i] + a * (u[i] - x[_LP_X.x + i])
 
 
@@ -198,32 +198,34 @@ class FirstOrderLowPass(Block):
 MAX_TAPS = 2**24
 """The longest MovingAverage (its history holds this many values per channel: 128 MiB of float64)."""
 
-_MA_HISTORY = Fields("MovingAverage history", ("ring", ("n", "w")), ("sum", "w"), ("position", 1))
-"""The ring of the last n inputs (row j: the input of w channels), their running sum, the ring's next row."""
+_MA_HISTORY = Fields("MovingAverage history", ("position", 1), ("sum", "w"), ("ring", ("n", "w")))
+"""The ring's next row, the running sum of the w channels, the ring of the last n inputs (row j: w channels)."""
 _MA_STATE = Fields("MovingAverage state", ("history", _MA_HISTORY))
-_MA_PARAMS = Fields("MovingAverage kernel parameters", ("n", 1), ("inv_n", 1), ("history", _MA_HISTORY.header()))
+_MA_PARAMS = Fields("MovingAverage kernel parameters", ("n", 1), ("inv_n", 1))
 _MA = _MA_PARAMS.at
 _MA_X = _MA_STATE.at
+_MA_BASE, _MA_PER_W = _MA_HISTORY.linear("w")
+"""Field f of the history of a width-w block starts at ``_MA_BASE.f + _MA_PER_W.f * w`` (compile-time constants)."""
 
 
 @njit(cache=True)
 def _moving_average_output(k, x, u, p, y):
     w = y.size
-    ring = _MA_X.history.ring
-    total = _MA_X.history.start + int(p[_MA.history.sum])
-    pos = int(x[_MA_X.history.start + int(p[_MA.history.position])])
+    at = _MA_X.history.start
+    ring = at + _MA_BASE.ring + _MA_PER_W.ring * w
+    pos = int(x[at + _MA_BASE.position])
     for i in range(w):
-        y[i] = (x[total + i] - x[ring + pos * w + i] + u[i]) * p[_MA.inv_n]
+        y[i] = (x[at + _MA_BASE.sum + i] - x[ring + pos * w + i] + u[i]) * p[_MA.inv_n]
 
 
 @njit(cache=True)
 def _moving_average_update(k, x, u, p):
     n = int(p[_MA.n])
     w = u.size
-    ring = _MA_X.history.ring
-    total = _MA_X.history.start + int(p[_MA.history.sum])
-    at = _MA_X.history.start + int(p[_MA.history.position])
-    pos = int(x[at])
+    at = _MA_X.history.start
+    ring = at + _MA_BASE.ring + _MA_PER_W.ring * w
+    total = at + _MA_BASE.sum
+    pos = int(x[at + _MA_BASE.position])
     for i in range(w):
         x[total + i] += u[i] - x[ring + pos * w + i]
         x[ring + pos * w + i] = u[i]
@@ -235,7 +237,7 @@ def _moving_average_update(k, x, u, p):
             for j in range(n):
                 acc += x[ring + j * w + i]
             x[total + i] = acc
-    x[at] = pos
+    x[at + _MA_BASE.position] = pos
 
 
 class MovingAverage(Block):
@@ -244,8 +246,9 @@ class MovingAverage(Block):
     Equals ``numpy.convolve(u, ones(n) / n)[:len(u)]`` per channel. O(1) work per
     tick for any ``n`` (a running sum, recomputed exactly every ``n`` ticks so
     rounding never accumulates: amortized O(1)). Ports: input ``u``, output
-    ``y``, any width (inherited). Parameter ``n`` (fixed once built). State
-    ``history``: the ring of the last ``n`` inputs, the running sum, the ring position.
+    ``y``, any width (inherited). Parameter ``n`` (fixed once built, at most
+    :data:`MAX_TAPS`). State ``history``: the ring position, the running sum, the
+    ring of the last ``n`` inputs.
 
     ``lti()`` is a delay-line realization (states ``u[k-1] .. u[k-n+1]``), not the ring.
     """
@@ -269,8 +272,7 @@ class MovingAverage(Block):
         if int(values["n"]) != self.n:
             raise ValueError(f"MovingAverage n cannot change from {self.n} to {values['n']}: it sizes the "
                              "state; make a new block instead")
-        w = self.output_width("y")
-        return _MA_PARAMS.pack(n=float(self.n), inv_n=1.0 / self.n, history=_MA_HISTORY.bases(n=self.n, w=w))
+        return _MA_PARAMS.pack(n=float(self.n), inv_n=1.0 / self.n)
 
     def lti(self, dt: float | None = None):
         w, n = _known_width(self), self.n

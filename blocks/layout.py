@@ -208,6 +208,29 @@ class Fields:
         body = cls(owner, *fields)
         return cls(owner, (name, body.header(f"{owner} bases")), *fields)
 
+    def linear(self, count: str = "w"):
+        """Bases that are linear in one count, as two namedtuples of compile-time constants
+        ``(constant, per_count)``: field f starts at ``constant.f + per_count.f * count`` (e.g. the
+        width w a kernel reads from ``y.size``). Fields after one whose size is not linear in the
+        count (a product of counts, a variable size) are not in them (use :meth:`header`)."""
+        names, const, coef = [], [], []
+        a, b = 0, 0
+        for name, size in zip(self._names, self._sizes):
+            names.append(name)
+            const.append(a)
+            coef.append(b)
+            if isinstance(size, int):
+                a += size
+            elif isinstance(size, tuple) and all(f == count or not isinstance(f, str) for f in size) \
+                    and sum(f == count for f in size) == 1:
+                b += int(np.prod([f for f in size if not isinstance(f, str)]))
+            elif isinstance(size, Fields) and _width(size) is not None:
+                a += size.size
+            else:
+                break
+        kind = _type_name(self.owner)
+        return (namedtuple(kind + "_base", names)(*const), namedtuple(kind + "_per_" + count, names)(*coef))
+
     @property
     def strides(self):
         """The row strides of fields declared with a shape (``("K", (3, 3))``: 3; ``(5, "sections")``:

@@ -80,6 +80,7 @@ import numba
 import numpy as np
 from numba import njit
 
+from . import checks
 from .base import Block, as_float_array
 from .layout import Fields
 
@@ -125,18 +126,6 @@ class ODEError(ValueError):
                     "the state is left at its value before this update")
         what = "rhs" if self.code == RHS_WIDTH else "output"
         return f"ODE {label!r}: {what} returned {self.index} values, expected {int(self.value)} (at t = {self.t:g} s)"
-
-
-def _check_positive_int(owner: str, field: str, value) -> int:
-    if isinstance(value, bool) or not isinstance(value, numbers.Integral) or value < 1:
-        raise ValueError(f"{owner} {field} must be a positive integer, got {value!r}")
-    return int(value)
-
-
-def _check_count(owner: str, field: str, value) -> int:
-    if isinstance(value, bool) or not isinstance(value, numbers.Integral) or value < 0:
-        raise ValueError(f"{owner} {field} must be a non-negative integer, got {value!r}")
-    return int(value)
 
 
 def _jit(owner: str, field: str, fn):
@@ -349,10 +338,10 @@ class ODE(Block):
         if not isinstance(method, str) or method not in METHODS:
             raise ValueError(f"{owner} method must be one of {METHODS}, got {method!r}")
         self.method = method
-        substeps = _check_positive_int(owner, "substeps", substeps)
+        substeps = checks.count(f"{owner} substeps", substeps)
         if substeps > _MAX_SUBSTEPS:
             raise ValueError(f"{owner} substeps must be at most {_MAX_SUBSTEPS:,}, got {substeps}")
-        m = _check_count(owner, "inputs", inputs)
+        m = checks.count(f"{owner} inputs", inputs, 0)
 
         x0 = as_float_array(f"{owner} x0", x0)
         if x0.ndim == 0:
@@ -368,7 +357,7 @@ class ODE(Block):
                 raise ValueError(
                     f"{owner} method 'semi-implicit-euler' needs positions=n_q: how many leading state "
                     f"components are positions (the rest are velocities); the state has {n}")
-            nq = _check_positive_int(owner, "positions", positions)
+            nq = checks.count(f"{owner} positions", positions)
             if not nq < n:
                 raise ValueError(f"{owner} positions must be between 1 and {n - 1} (the state has {n}), got {nq}")
         elif positions is not None:
@@ -383,7 +372,7 @@ class ODE(Block):
         else:
             if outputs is None:
                 raise ValueError(f"{owner} outputs: give the width q of y written by the output function")
-            q = _check_positive_int(owner, "outputs", outputs)
+            q = checks.count(f"{owner} outputs", outputs)
 
         values = self._user_params(owner, params)
         for pname, value in values.items():
@@ -602,7 +591,7 @@ class ODE(Block):
                 hint = " (params were given)" if with_p else (" (p needs params=...)" if arity == 4 else "")
                 raise ValueError(f"{owner} {field} takes {arity} arguments, expected {form}{hint}")
         rhs_j = _jit(owner, "rhs", rhs)
-        m = _check_count(owner, "inputs", inputs)
+        m = checks.count(f"{owner} inputs", inputs, 0)
         derivative = cls._wrapped(owner, name, "rhs", rhs_j, n, with_p, x0_arr, m, params, _wrap_rhs)
         out_fn, q = None, None
         if output is not None:

@@ -138,20 +138,22 @@ class Step(Block):
 # -- Sine ---------------------------------------------------------------------------
 
 
-_SINE_PARAMS = Fields.headed("Sine kernel parameters", ("dt", 1), ("amplitude", "w"), ("frequency", "w"),
-                             ("phase", "w"), ("offset", "w"))
-_SINE = _SINE_PARAMS.at
+_SINE_PARAMS = Fields("Sine kernel parameters", ("dt", 1), ("amplitude", "w"), ("frequency", "w"), ("phase", "w"),
+                     ("offset", "w"))
+_SINE, _SINE_PER_W = _SINE_PARAMS.linear("w")
+"""Field f of a Sine of width n starts at ``_SINE.f + _SINE_PER_W.f * n`` (compile-time constants)."""
 
 
 @njit(cache=True)
 def _sine_output(k, x, u, p, y):
     n = y.size
     t = k * p[_SINE.dt]
-    frequency = int(p[_SINE.at.frequency])
-    phase = int(p[_SINE.at.phase])
-    offset = int(p[_SINE.at.offset])
+    amplitude = _SINE.amplitude + _SINE_PER_W.amplitude * n
+    frequency = _SINE.frequency + _SINE_PER_W.frequency * n
+    phase = _SINE.phase + _SINE_PER_W.phase * n
+    offset = _SINE.offset + _SINE_PER_W.offset * n
     for i in range(n):
-        y[i] = p[_SINE.amplitude + i] * np.sin(2.0 * np.pi * p[frequency + i] * t + p[phase + i]) + p[offset + i]
+        y[i] = p[amplitude + i] * np.sin(2.0 * np.pi * p[frequency + i] * t + p[phase + i]) + p[offset + i]
 
 
 class Sine(Block):
@@ -182,7 +184,7 @@ class Sine(Block):
         with np.errstate(over="ignore"):
             omega = 2.0 * np.pi * np.asarray(values["frequency"], dtype=np.float64)
         _finite_coefficient("Sine frequency", "2 pi frequency (rad/s)", omega)
-        return _SINE_PARAMS.pack(dims={"w": w}, at=_SINE_PARAMS.bases(w=w), dt=dt, **values)
+        return _SINE_PARAMS.pack(dims={"w": w}, dt=dt, **values)
 
 
 # -- Chirp --------------------------------------------------------------------------

@@ -94,6 +94,7 @@ import numbers
 import numpy as np
 from numba import njit
 
+from .. import checks
 from ..base import Block, as_float_array
 from ..layout import Fields
 
@@ -120,26 +121,6 @@ def _unit_or_none(field: str, value) -> np.ndarray | None:
     if not norm > 0:
         raise ValueError(f"{field}: expected a nonzero direction, got {value!r}")
     return arr / norm
-
-
-def _real(field: str, value, lo=-math.inf, hi=math.inf, lo_open=False, hi_open=False) -> float:
-    if isinstance(value, bool) or not isinstance(value, (numbers.Real, np.ndarray, np.generic)):
-        raise ValueError(f"{field}: expected a number, got {value!r}")
-    arr = np.asarray(value, dtype=np.float64)
-    if arr.size != 1:
-        raise ValueError(f"{field}: expected a scalar, got shape {arr.shape}")
-    v = float(arr.reshape(-1)[0])
-    ok = math.isfinite(v) and (v > lo if lo_open else v >= lo) and (v < hi if hi_open else v <= hi)
-    if not ok:
-        interval = f"{'(' if lo_open else '['}{lo:g}, {hi:g}{')' if hi_open else ']'}"
-        raise ValueError(f"{field}: expected a finite value in {interval}, got {v!r}")
-    return v
-
-
-def _count(field: str, value, lo: int = 1) -> int:
-    if isinstance(value, bool) or not isinstance(value, (numbers.Integral, np.integer)) or value < lo:
-        raise ValueError(f"{field}: expected an integer >= {lo}, got {value!r}")
-    return int(value)
 
 
 _PLANE_FIELDS = Fields("plane of motion", ("has_plane", 1), ("normal", 3))
@@ -418,16 +399,16 @@ class LeastConstraint(Block):
     def __init__(self, plane_normal=(0.0, 0.0, 1.0), anisotropy_max=0.8, wall_ratio_min=0.3, **kw):
         super().__init__(**kw)
         self.plane_normal = _unit_or_none("LeastConstraint plane_normal", plane_normal)
-        self.declare_param("anisotropy_max", _real("LeastConstraint anisotropy_max", anisotropy_max, 0.0, 1.0,
+        self.declare_param("anisotropy_max", checks.in_range("LeastConstraint anisotropy_max", anisotropy_max, 0.0, 1.0,
                                                    lo_open=True))
-        self.declare_param("wall_ratio_min", _real("LeastConstraint wall_ratio_min", wall_ratio_min, 0.0))
+        self.declare_param("wall_ratio_min", checks.in_range("LeastConstraint wall_ratio_min", wall_ratio_min, 0.0))
         _LC_INPUTS.declare_inputs(self)
         _LC_OUTPUTS.declare_outputs(self, nonfinite=("singular_values", "anisotropy", "wall_ratio"))
         _LC_STATE.declare_states(self, scratch=np.zeros(_LC_SCRATCH.size))
 
     def pack_params(self, values, dt):
-        a = _real("LeastConstraint anisotropy_max", values["anisotropy_max"], 0.0, 1.0, lo_open=True)
-        r = _real("LeastConstraint wall_ratio_min", values["wall_ratio_min"], 0.0)
+        a = checks.in_range("LeastConstraint anisotropy_max", values["anisotropy_max"], 0.0, 1.0, lo_open=True)
+        r = checks.in_range("LeastConstraint wall_ratio_min", values["wall_ratio_min"], 0.0)
         return _LC_PARAMS.pack(plane=_plane_params(self.plane_normal), anisotropy_max=a, wall_ratio_min=r)
 
 
@@ -470,12 +451,12 @@ class ForceCorrector(Block):
     def __init__(self, plane_normal=(0.0, 0.0, 1.0), shrink=0.5, **kw):
         super().__init__(**kw)
         self.plane_normal = _unit_or_none("ForceCorrector plane_normal", plane_normal)
-        self.declare_param("shrink", _real("ForceCorrector shrink", shrink, 0.0, 1.0, lo_open=True))
+        self.declare_param("shrink", checks.in_range("ForceCorrector shrink", shrink, 0.0, 1.0, lo_open=True))
         _FC_INPUTS.declare_inputs(self, units={"f": "N"})
         _FC_OUTPUTS.declare_outputs(self)
 
     def pack_params(self, values, dt):
-        s = _real("ForceCorrector shrink", values["shrink"], 0.0, 1.0, lo_open=True)
+        s = checks.in_range("ForceCorrector shrink", values["shrink"], 0.0, 1.0, lo_open=True)
         return _FC_PARAMS.pack(plane=_plane_params(self.plane_normal), shrink=s)
 
 
@@ -660,8 +641,8 @@ class CleftMonitor(Block):
     def __init__(self, mu_p, distance, max_nodes=200, window=3, progress_fraction=0.3, boost=2.0, boost_max=4.0,
                  remedy=True, **kw):
         super().__init__(**kw)
-        self.max_nodes = _count("CleftMonitor max_nodes", max_nodes)
-        self.window = _count("CleftMonitor window", window)
+        self.max_nodes = checks.count("CleftMonitor max_nodes", max_nodes)
+        self.window = checks.count("CleftMonitor window", window)
         values = dict(mu_p=mu_p, distance=distance, progress_fraction=progress_fraction, boost=boost,
                       boost_max=boost_max, remedy=1.0 if remedy else 0.0)
         self._check(values)
@@ -676,13 +657,13 @@ class CleftMonitor(Block):
     @staticmethod
     def _check(values):
         out = {
-            "mu_p": _real("CleftMonitor mu_p (m)", values["mu_p"], 0.0, lo_open=True),
-            "distance": _real("CleftMonitor distance (m)", values["distance"], 0.0, lo_open=True),
-            "progress_fraction": _real("CleftMonitor progress_fraction", values["progress_fraction"], 0.0,
+            "mu_p": checks.in_range("CleftMonitor mu_p (m)", values["mu_p"], 0.0, lo_open=True),
+            "distance": checks.in_range("CleftMonitor distance (m)", values["distance"], 0.0, lo_open=True),
+            "progress_fraction": checks.in_range("CleftMonitor progress_fraction", values["progress_fraction"], 0.0,
                                        lo_open=True),
-            "boost": _real("CleftMonitor boost", values["boost"], 1.0, lo_open=True),
-            "boost_max": _real("CleftMonitor boost_max", values["boost_max"], 1.0),
-            "remedy": _real("CleftMonitor remedy", values["remedy"], 0.0, 1.0),
+            "boost": checks.in_range("CleftMonitor boost", values["boost"], 1.0, lo_open=True),
+            "boost_max": checks.in_range("CleftMonitor boost_max", values["boost_max"], 1.0),
+            "remedy": checks.in_range("CleftMonitor remedy", values["remedy"], 0.0, 1.0),
         }
         return out
 

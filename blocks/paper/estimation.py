@@ -15,6 +15,7 @@ import numbers
 import numpy as np
 from numba import njit
 
+from .. import checks
 from ..base import Block, as_float_array
 from ..estimation import (
     RLS_OVERFLOW, RLS_SKIPPED_NONFINITE, RLSOverflowError, _forgetting, _on_overflow, _sized,
@@ -168,12 +169,6 @@ def _impedance_estimator_update(k, x, u, p):
         x[_EX.f_history.previous + i] = u[_EU.f + i]
 
 
-def _positive_real(field: str, value) -> float:
-    if isinstance(value, bool) or not isinstance(value, numbers.Real) or not (np.isfinite(value) and value > 0):
-        raise ValueError(f"{field} must be a positive finite number, got {value!r}")
-    return float(value)
-
-
 def _symmetric_vech(field: str, value) -> np.ndarray:
     arr = as_float_array(field, value)
     if arr.ndim == 0:
@@ -306,7 +301,7 @@ class ImpedanceEstimator(Block):
         for clash in ("rate", "sample_time"):
             if clash in kw:
                 raise ValueError(f"{owner} runs at its sample period T; give T, not {clash}=")
-        T = _positive_real(f"{owner} T (sample period, s)", T)
+        T = checks.positive(f"{owner} T (sample period, s)", T)
         super().__init__(sample_time=T, **kw)
         self.T = T
         prior = np.asarray(prior_std, dtype=np.float64)
@@ -323,7 +318,7 @@ class ImpedanceEstimator(Block):
                 raise ValueError(f"{owner} initial must be (K0, B0, M0), got {len(initial)} items")
             q0 = np.concatenate([_symmetric_vech(f"{owner} initial {n}", v) for n, v in zip("KBM", initial)])
         self.with_bias = bool(with_bias)
-        b_std = _positive_real(f"{owner} bias_prior_std (N)", bias_prior_std)
+        b_std = checks.positive(f"{owner} bias_prior_std (N)", bias_prior_std)
         b0 = np.zeros(3) if initial_bias is None else _sized(owner, "initial_bias", initial_bias, 3)
         if not np.all(np.isfinite(b0)):
             raise ValueError(f"{owner} initial_bias must be finite (N), got {initial_bias!r}")
@@ -348,12 +343,12 @@ class ImpedanceEstimator(Block):
             raise ValueError(f"{owner} covariance_cap must be positive (inf for no cap), got {cap}")
         self._raise = _on_overflow(owner, on_overflow)
         self.on_overflow = on_overflow
-        self.declare_param("force_noise_std", _positive_real(f"{owner} force_noise_std (N)", force_noise_std))
+        self.declare_param("force_noise_std", checks.positive(f"{owner} force_noise_std (N)", force_noise_std))
         self.declare_param("forgetting", _forgetting(owner, forgetting))
         self.declare_param("covariance_cap", cap)
-        self.declare_param("convergence_window", _positive_real(f"{owner} convergence_window (s)", convergence_window))
-        self.declare_param("change_tol", _positive_real(f"{owner} change_tol", change_tol))
-        self.declare_param("std_tol", _positive_real(f"{owner} std_tol", std_tol))
+        self.declare_param("convergence_window", checks.positive(f"{owner} convergence_window (s)", convergence_window))
+        self.declare_param("change_tol", checks.positive(f"{owner} change_tol", change_tol))
+        self.declare_param("std_tol", checks.positive(f"{owner} std_tol", std_tol))
         self.with_reset = bool(with_reset)
         (_INPUTS if self.with_reset else _INPUTS_NO_RESET).declare_inputs(self, units={"p": "m", "f": "N"})
         _OUTPUTS.declare_outputs(self, units={"K": "N/m", "B": "N s/m", "M": "kg", "K_std": "N/m", "B_std": "N s/m",

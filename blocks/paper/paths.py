@@ -55,6 +55,7 @@ import math
 import numpy as np
 from numba import njit
 
+from .. import checks
 from ..base import Block, as_float_array
 from .projections import tangent_frame
 from ..layout import Fields
@@ -164,7 +165,7 @@ def plane_area(area_xy, normal, origin) -> tuple[float, float, float, float]:
     """
     x0, x1, y0, y1 = _area("area_xy", area_xy)
     u, v, _ = tangent_frame(normal)
-    o = _vector3("origin", origin)
+    o = checks.vector3("origin", origin)
     J = np.array([[u[0], v[0]], [u[1], v[1]]])
     if abs(np.linalg.det(J)) < 1e-9:
         raise ValueError(f"normal {np.asarray(normal).tolist()} gives a vertical scan plane, which covers no x-y area")
@@ -181,20 +182,6 @@ def _area(field: str, area) -> tuple[float, float, float, float]:
         raise ValueError(f"{field} must have min < max along the first axis and min <= max along the second, "
                          f"got {arr.tolist()}")
     return tuple(float(v) for v in arr)
-
-
-def _vector3(field: str, value) -> np.ndarray:
-    arr = np.atleast_1d(as_float_array(field, value)).reshape(-1)
-    if arr.size != 3 or not np.isfinite(arr).all():
-        raise ValueError(f"{field} must be 3 finite numbers, got {np.asarray(value).tolist()}")
-    return arr.astype(np.float64)
-
-
-def _positive(field: str, value) -> float:
-    arr = as_float_array(field, value)
-    if arr.size != 1 or not np.isfinite(arr).all() or not float(arr.reshape(-1)[0]) > 0:
-        raise ValueError(f"{field} must be a positive finite number, got {value!r}")
-    return float(arr.reshape(-1)[0])
 
 
 # -- kernels -----------------------------------------------------------------------------
@@ -363,10 +350,10 @@ class _ScanPath(Block):
         n = self._name
         out = {
             "area": np.array(_area(f"{n} area", values["area"])),
-            "spacing": np.array(_positive(f"{n} spacing", values["spacing"])),
-            "speed": np.array(_positive(f"{n} speed", values["speed"])),
-            "accel": np.array(_positive(f"{n} accel", values["accel"])),
-            "origin": _vector3(f"{n} origin", values["origin"]),
+            "spacing": np.array(checks.positive(f"{n} spacing", values["spacing"])),
+            "speed": np.array(checks.positive(f"{n} speed", values["speed"])),
+            "accel": np.array(checks.positive(f"{n} accel", values["accel"])),
+            "origin": checks.vector3(f"{n} origin", values["origin"]),
         }
         try:
             tangent_frame(values["normal"])
@@ -479,7 +466,7 @@ class CycloidPath(_ScanPath):
     def _check(self, values):
         out = super()._check(values)
         for field in ("a", "b"):
-            out[field] = np.array(_positive(f"CycloidPath {field}", values[field]))
+            out[field] = np.array(checks.positive(f"CycloidPath {field}", values[field]))
         if not out["b"] > out["a"]:
             raise ValueError(f"CycloidPath b must exceed a (a prolate cycloid), got a={float(out['a'])!r}, "
                              f"b={float(out['b'])!r}")

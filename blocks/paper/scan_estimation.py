@@ -58,7 +58,8 @@ import math
 import numpy as np
 from numba import njit
 
-from ..base import Block, as_float_array
+from .. import checks
+from ..base import Block
 from ..layout import Fields
 from .projections import _unit_normal
 
@@ -219,9 +220,9 @@ class NormalRegressor(Block):
         except ValueError as exc:
             raise ValueError(f"NormalRegressor {exc}") from None
         self.declare_param("normal", np.array(normal, dtype=np.float64).reshape(3))
-        self.declare_param("cutoff", _positive_scalar("NormalRegressor cutoff", cutoff))
-        self.declare_param("gate_force", _nonnegative_scalar("NormalRegressor gate_force", gate_force))
-        self.declare_param("settle", _nonnegative_scalar("NormalRegressor settle", settle))
+        self.declare_param("cutoff", checks.positive("NormalRegressor cutoff", cutoff))
+        self.declare_param("gate_force", checks.non_negative("NormalRegressor gate_force", gate_force))
+        self.declare_param("settle", checks.non_negative("NormalRegressor settle", settle))
         _REG_INPUTS.declare_inputs(self, units={"p": "m", "f": "N"})
         _REG_OUTPUTS.declare_outputs(self, nonfinite=("h", "z"))
         self.declare_direct_feedthrough(*[(i, o) for i in _REG_INPUTS.names for o in _REG_OUTPUTS.names])
@@ -307,14 +308,14 @@ class IndentationCorrection(Block):
             _unit_normal(normal)
         except ValueError as exc:
             raise ValueError(f"IndentationCorrection {exc}") from None
-        lam = _positive_scalar("IndentationCorrection forgetting", forgetting)
+        lam = checks.positive("IndentationCorrection forgetting", forgetting)
         if lam > 1.0:
             raise ValueError(f"IndentationCorrection forgetting must be in (0, 1], got {forgetting!r}")
         self.declare_param("normal", np.array(normal, dtype=np.float64).reshape(3))
         self.declare_param("forgetting", lam)
-        self.declare_param("force_noise_std", _nonnegative_scalar("IndentationCorrection force_noise_std",
+        self.declare_param("force_noise_std", checks.non_negative("IndentationCorrection force_noise_std",
                                                                   force_noise_std))
-        self.declare_param("min_stiffness", _positive_scalar("IndentationCorrection min_stiffness", min_stiffness))
+        self.declare_param("min_stiffness", checks.positive("IndentationCorrection min_stiffness", min_stiffness))
         _COR_INPUTS.declare_inputs(self, units={"p": "m"})
         _COR_OUTPUTS.declare_outputs(self, nonfinite=("indentation", "indentation_std", "surface"),
                                      units={"stiffness": "N/m", "damping": "N s/m", "stiffness_std": "N/m",
@@ -327,17 +328,3 @@ class IndentationCorrection(Block):
                                 variance_factor=1.0 / (1.0 + float(values["forgetting"])),
                                 force_noise_var=float(values["force_noise_std"]) ** 2,
                                 min_stiffness=float(values["min_stiffness"]))
-
-
-def _positive_scalar(field: str, value) -> float:
-    arr = as_float_array(field, value)
-    if arr.size != 1 or not (math.isfinite(float(arr.reshape(-1)[0])) and float(arr.reshape(-1)[0]) > 0):
-        raise ValueError(f"{field} must be a positive finite number, got {value!r}")
-    return float(arr.reshape(-1)[0])
-
-
-def _nonnegative_scalar(field: str, value) -> float:
-    arr = as_float_array(field, value)
-    if arr.size != 1 or not (math.isfinite(float(arr.reshape(-1)[0])) and float(arr.reshape(-1)[0]) >= 0):
-        raise ValueError(f"{field} must be a non-negative finite number, got {value!r}")
-    return float(arr.reshape(-1)[0])
