@@ -182,7 +182,7 @@ class FirstOrderLowPass(Block):
 
     def alpha(self, dt: float) -> float:
         """The smoothing factor for a diagram of base period ``dt``."""
-        return float(self.pack_params(self.params, dt)[0])
+        return float(self.pack_params(self.params, dt)[_LP.alpha])
 
     def lti(self, dt: float | None = None):
         """Per channel ``x[k+1] = (1-alpha) x + alpha u``, ``y = (1-alpha) x + alpha u``."""

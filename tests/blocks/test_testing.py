@@ -231,3 +231,10 @@ def test_python_kernels_give_the_compiled_result():
 def test_a_stopping_block_ends_the_run():
     run = run_block(Playback(np.ones((4, 1)), at_end="stop"), steps=10)
     assert run.stopped and 4 <= len(run.ticks) <= 5
+
+
+def test_the_readme_example_runs(tmp_path, monkeypatch):
+    from tests.test_readme import run_snippet
+
+    ns = run_snippet("run-block", tmp_path, monkeypatch)
+    assert ns["run"].outputs["y"].shape == (200, 2)
