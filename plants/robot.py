@@ -51,32 +51,12 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
+from palpate.blocks import checks
 from palpate.blocks.base import Block, StateSpaceLTI, as_float_array
 from palpate.blocks.filters import lti_period
 from palpate.blocks.layout import Fields
 
-__all__ = ["CartesianRobot", "per_axis"]
-
-
-def per_axis(owner: str, field: str, value, *, positive: bool = False, allow_inf: bool = False) -> np.ndarray:
-    """``value`` (scalar or 3 entries) as a (3,) float array, checked; ValueError names ``owner field``."""
-    try:
-        arr = np.array(value, dtype=np.float64)
-    except (TypeError, ValueError) as exc:
-        raise ValueError(f"{owner} {field} must be a number or 3 numbers, got {value!r}") from exc
-    arr = np.atleast_1d(arr)
-    if arr.ndim != 1 or arr.size not in (1, 3):
-        raise ValueError(f"{owner} {field} must be a scalar or have 3 entries (x, y, z), got shape {arr.shape}")
-    arr = np.broadcast_to(arr, 3).astype(np.float64).copy()
-    if np.isnan(arr).any():
-        raise ValueError(f"{owner} {field} contains NaN: {arr.tolist()}")
-    if not allow_inf and not np.isfinite(arr).all():
-        raise ValueError(f"{owner} {field} must be finite, got {arr.tolist()}")
-    if positive and (arr <= 0).any():
-        raise ValueError(f"{owner} {field} must be positive, got {arr.tolist()}")
-    if not positive and (arr < 0).any():
-        raise ValueError(f"{owner} {field} must be non-negative, got {arr.tolist()}")
-    return arr
+__all__ = ["CartesianRobot"]
 
 
 _PARAMS = Fields("CartesianRobot kernel parameters", ("h", 1), ("mass", 3), ("h_coulomb", 3), ("inv_mass_h_b", 3),
@@ -147,10 +127,10 @@ class CartesianRobot(Block):
     def __init__(self, mass, viscous=0.0, coulomb=0.0, force_limit=np.inf, x0=None, v0=None, **kw):
         super().__init__(**kw)
         name = "CartesianRobot"
-        self.declare_param("mass", per_axis(name, "mass", mass, positive=True))
-        self.declare_param("viscous", per_axis(name, "viscous", viscous))
-        self.declare_param("coulomb", per_axis(name, "coulomb", coulomb))
-        self.declare_param("force_limit", per_axis(name, "force_limit", force_limit, positive=True, allow_inf=True))
+        self.declare_param("mass", checks.per_axis(f"{name} mass", mass, minimum=0))
+        self.declare_param("viscous", checks.per_axis(f"{name} viscous", viscous, minimum=0, strict=False))
+        self.declare_param("coulomb", checks.per_axis(f"{name} coulomb", coulomb, minimum=0, strict=False))
+        self.declare_param("force_limit", checks.per_axis(f"{name} force_limit", force_limit, minimum=0, allow_inf=True))
         _INPUTS.declare_inputs(self, units={"f": "N", "f_ext": "N"})
         _OUTPUTS.declare_outputs(self, units={"p": "m", "v": "m/s"})
         _STATE.declare_states(self, p=self._initial("x0", x0), v=self._initial("v0", v0))
@@ -167,10 +147,10 @@ class CartesianRobot(Block):
 
     def pack_params(self, values, dt):
         name = "CartesianRobot"
-        m = per_axis(name, "mass", values["mass"], positive=True)
-        b = per_axis(name, "viscous", values["viscous"])
-        fc = per_axis(name, "coulomb", values["coulomb"])
-        lim = per_axis(name, "force_limit", values["force_limit"], positive=True, allow_inf=True)
+        m = checks.per_axis(f"{name} mass", values["mass"], minimum=0)
+        b = checks.per_axis(f"{name} viscous", values["viscous"], minimum=0, strict=False)
+        fc = checks.per_axis(f"{name} coulomb", values["coulomb"], minimum=0, strict=False)
+        lim = checks.per_axis(f"{name} force_limit", values["force_limit"], minimum=0, allow_inf=True)
         h = self.period(dt)
         return _PARAMS.pack(h=h, mass=m, h_coulomb=h * fc, inv_mass_h_b=1.0 / (m + h * b), force_limit=lim)
 

@@ -46,6 +46,7 @@ import numbers
 import numpy as np
 from numba import njit
 
+from palpate.blocks import checks
 from palpate.blocks.base import Block
 from palpate.blocks.layout import Fields
 
@@ -59,23 +60,6 @@ _NAME = "ForceSensor"
 _GOLDEN = 0x9E3779B97F4A7C15
 _MIX1 = 0xBF58476D1CE4E5B9
 _MIX2 = 0x94D049BB133111EB
-
-
-def _per_axis(field: str, value, *, positive=False, nonnegative=False, allow_inf=False) -> np.ndarray:
-    try:
-        arr = np.atleast_1d(np.array(value, dtype=np.float64))
-    except (TypeError, ValueError) as exc:
-        raise ValueError(f"{_NAME} {field} must be a number or 3 numbers, got {value!r}") from exc
-    if arr.ndim != 1 or arr.size not in (1, 3):
-        raise ValueError(f"{_NAME} {field} must be a scalar or have 3 entries (x, y, z), got shape {arr.shape}")
-    arr = np.broadcast_to(arr, 3).astype(np.float64).copy()
-    if np.isnan(arr).any() or (not allow_inf and not np.isfinite(arr).all()):
-        raise ValueError(f"{_NAME} {field} must be finite numbers, got {arr.tolist()}")
-    if positive and (arr <= 0).any():
-        raise ValueError(f"{_NAME} {field} must be positive, got {arr.tolist()}")
-    if nonnegative and (arr < 0).any():
-        raise ValueError(f"{_NAME} {field} must be non-negative, got {arr.tolist()}")
-    return arr
 
 
 def _seed(value) -> float:
@@ -173,10 +157,10 @@ class ForceSensor(Block):
         if rate is None and sample_time is None:
             sample_time = 2e-4
         super().__init__(rate=1 if rate is None else rate, offset=offset, sample_time=sample_time)
-        self.declare_param("noise_std", _per_axis("noise_std", noise_std, nonnegative=True))
-        self.declare_param("resolution", _per_axis("resolution", resolution, positive=True))
-        self.declare_param("bias", _per_axis("bias", bias))
-        self.declare_param("limit", _per_axis("limit", limit, positive=True, allow_inf=True))
+        self.declare_param("noise_std", checks.per_axis(f"{_NAME} noise_std", noise_std, minimum=0, strict=False))
+        self.declare_param("resolution", checks.per_axis(f"{_NAME} resolution", resolution, minimum=0))
+        self.declare_param("bias", checks.per_axis(f"{_NAME} bias", bias))
+        self.declare_param("limit", checks.per_axis(f"{_NAME} limit", limit, minimum=0, allow_inf=True))
         self.declare_param("seed", _seed(seed))
         self.declare_input("f", 3, unit="N")
         self.declare_output("y", 3, unit="N")
@@ -185,10 +169,10 @@ class ForceSensor(Block):
         _PARAMS.check(self, "param")
 
     def pack_params(self, values, dt):
-        return _PARAMS.pack(noise_std=_per_axis("noise_std", values["noise_std"], nonnegative=True),
-                            resolution=_per_axis("resolution", values["resolution"], positive=True),
-                            bias=_per_axis("bias", values["bias"]),
-                            limit=_per_axis("limit", values["limit"], positive=True, allow_inf=True),
+        return _PARAMS.pack(noise_std=checks.per_axis(f"{_NAME} noise_std", values["noise_std"], minimum=0, strict=False),
+                            resolution=checks.per_axis(f"{_NAME} resolution", values["resolution"], minimum=0),
+                            bias=checks.per_axis(f"{_NAME} bias", values["bias"]),
+                            limit=checks.per_axis(f"{_NAME} limit", values["limit"], minimum=0, allow_inf=True),
                             seed=_seed(values["seed"]))
 
     @property
