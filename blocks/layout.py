@@ -44,19 +44,27 @@ writes ``x[_X.clock]`` and compiles to the same code as ``x[0]``::
 **Sizes per channel or by a count.** A size may also be a count name (``"w"``,
 the block's width, or any name: ``"n"``) or a product of names and ints
 (``("n", "w")``: n rows of w values, row-major; ``(5, "sections")``). Such a
-field's offset, and every later one, depends on the instance: :meth:`resolve`
-gives the concrete layout for the counts, :meth:`header` the record of those
-bases (one value per field whose offset is not a constant) that the block packs
-into its kernel parameters with :meth:`bases`, so the kernel reads them by name
-from ``p``::
+field's offset, and every later one, depends on the instance. The declaration
+gives it in one of two ways, never as numbers written by hand:
 
-    STATE = Fields("MovingAverage state", ("ring", ("n", "w")), ("sum", "w"), ("position", 1))
-    PARAMS = Fields("MovingAverage kernel parameters", ("n", 1), ("inv_n", 1), ("x", STATE.header()))
-    _X, _P = STATE.at, PARAMS.at          # _X.ring == 0 (constant); _P.x.sum, _P.x.position: in p
-    ...
-    PARAMS.pack(n=n, inv_n=1 / n, x=STATE.bases(n=n, w=w))   # in pack_params
-    s = int(p[_P.x.sum])                                       # in the kernel: x[s + c] is channel c
+- :meth:`linear` (bases linear in one count, as compile-time constants): field f
+  starts at ``base.f + per_w.f * w``, with w the width the kernel reads from
+  ``y.size``::
 
+      HISTORY = Fields("MovingAverage history", ("position", 1), ("sum", "w"), ("ring", ("n", "w")))
+      BASE, PER_W = HISTORY.linear("w")
+      ring = BASE.ring + PER_W.ring * w                      # in the kernel
+
+- :meth:`header` and :meth:`bases` (any sizes): the record of the bases, packed
+  into the kernel parameters by ``pack_params`` and read by name from ``p``
+  (:meth:`headed` builds a record that starts with its own header)::
+
+      PARAMS = Fields.headed("Step kernel parameters", ("tick", 1), ("initial", "w"), ("final", "w"))
+      PARAMS.pack(dims={"w": w}, at=PARAMS.bases(w=w), tick=..., initial=..., final=...)
+      final = int(p[PARAMS.at.at.final])                      # in the kernel (PARAMS.at held as a constant)
+
+:attr:`strides` gives the row stride of a field declared with a shape
+(``("K", (3, 3))``: 3), and :meth:`resolve` the concrete layout for given counts.
 The declaring helpers take the same counts as ``dims={"n": n, "w": w}``.
 """
 
