@@ -131,8 +131,6 @@ def integer(field: str, value, lo: int | None = None, hi: int | None = None) -> 
     """``value`` as an int (Python or numpy integer; bool and integral floats refused) in ``[lo, hi]``."""
     if lo is not None and hi is not None:
         expected = f"an integer from {lo} to {hi}"
-    elif lo in (0, 1) and hi is None:
-        expected = "a positive integer" if lo == 1 else "a non-negative integer"
     elif lo is not None:
         expected = f"an integer >= {lo}"
     elif hi is not None:

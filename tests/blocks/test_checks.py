@@ -74,11 +74,11 @@ def test_integers_refuse_bool_and_floats_and_accept_numpy_ints():
     assert checks.count("n", np.int32(4)) == 4 and type(checks.count("n", np.int64(4))) is int
     assert checks.count("n", np.array(4)) == 4
     assert checks.count("n", 0, minimum=0) == 0
-    assert _message(checks.count, "n", True) == "n must be a positive integer, got True"
-    assert _message(checks.count, "n", 2.0) == "n must be a positive integer, got 2.0"
-    assert _message(checks.count, "n", 0) == "n must be a positive integer, got 0"
+    assert _message(checks.count, "n", True) == "n must be an integer >= 1, got True"
+    assert _message(checks.count, "n", 2.0) == "n must be an integer >= 1, got 2.0"
+    assert _message(checks.count, "n", 0) == "n must be an integer >= 1, got 0"
     assert _message(checks.integer, "k", 11, 0, 10) == "k must be an integer from 0 to 10, got 11"
-    assert _message(checks.count, "inputs", -1, 0) == "inputs must be a non-negative integer, got -1"
+    assert _message(checks.count, "inputs", -1, 0) == "inputs must be an integer >= 0, got -1"
     assert _message(checks.count, "taps", 1, 2) == "taps must be an integer >= 2, got 1"
 
 

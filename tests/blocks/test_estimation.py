@@ -426,8 +426,8 @@ def test_estimator_rejects_bad_input(kwargs, match):
 @pytest.mark.parametrize(
     "kwargs, match",
     [
-        (dict(n_params=0), "n_params must be a positive integer"),
-        (dict(n_outputs=2.5), "n_outputs must be a positive integer"),
+        (dict(n_params=0), "n_params must be an integer >= 1, got 0"),
+        (dict(n_outputs=2.5), "n_outputs must be an integer >= 1, got 2.5"),
         (dict(initial_covariance=-np.eye(3)), "positive definite"),
         (dict(initial_covariance=np.ones((2, 2))), "initial_covariance must be a scalar"),
         (dict(weights=[1.0, -1.0]), "weights must be non-negative"),

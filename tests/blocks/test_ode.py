@@ -416,16 +416,16 @@ def test_a_non_finite_derivative_stops_the_run_naming_the_block_and_the_entry():
 
 @pytest.mark.parametrize("kw, match", [
     ({"method": "rk45"}, r"ODE 'pendulum' method must be one of \('rk4', 'heun', 'semi-implicit-euler'\), got 'rk45'"),
-    ({"substeps": 0}, r"ODE 'pendulum' substeps must be a positive integer, got 0"),
-    ({"substeps": 2.5}, r"ODE 'pendulum' substeps must be a positive integer, got 2.5"),
-    ({"substeps": True}, r"ODE 'pendulum' substeps must be a positive integer, got True"),
+    ({"substeps": 0}, r"ODE 'pendulum' substeps must be an integer >= 1, got 0"),
+    ({"substeps": 2.5}, r"ODE 'pendulum' substeps must be an integer >= 1, got 2.5"),
+    ({"substeps": True}, r"ODE 'pendulum' substeps must be an integer >= 1, got True"),
     ({"x0": [[1.0, 0.0]]}, r"ODE 'pendulum' x0 must be a non-empty 1-D vector, got shape \(1, 2\)"),
     ({"x0": [1.0, np.inf]}, r"ODE 'pendulum' x0 must be finite"),
     ({"x0": [1.0, np.nan]}, r"ODE 'pendulum' x0 must be numbers without NaN, got \[1.0, nan\] \(contains NaN"),
     ({"method": "semi-implicit-euler"}, r"ODE 'pendulum' method 'semi-implicit-euler' needs positions=n_q"),
     ({"method": "semi-implicit-euler", "positions": 2}, r"ODE 'pendulum' positions must be between 1 and 1"),
     ({"positions": 1}, r"ODE 'pendulum' positions applies to method='semi-implicit-euler' only"),
-    ({"inputs": -1}, r"ODE 'pendulum' inputs must be a non-negative integer, got -1"),
+    ({"inputs": -1}, r"ODE 'pendulum' inputs must be an integer >= 0, got -1"),
     ({"params": {"substeps": 1.0}}, r"ODE 'pendulum' params: 'substeps' is the block's own parameter"),
 ])
 def test_bad_arguments_are_refused_naming_the_field(kw, match):
