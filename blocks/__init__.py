@@ -35,7 +35,7 @@ __all__ = [
 _MOVED_TO_PAPER = (
     "HybridForceMotion", "constraint_projection", "motion_projection", "tangent_frame", "surface_bases",
     "RasterPath", "CycloidPath", "plane_area", "ImpedanceModel", "ImpedanceEstimator",
-    "LeastConstraint", "ForceCorrector", "CleftMonitor", "TargetRamp", "StickSlipFriction",
+    "LeastConstraint", "ForceCorrector", "CleftMonitor", "TargetRamp",
 )
 
 
