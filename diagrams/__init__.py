@@ -4,7 +4,7 @@ The names below load on first use (``from palpate.diagrams import Diagram`` impo
 the engine then), so that ``palpate --version`` imports no numba.
 """
 
-from importlib import import_module as _import_module
+from palpate.diagrams.lazy import lazy_exports as _lazy_exports
 
 _WHERE = {
     "Diagram": ".diagram", "BlockHandle": ".diagram", "PortRef": ".diagram",
@@ -17,14 +17,4 @@ __all__ = [
     "DiagramError", "SimulationError", "SimulationInterrupted", "CacheWarning",
 ]
 
-
-def __getattr__(name: str):
-    if name in _WHERE:
-        value = getattr(_import_module(_WHERE[name], __name__), name)
-        globals()[name] = value
-        return value
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
-
-
-def __dir__():
-    return sorted(set(globals()) | set(__all__))
+__getattr__, __dir__ = _lazy_exports(globals(), _WHERE, __all__)

@@ -16,7 +16,7 @@ Every name here loads its submodule on first use, so importing the package (as t
 ``palpate`` command does) imports no numba, scipy or matplotlib.
 """
 
-from importlib import import_module as _import_module
+from palpate.diagrams.lazy import lazy_exports as _lazy_exports
 
 _WHERE = {  # public name -> the submodule that defines it (names load on first use; edit this table
             # when a name moves)
@@ -60,14 +60,4 @@ __all__ = [
     "score_exploration", "explore_phantom", "plot_exploration", "sensed_eps", "sensed_force", "sensed_steps",
 ]
 
-
-def __getattr__(name: str):
-    if name in _WHERE:
-        value = getattr(_import_module(_WHERE[name], __name__), name)
-        globals()[name] = value
-        return value
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
-
-
-def __dir__():
-    return sorted(set(globals()) | set(__all__))
+__getattr__, __dir__ = _lazy_exports(globals(), _WHERE, __all__)

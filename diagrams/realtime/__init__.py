@@ -9,7 +9,7 @@
 Generic: nothing here knows what the diagram is. Names load on first use.
 """
 
-from importlib import import_module as _import_module
+from palpate.diagrams.lazy import lazy_exports as _lazy_exports
 
 _WHERE = {
     "RealTimeRunner": ".runner", "TimingReport": ".runner", "OverrunError": ".runner",
@@ -18,14 +18,4 @@ _WHERE = {
 
 __all__ = list(_WHERE)
 
-
-def __getattr__(name: str):
-    if name in _WHERE:
-        value = getattr(_import_module(_WHERE[name], __name__), name)
-        globals()[name] = value
-        return value
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
-
-
-def __dir__():
-    return sorted(set(globals()) | set(__all__))
+__getattr__, __dir__ = _lazy_exports(globals(), _WHERE, __all__)
