@@ -6,8 +6,8 @@ from palpate.blocks import PID, MovingAverage, Sine, StateSpace, Sum
 from palpate.diagrams import Diagram
 
 
-def main():
-    """Run 10 s; returns the results (position and reference in m)."""
+def diagram() -> Diagram:
+    """The loop at a 1 ms base period: a 10 mm, 1 Hz sine reference, the PID on the error, the plant."""
     d = Diagram(dt=1e-3)
     d.add("ref", Sine(amplitude=0.01, frequency=1.0))
     d.add("err", Sum("+-"))
@@ -19,7 +19,12 @@ def main():
     d.connect("err.y", "pid.u")
     d.connect("pid.y", "plant.u")
     d.connect("plant.y", "filt.u")
-    sim = d.compile()
+    return d
+
+
+def main():
+    """Run 10 s; returns the results (position and reference in m)."""
+    sim = diagram().compile()
     res = sim.run(duration=10.0)
     worst = float(np.abs(res["plant.y"] - res["ref.y"])[2000:].max())
     print(f"max tracking error after 2 s: {1e3 * worst:.3f} mm of a 10 mm sine")

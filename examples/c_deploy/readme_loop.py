@@ -10,9 +10,10 @@ outputs ``ref`` and ``y`` (m), so the C program can print them.
 
 from __future__ import annotations
 
+import runpy
 import sys
+from pathlib import Path
 
-from palpate.blocks import PID, MovingAverage, Sine, StateSpace, Sum
 from palpate.diagrams import Diagram
 
 TICKS = 10_000
@@ -20,17 +21,9 @@ TICKS = 10_000
 
 
 def diagram() -> Diagram:
-    d = Diagram(dt=1e-3)                                   # base period: 1 ms
-    d.add("ref", Sine(amplitude=0.01, frequency=1.0))      # 10 mm, 1 Hz
-    d.add("err", Sum("+-"))
-    d.add("pid", PID(kp=200.0, ki=5000.0, kd=15.0, derivative_filter=200.0))
-    d.add("plant", StateSpace([[0, 1], [-200, -4]], [[0], [2]], [[1, 0]], [[0]], method="zoh"))
-    d.add("filt", MovingAverage(40))
-    d.connect("ref.y", "err.u1")
-    d.connect("filt.y", "err.u2")
-    d.connect("err.y", "pid.u")
-    d.connect("pid.y", "plant.u")
-    d.connect("plant.y", "filt.u")
+    """examples/closed_loop.py's loop (read from that file: examples/ is no package), its
+    reference and plant position exported."""
+    d = runpy.run_path(str(Path(__file__).resolve().parents[1] / "closed_loop.py"))["diagram"]()
     d.export_output("ref", "ref.y")
     d.export_output("y", "plant.y")
     return d
