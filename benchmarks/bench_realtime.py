@@ -35,9 +35,9 @@ import numpy as np
 from palpate.diagrams.realtime import PlantServer, RealTimeRunner, UdpPlant
 
 from .palpate_workloads import w1_diagram
+from .timing import CALLS, WARMUP, call_times_us
 
 HERE = Path(__file__).resolve().parent
-CALLS, WARMUP = 20_000, 2_000
 US = 1e6
 
 ECHO = """
@@ -88,15 +88,7 @@ def _times(call) -> dict:
 
 
 def _timed(call) -> dict:
-    for _ in range(WARMUP):
-        call()
-    times = np.empty(CALLS)
-    clock = time.perf_counter_ns
-    for i in range(CALLS):
-        t0 = clock()
-        call()
-        times[i] = clock() - t0
-    times /= 1e3
+    times = call_times_us(call)
     return {"p50_us": float(np.median(times)), "p99_us": float(np.percentile(times, 99)),
             "max_us": float(times.max())}
 

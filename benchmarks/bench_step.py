@@ -26,9 +26,9 @@ import numpy as np
 
 from .palpate_workloads import w1_diagram
 from .run import _assemble, _atomic
+from .timing import CALLS, WARMUP, call_times_us
 
 HERE = Path(__file__).resolve().parent
-CALLS, WARMUP = 20_000, 2_000
 STEP_INPUTS = {
     "0.01": 0.01, "1 (int)": 1, "np.float64(0.01)": np.float64(0.01), "np.float32(0.01)": np.float32(0.01),
     "np.int16(1)": np.int16(1), "np.array(0.01) (0-d)": np.array(0.01), "np.array([0.01])": np.array([0.01]),
@@ -39,15 +39,7 @@ STEP_INPUTS = {
 
 
 def latency_us(call) -> tuple[float, float]:
-    for _ in range(WARMUP):
-        call()
-    times = np.empty(CALLS)
-    clock = time.perf_counter_ns
-    for i in range(CALLS):
-        t0 = clock()
-        call()
-        times[i] = clock() - t0
-    times /= 1e3
+    times = call_times_us(call)
     return float(np.median(times)), float(np.percentile(times, 99))
 
 
