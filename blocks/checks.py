@@ -16,7 +16,7 @@ Scalars: :func:`real`, :func:`finite`, :func:`positive`, :func:`non_negative`,
 :func:`in_range`. Integers: :func:`integer`, :func:`count`. Arrays:
 :func:`float_array`, :func:`finite_array`, :func:`finite_or_inf`, :func:`per_axis`,
 :func:`vector3`, :func:`symmetric_positive_definite`,
-:func:`symmetric_positive_semidefinite`. Others: :func:`one_of`, :func:`identifier`,
+:func:`symmetric_positive_semidefinite`, :func:`limits`. Others: :func:`one_of`, :func:`identifier`,
 :func:`callable_`, :func:`width`.
 """
 
@@ -31,7 +31,7 @@ import numpy as np
 __all__ = [
     "MAX_WIDTH", "show", "real", "finite", "positive", "non_negative", "in_range", "integer", "count",
     "float_array", "finite_array", "finite_or_inf", "per_axis", "vector3", "symmetric_positive_definite",
-    "symmetric_positive_semidefinite", "one_of", "identifier", "callable_", "width",
+    "symmetric_positive_semidefinite", "limits", "one_of", "identifier", "callable_", "width",
 ]
 
 MAX_WIDTH = 2**24
@@ -285,6 +285,28 @@ def symmetric_positive_definite(field: str, value, n: int | None = None, *, semi
 def symmetric_positive_semidefinite(field: str, value, n: int | None = None, **options) -> np.ndarray:
     """:func:`symmetric_positive_definite` with ``semi=True``."""
     return symmetric_positive_definite(field, value, n, semi=True, **options)
+
+
+def limits(owner: str, lower, upper, width: int = 1) -> tuple[np.ndarray, np.ndarray]:
+    """Lower and upper bounds broadcast to ``width`` channels, as two (width,) float64 arrays.
+
+    -inf / +inf mean no bound; a lower bound of +inf or an upper bound of -inf (which
+    leave nothing to clip to) is refused, and so is ``lower > upper`` in any channel.
+    Fields are named ``"<owner> lower"`` and ``"<owner> upper"``.
+    """
+    lo = np.broadcast_to(np.ravel(np.asarray(lower, dtype=np.float64)), width).astype(np.float64)
+    hi = np.broadcast_to(np.ravel(np.asarray(upper, dtype=np.float64)), width).astype(np.float64)
+    for name, bound, infinity in (("lower", lo, np.inf), ("upper", hi, -np.inf)):
+        at = np.flatnonzero(bound == infinity)
+        if at.size:
+            raise ValueError(f"{owner} {name} must not be {infinity}, got {name}[{int(at[0])}] = {infinity} "
+                             "(use -inf for no lower bound, +inf for no upper bound)")
+    bad = np.flatnonzero(lo > hi)
+    if bad.size:
+        i = int(bad[0])
+        raise ValueError(f"{owner} lower must not exceed upper: lower[{i}] = {lo[i]} > upper[{i}] = {hi[i]}"
+                         + (f" (and {bad.size - 1} more)" if bad.size > 1 else ""))
+    return lo, hi
 
 
 # -- others ----------------------------------------------------------------------------

@@ -19,6 +19,7 @@ import numbers
 import numpy as np
 from numba import njit
 
+from . import checks
 from .base import Block, StateSpaceLTI, as_float_array
 from .filters import require_period
 from .layout import Fields
@@ -53,19 +54,6 @@ def _common_width(owner: str, width, fields: dict[str, np.ndarray]) -> int | Non
 
 def _broadcast(value: np.ndarray, w: int) -> np.ndarray:
     return np.broadcast_to(np.asarray(value, dtype=np.float64), (w,)).astype(np.float64)
-
-
-def _check_finite(owner: str, field: str, value: np.ndarray) -> None:
-    if not np.isfinite(value).all():
-        raise ValueError(f"{owner} {field} must be finite, got {np.asarray(value).tolist()}")
-
-
-def _check_limits(owner: str, lower: np.ndarray, upper: np.ndarray, w: int) -> None:
-    lo, hi = _broadcast(lower, w), _broadcast(upper, w)
-    if np.any(lo > hi):
-        raise ValueError(f"{owner} lower must not exceed upper, got lower={lo.tolist()}, upper={hi.tolist()}")
-    if np.any(lo == np.inf) or np.any(hi == -np.inf):
-        raise ValueError(f"{owner} lower must be < +inf and upper > -inf, got lower={lo.tolist()}, upper={hi.tolist()}")
 
 
 # -- PID ----------------------------------------------------------------------------------
@@ -308,13 +296,13 @@ class PID(Block):
     @staticmethod
     def _check(values, w: int) -> None:
         for name in ("kp", "ki", "kd"):
-            _check_finite("PID", name, values[name])
+            checks.finite_array(f"PID {name}", values[name])
         nf = np.asarray(values["derivative_filter"])
         if np.any(~(nf > 0)):
             raise ValueError(
                 f"PID derivative_filter must be positive (rad/s) or inf (no filter), got {nf.tolist()}"
             )
-        _check_limits("PID", values["lower"], values["upper"], w)
+        checks.limits("PID", values["lower"], values["upper"], w)
         if "kt" in values:
             _kt("PID", values["kt"])
 
@@ -509,7 +497,7 @@ class DiscreteIntegrator(Block):
         if self.track:
             arrays["kt"] = _kt("DiscreteIntegrator", math.inf if kt is None else kt)
         init = _channel_values("DiscreteIntegrator", "initial", initial)
-        _check_finite("DiscreteIntegrator", "initial", init)
+        checks.finite_array("DiscreteIntegrator initial", init)
         w = _common_width("DiscreteIntegrator", width, {**arrays, "initial": init})
         self._check(arrays, w or 1)
         self._initial = init
@@ -531,8 +519,8 @@ class DiscreteIntegrator(Block):
 
     @staticmethod
     def _check(values, w: int) -> None:
-        _check_finite("DiscreteIntegrator", "gain", values["gain"])
-        _check_limits("DiscreteIntegrator", values["lower"], values["upper"], w)
+        checks.finite_array("DiscreteIntegrator gain", values["gain"])
+        checks.limits("DiscreteIntegrator", values["lower"], values["upper"], w)
         if "kt" in values:
             _kt("DiscreteIntegrator", values["kt"])
 

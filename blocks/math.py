@@ -7,6 +7,7 @@ import math
 import numpy as np
 from numba import njit
 
+from . import checks
 from .base import Block, StateSpaceLTI, as_float_array
 from .layout import Fields
 
@@ -243,21 +244,7 @@ class Saturation(Block):
         self._bounds(self.params, width or 1)
 
     def _bounds(self, values, width: int) -> tuple[np.ndarray, np.ndarray]:
-        lo = np.broadcast_to(np.ravel(values["lower"]), width)
-        hi = np.broadcast_to(np.ravel(values["upper"]), width)
-        for name, bound, infinity in (("lower", lo, np.inf), ("upper", hi, -np.inf)):
-            at = np.flatnonzero(bound == infinity)
-            if at.size:
-                raise ValueError(f"Saturation {name} must not be {infinity}, got {name}[{int(at[0])}] = {infinity} "
-                                 "(use -inf for no lower bound, +inf for no upper bound)")
-        bad = np.flatnonzero(lo > hi)
-        if bad.size:
-            i = int(bad[0])
-            raise ValueError(
-                f"Saturation lower must not exceed upper: lower[{i}] = {lo[i]} > upper[{i}] = {hi[i]}"
-                + (f" (and {bad.size - 1} more)" if bad.size > 1 else "")
-            )
-        return lo, hi
+        return checks.limits("Saturation", values["lower"], values["upper"], width)
 
     def configure(self, dt):
         w = self.output_width("y")

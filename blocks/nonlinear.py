@@ -12,6 +12,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
+from . import checks
 from .base import Block
 from .control import _broadcast, _channel_values, _common_width
 from .layout import Fields
@@ -19,15 +20,9 @@ from .layout import Fields
 __all__ = ["RateLimiter", "DeadZone", "Quantizer", "Relay"]
 
 
-def _finite_or_inf(owner: str, field: str, value) -> np.ndarray:
-    return _channel_values(owner, field, value)
-
-
 def _finite(owner: str, field: str, value) -> np.ndarray:
-    arr = _channel_values(owner, field, value)
-    if not np.isfinite(arr).all():
-        raise ValueError(f"{owner} {field} must be finite, got {np.asarray(arr).tolist()}")
-    return arr
+    """A finite scalar or one finite value per channel (0-d for a scalar)."""
+    return checks.finite_array(f"{owner} {field}", _channel_values(owner, field, value))
 
 
 class _ElementWise(Block):
@@ -118,7 +113,7 @@ class RateLimiter(_ElementWise):
     def __init__(self, rising, falling, initial=None, width: int | None = None, **kw):
         super().__init__(**kw)
         owner = "RateLimiter"
-        arrays = {"rising": _finite_or_inf(owner, "rising", rising), "falling": _finite_or_inf(owner, "falling", falling)}
+        arrays = {"rising": _channel_values(owner, "rising", rising), "falling": _channel_values(owner, "falling", falling)}
         self._check(arrays)
         self._initial = None if initial is None else _finite(owner, "initial", initial)
         self._declare_ports(owner, width, arrays, **({} if initial is None else {"initial": self._initial}))
@@ -186,8 +181,7 @@ class DeadZone(_ElementWise):
     def pack_params(self, values, dt):
         lower, upper = self._rows(values, ("lower", "upper"))
         for name, arr in (("lower", lower), ("upper", upper)):
-            if not np.isfinite(arr).all():
-                raise ValueError(f"DeadZone {name} must be finite, got {arr.tolist()}")
+            checks.finite_array(f"DeadZone {name}", arr)
         _ordered("DeadZone", lower, upper, "lower", "upper")
         return np.concatenate([lower, upper])
 
@@ -290,7 +284,6 @@ class Relay(_ElementWise):
     def pack_params(self, values, dt):
         rows = self._rows(values, ("on", "off", "on_value", "off_value"))
         for name, arr in zip(("on", "off", "on_value", "off_value"), rows):
-            if not np.isfinite(arr).all():
-                raise ValueError(f"Relay {name} must be finite, got {arr.tolist()}")
+            checks.finite_array(f"Relay {name}", arr)
         _ordered("Relay", rows[1], rows[0], "off", "on")
         return np.concatenate(rows)

@@ -150,3 +150,15 @@ def test_one_of_identifier_callable_width():
     assert _message(checks.width, "width", -3) == (
         f"width must be an integer from 0 to {checks.MAX_WIDTH} or None (inherit), got -3")
     assert _message(checks.width, "width", True).endswith("got True")
+
+
+def test_limits_broadcasts_and_names_the_offending_channel():
+    lo, hi = checks.limits("Clip", -1.0, np.array([1.0, np.inf]), 2)
+    np.testing.assert_array_equal(lo, [-1.0, -1.0])
+    np.testing.assert_array_equal(hi, [1.0, np.inf])
+    with pytest.raises(ValueError, match=r"^Clip lower must not exceed upper: lower\[1\] = 3.0 > upper\[1\] = 2.0$"):
+        checks.limits("Clip", [0.0, 3.0], 2.0, 2)
+    with pytest.raises(ValueError, match=r"^Clip lower must not be inf, got lower\[0\] = inf \(use -inf"):
+        checks.limits("Clip", np.inf, np.inf)
+    with pytest.raises(ValueError, match=r"^Clip upper must not be -inf, got upper\[2\] = -inf"):
+        checks.limits("Clip", -np.inf, [0.0, 1.0, -np.inf], 3)
