@@ -197,13 +197,9 @@ def _two_materials(gx, gy, is_hard, indentation: float, tensor: bool, relation: 
 
 
 @dataclass(frozen=True, eq=False)
-class StiffnessPhantom:
-    """Flat silicone phantom: Shore A 41 where ``is_hard``, Shore A 27 elsewhere.
-
-    The hard region lies below the curved boundary
-    y = boundary_offset + boundary_amplitude * sin(2 pi x / boundary_wavelength),
-    which gives it exactly half of the 16 x 16 mm explored area ``bounds``.
-    """
+class _TwoMaterialPhantom:
+    """What every two-material silicone phantom has: its surface and stiffness maps over ``bounds``
+    (m), the two materials' Shore A hardness, Young's modulus (Pa) and normal stiffness (N/m)."""
 
     surface: HeightMap
     stiffness: StiffnessMap
@@ -214,17 +210,28 @@ class StiffnessPhantom:
     soft_youngs_modulus: float
     hard_stiffness: float
     soft_stiffness: float
+
+    @property
+    def stiffness_ratio(self) -> float:
+        """Hard over soft normal stiffness."""
+        return self.hard_stiffness / self.soft_stiffness
+
+
+@dataclass(frozen=True, eq=False)
+class StiffnessPhantom(_TwoMaterialPhantom):
+    """Flat silicone phantom: Shore A 41 where ``is_hard``, Shore A 27 elsewhere.
+
+    The hard region lies below the curved boundary
+    y = boundary_offset + boundary_amplitude * sin(2 pi x / boundary_wavelength),
+    which gives it exactly half of the 16 x 16 mm explored area ``bounds``.
+    """
+
     boundary_offset: float
     boundary_amplitude: float
     boundary_wavelength: float
     friction: float = 0.3
     """Probe-phantom friction coefficient: a dry rubber-like photopolymer on a polished steel
     probe grips (rubber on steel 0.5-1); 0.3, the upper end of the instrument range."""
-
-    @property
-    def stiffness_ratio(self) -> float:
-        """Hard over soft normal stiffness."""
-        return self.hard_stiffness / self.soft_stiffness
 
     def boundary_y(self, x) -> np.ndarray:
         """y (m) of the material boundary at x (m)."""
@@ -434,7 +441,7 @@ def kidney_fissure(spacing: float = 0.25 * MM) -> KidneyFissure:
 # stiff round inclusions in a soft matrix
 
 @dataclass(frozen=True, eq=False)
-class InclusionPhantom:
+class InclusionPhantom(_TwoMaterialPhantom):
     """Flat silicone phantom: Shore A 41 discs (the inclusions) in a Shore A 27 matrix.
 
     Usable wherever a :class:`StiffnessPhantom` is (``surface``, ``stiffness``,
@@ -443,24 +450,10 @@ class InclusionPhantom:
     ``radii`` (m), which lie inside ``bounds`` and do not touch one another.
     """
 
-    surface: HeightMap
-    stiffness: StiffnessMap
-    bounds: tuple[float, float, float, float]
-    hard_shore_a: float
-    soft_shore_a: float
-    hard_youngs_modulus: float
-    soft_youngs_modulus: float
-    hard_stiffness: float
-    soft_stiffness: float
     centres: tuple
     radii: tuple
     friction: float = 0.3
     """Probe-phantom friction coefficient, as :class:`StiffnessPhantom`'s."""
-
-    @property
-    def stiffness_ratio(self) -> float:
-        """Hard over soft normal stiffness."""
-        return self.hard_stiffness / self.soft_stiffness
 
     def _radial(self, x, y) -> np.ndarray:
         """Distance (m) of (x, y) from each centre, shape (n_inclusions,) + broadcast shape."""
