@@ -113,7 +113,8 @@ class RateLimiter(_ElementWise):
     def __init__(self, rising, falling, initial=None, width: int | None = None, **kw):
         super().__init__(**kw)
         owner = "RateLimiter"
-        arrays = {"rising": _channel_values(owner, "rising", rising), "falling": _channel_values(owner, "falling", falling)}
+        arrays = {"rising": _channel_values(owner, "rising", rising),
+                  "falling": _channel_values(owner, "falling", falling)}
         self._check(arrays)
         self._initial = None if initial is None else _finite(owner, "initial", initial)
         self._declare_ports(owner, width, arrays, **({} if initial is None else {"initial": self._initial}))

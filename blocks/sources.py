@@ -22,10 +22,6 @@ from .layout import Fields
 __all__ = ["Constant", "Step", "Sine", "Chirp", "Playback"]
 
 
-def _vector(field: str, value) -> np.ndarray:
-    return np.atleast_1d(as_float_array(field, value)).ravel()
-
-
 def _broadcast(owner: str, arrays: dict[str, np.ndarray]) -> tuple[int, dict[str, np.ndarray]]:
     """The common width of 1-D parameter arrays (each of size 1 or that width) and the broadcast copies."""
     width = max(a.size for a in arrays.values())
@@ -38,13 +34,6 @@ def _broadcast(owner: str, arrays: dict[str, np.ndarray]) -> tuple[int, dict[str
             raise ValueError(f"{owner} {name} has {a.size} entries; expected 1 or {width} ({sizes})")
         out[name] = np.broadcast_to(a, width).copy()
     return width, out
-
-
-def _scalar(field: str, value) -> float:
-    arr = as_float_array(field, value)
-    if arr.size != 1:
-        raise ValueError(f"{field} must be a scalar, got shape {arr.shape}")
-    return float(arr.reshape(-1)[0])
 
 
 def _finite_coefficient(field: str, what: str, value) -> None:
@@ -77,7 +66,7 @@ class Constant(Block):
 
     def __init__(self, value, **kw):
         super().__init__(**kw)
-        value = _vector("Constant value", value)
+        value = checks.finite_or_inf("Constant value", value).reshape(-1)
         self.declare_param("value", value)
         self.declare_output("y", value.size)
 
@@ -118,10 +107,11 @@ class Step(Block):
 
     def __init__(self, time: float = 0.0, final=1.0, initial=0.0, **kw):
         super().__init__(**kw)
-        width, values = _broadcast("Step", {"initial": _vector("Step initial", initial), "final": _vector("Step final", final)})
+        width, values = _broadcast("Step", {"initial": checks.finite_or_inf("Step initial", initial).reshape(-1),
+                                          "final": checks.finite_or_inf("Step final", final).reshape(-1)})
         self.declare_param("initial", values["initial"])
         self.declare_param("final", values["final"])
-        self.declare_param("time", _scalar("Step time", time), finite=True)
+        self.declare_param("time", checks.real("Step time", checks.finite_or_inf("Step time", time)), finite=True)
         self.declare_output("y", width)
 
     def pack_params(self, values, dt):
@@ -173,7 +163,8 @@ class Sine(Block):
     def __init__(self, amplitude=1.0, frequency=1.0, phase=0.0, offset=0.0, **kw):
         super().__init__(**kw)
         raw = dict(amplitude=amplitude, frequency=frequency, phase=phase, offset=offset)
-        _, values = _broadcast("Sine", {name: _vector(f"Sine {name}", v) for name, v in raw.items()})
+        _, values = _broadcast("Sine", {name: checks.finite_or_inf(f"Sine {name}", v).reshape(-1)
+                                        for name, v in raw.items()})
         for name, a in values.items():
             self.declare_param(name, a, finite=True)
         self.declare_output("y", values["amplitude"].size)
@@ -255,10 +246,12 @@ class Chirp(Block):
             raise ValueError(f"Chirp method must be one of {self.METHODS}, got {method!r}")
         self.method = method
         raw = dict(amplitude=amplitude, f0=f0, f1=f1, phase=phase, offset=offset)
-        _, values = _broadcast("Chirp", {name: _vector(f"Chirp {name}", v) for name, v in raw.items()})
+        _, values = _broadcast("Chirp", {name: checks.finite_or_inf(f"Chirp {name}", v).reshape(-1)
+                                         for name, v in raw.items()})
         for name, a in values.items():
             self.declare_param(name, a, finite=True)
-        self.declare_param("duration", _scalar("Chirp duration", duration), finite=True)
+        duration = checks.real("Chirp duration", checks.finite_or_inf("Chirp duration", duration))
+        self.declare_param("duration", duration, finite=True)
         self.declare_output("y", values["amplitude"].size)
         self.pack_params(self.params, 1.0)  # validate now, not only at compile
 

@@ -93,7 +93,7 @@ def test_step_scalar_initial_broadcasts_to_vector_final():
 def test_step_bad_inputs_name_the_field():
     with pytest.raises(ValueError, match=r"Step initial has 2 entries; expected 1 or 3 \(initial: 2, final: 3\)"):
         Step(final=[1, 2, 3], initial=[0, 0])
-    with pytest.raises(ValueError, match="Step time must be a scalar"):
+    with pytest.raises(ValueError, match=r"Step time must be a number, got \[0.1, 0.2\]$"):
         Step(time=[0.1, 0.2])
     with pytest.raises(ValueError, match="Step initial"):
         Step(initial=np.nan)
