@@ -31,6 +31,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from ..cache import compiled_copy
 from ..compiler import FlatBlock, kernels_of
 
 __all__ = ["FD_STEP", "FD_FLOOR", "BlockJacobian", "block_jacobian"]
@@ -61,8 +62,12 @@ class BlockJacobian:
 
 
 def block_tick(fb: FlatBlock, k: int, p: np.ndarray):
-    """``tick(x, u) -> concatenate([y, x+])`` of the block at tick ``k``: output, then update, on copies."""
-    output, update = kernels_of(fb.block)
+    """``tick(x, u) -> concatenate([y, x+])`` of the block at tick ``k``: output, then update, on copies.
+
+    The kernels run as the compiled loop's copies of them (``cache.compiled_copy``), keyed by the
+    identity of the code they run, so an edited constant they read is never served stale.
+    """
+    output, update = (compiled_copy(fn, "call") for fn in kernels_of(fb.block))
     ny = fb.y.stop - fb.y.start
     k = int(k)
 

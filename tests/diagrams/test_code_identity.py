@@ -206,6 +206,35 @@ def test_an_edited_constant_reaches_the_next_compile_in_the_same_process(probe_f
             sys.modules.pop(name, None)
 
 
+def test_linearizing_by_finite_differences_reads_the_edited_constant(probe_folder, monkeypatch):
+    """The linearizer runs a block's kernels outside the loop too: as the loop's copies, never stale."""
+    monkeypatch.syspath_prepend(str(probe_folder))
+    monkeypatch.setenv("PALPATE_CACHE_DIR", str(probe_folder / "cache"))
+    for name in ("probe_consts", "probe_kernels"):
+        sys.modules.pop(name, None)
+    try:
+        import probe_kernels
+
+        from palpate.blocks import Constant
+        from palpate.diagrams import Diagram
+        from palpate.diagrams.analysis import linearize
+
+        def gain():  # y = GAIN * u through the helper: D of the model from u to y, by finite differences
+            d = Diagram(dt=DT)
+            d.add("src", Constant(U))
+            d.add("helper", probe_kernels.Probe(probe_kernels.helper_output))
+            d.connect("src.y", "helper.u")
+            return float(np.asarray(linearize(d, inputs="helper.u", outputs="helper.y").D)[0, 0])
+
+        assert gain() == pytest.approx(2.0, rel=1e-6)
+        assert probe_kernels.helper(1.0) == 2.0  # the user's own dispatcher, compiled with the old value
+        probe_kernels.GAIN = 7.0
+        assert gain() == pytest.approx(7.0, rel=1e-6)
+    finally:
+        for name in ("probe_consts", "probe_kernels"):
+            sys.modules.pop(name, None)
+
+
 def test_the_identity_covers_enum_members_and_class_attributes():
     from palpate.diagrams.cache import kernel_fingerprint
 
