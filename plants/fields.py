@@ -173,27 +173,6 @@ def _broadcast_xy(x, y):
     return x.shape, x.reshape(-1), y.reshape(-1)
 
 
-BOUNDS_TOLERANCE = 1e-9
-"""How far (m) a query may lie outside a map's grid and still count as on it (rounding of grid coordinates)."""
-
-
-def check_inside(bounds, x, y, what: str = "point", owner: str = "map", attribute: str = "") -> None:
-    """ValueError naming the first point (m) outside ``bounds`` = (x_min, x_max, y_min, y_max) m, and the bounds.
-
-    Outside its grid a map would only repeat its edge values, so a ground-truth query there is refused.
-    """
-    x0, x1, y0, y1 = bounds
-    x, y = np.broadcast_arrays(np.asarray(x, dtype=np.float64), np.asarray(y, dtype=np.float64))
-    tol = BOUNDS_TOLERANCE
-    ok = (x >= x0 - tol) & (x <= x1 + tol) & (y >= y0 - tol) & (y <= y1 + tol)
-    if not np.all(ok):
-        i = int(np.flatnonzero(~ok.reshape(-1))[0])
-        px, py = float(x.reshape(-1)[i]), float(y.reshape(-1)[i])
-        where = f" ({attribute})" if attribute else ""
-        raise ValueError(f"{what} ({px:g}, {py:g}) m lies outside the {owner}, x in [{x0:g}, {x1:g}] m "
-                         f"and y in [{y0:g}, {y1:g}] m{where}")
-
-
 # ----------------------------------------------------------------------------
 # bicubic Hermite interpolation of heights, numpy side
 
@@ -430,14 +409,12 @@ class HeightMap(RecordsArguments):
         return float(self.x[0]), float(self.x[-1]), float(self.y[0]), float(self.y[-1])
 
     def height(self, x, y) -> np.ndarray:
-        """Surface height (m) at points (x, y) m, broadcast together; ValueError for a point off the grid."""
-        check_inside(self.bounds, x, y, owner="height map's grid", attribute="HeightMap.bounds")
+        """Surface height (m) at points (x, y) m, broadcast together."""
         shape, xf, yf = _broadcast_xy(x, y)
         return _bicubic(self.x, self.y, self._nodes, xf, yf)[0].reshape(shape)
 
     def gradient(self, x, y) -> tuple[np.ndarray, np.ndarray]:
-        """Slopes (dz/dx, dz/dy) (dimensionless) at points (x, y) m; ValueError for a point off the grid."""
-        check_inside(self.bounds, x, y, owner="height map's grid", attribute="HeightMap.bounds")
+        """Slopes (dz/dx, dz/dy) (dimensionless) at points (x, y) m."""
         shape, xf, yf = _broadcast_xy(x, y)
         _, dzdx, dzdy = _bicubic(self.x, self.y, self._nodes, xf, yf)
         return dzdx.reshape(shape), dzdy.reshape(shape)
@@ -653,8 +630,7 @@ class StiffnessMap(RecordsArguments):
         return cls(xa, ya, k)
 
     def tensor(self, x, y) -> np.ndarray:
-        """Stiffness tensors (..., 3, 3), N/m, at points (x, y) m; ValueError for a point off the grid."""
-        check_inside(self.bounds, x, y, owner="stiffness map's grid", attribute="StiffnessMap.bounds")
+        """Stiffness tensors (..., 3, 3), N/m, at points (x, y) m."""
         shape, xf, yf = _broadcast_xy(x, y)
         k = _bilinear(self.x, self.y, self.k, xf, yf)
         if not self.is_tensor:

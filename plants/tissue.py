@@ -104,15 +104,7 @@ from .contact import (
     probe_reach,
     sls_decay,
 )
-from .fields import (
-    SM,
-    HeightMap,
-    StiffnessMap,
-    check_inside,
-    height_and_gradient,
-    stiffness_at,
-    surface_normal,
-)
+from .fields import SM, HeightMap, StiffnessMap, height_and_gradient, stiffness_at, surface_normal
 
 __all__ = ["Tissue", "Relaxation", "CONTACT_LAWS", "DEFAULT_DAMPING", "MINDLIN_SHEAR_RATIO", "PROBE_RADIUS"]
 
@@ -515,7 +507,14 @@ class Tissue(Block):
 
     def check_inside(self, x, y, what: str = "point") -> None:
         """ValueError naming the first point (m) outside :attr:`bounds`, and the bounds, if any is."""
-        check_inside(self.bounds, x, y, what, owner="tissue's maps", attribute="Tissue.bounds")
+        x, y = np.broadcast_arrays(np.asarray(x, dtype=np.float64), np.asarray(y, dtype=np.float64))
+        ok = self.contains(x, y)
+        if not np.all(ok):
+            i = int(np.flatnonzero(~ok.reshape(-1))[0])
+            px, py = float(x.reshape(-1)[i]), float(y.reshape(-1)[i])
+            x0, x1, y0, y1 = self.bounds
+            raise ValueError(f"{what} ({px:g}, {py:g}) m lies outside the tissue's maps, x in [{x0:g}, {x1:g}] m "
+                             f"and y in [{y0:g}, {y1:g}] m (Tissue.bounds)")
 
     def contact_stiffness(self, x, y) -> np.ndarray:
         """The top surface's stiffness tensor K (3x3, N/m) at (x, y) m, as the contact uses it.

@@ -367,9 +367,7 @@ def shape_scan(surface: HeightMap, area, pattern: str = "cycloid", normal=(0.0, 
     start = origin + uv_area[0] * e_u + path.lines()[0] * e_v
     if pattern == "cycloid":
         start = start - b * e_v
-    gx0, gx1, gy0, gy1 = surface.bounds  # a start off the grid sits over the edge's height, as the plant has it
-    z_start = float(surface.height(min(max(start[0], gx0), gx1), min(max(start[1], gy0), gy1)))
-    x0 = start + e_w * ((z_start - start[2]) / e_w[2] + clearance / e_w[2])
+    x0 = start + e_w * ((float(surface.height(start[0], start[1])) - start[2]) / e_w[2] + clearance / e_w[2])
     if not isinstance(compensate, bool):
         raise ValueError(f"compensate must be True or False, got {compensate!r}")
     if continuous is not None and not isinstance(continuous, ContinuousSettings):
@@ -404,6 +402,7 @@ def shape_scan(surface: HeightMap, area, pattern: str = "cycloid", normal=(0.0, 
                "normal_force": normal_force[in_contact],
                "motion_force": np.linalg.norm(res["rig.ctrl.motion_force"][in_contact], axis=1),
                "t": res.t[in_contact]}
+    gx0, gx1, gy0, gy1 = surface.bounds
     robot = res["rig.robot.p"]
     off_map = bool(np.any((robot[:, 0] < gx0) | (robot[:, 0] > gx1) | (robot[:, 1] < gy0) | (robot[:, 1] > gy1)))
     del res, normal_force, in_contact, velocity, speed_now, robot

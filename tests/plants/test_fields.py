@@ -11,7 +11,6 @@ from palpate.plants.fields import (
     HeightMap,
     Polygon,
     StiffnessMap,
-    _bicubic,
     height_and_gradient,
     stiffness_along,
     stiffness_at,
@@ -206,8 +205,6 @@ def test_normals_are_unit_and_perpendicular_to_surface_tangents(seed):
 @HYP
 @given(seeds)
 def test_packed_evaluation_equals_python_inside_and_outside(seed):
-    # inside the grid against the public methods; outside, where the public methods refuse the point
-    # and a compiled run keeps the edge's values, against the same numpy evaluation they use
     hm, rng = random_map(seed, nx=13, ny=6)
     prefix = rng.normal(size=rng.integers(0, 9))
     packed = np.concatenate([prefix, hm.pack(), rng.normal(size=4)])
@@ -217,28 +214,24 @@ def test_packed_evaluation_equals_python_inside_and_outside(seed):
     px[:10] = rng.choice(hm.x, 10)
     py[10:20] = rng.choice(hm.y, 10)
     got = packed_eval(packed, prefix.size, px, py)
-    z, gx, gy = _bicubic(hm.x, hm.y, hm._nodes, px, py)
-    inside = (px >= xmin) & (px <= xmax) & (py >= ymin) & (py <= ymax)
-    assert 0 < inside.sum() < inside.size
-    np.testing.assert_array_equal(z[inside], hm.height(px[inside], py[inside]))
-    np.testing.assert_allclose(got[:, 0], z, rtol=0, atol=1e-15)
+    gx, gy = hm.gradient(px, py)
+    np.testing.assert_allclose(got[:, 0], hm.height(px, py), rtol=0, atol=1e-15)
     np.testing.assert_allclose(got[:, 1], gx, rtol=1e-12, atol=1e-12)
     np.testing.assert_allclose(got[:, 2], gy, rtol=1e-12, atol=1e-12)
 
 
 def test_outside_the_grid_the_edge_value_continues_with_zero_cross_slope():
-    # what a compiled run (the packed kernel) sees when a probe drifts past an edge
     hm, rng = random_map(3)
-    packed = hm.pack()
     xmin, xmax, ymin, ymax = hm.bounds
     py = rng.uniform(ymin, ymax, 20)
     for x_out, x_edge in ((xmin - 0.003, xmin), (xmax + 0.003, xmax)):
-        out = packed_eval(packed, 0, np.full(20, x_out), py)
-        np.testing.assert_allclose(out[:, 0], hm.height(x_edge, py), atol=1e-15)
-        assert np.all(out[:, 1] == 0)
-        np.testing.assert_allclose(out[:, 2], hm.gradient(x_edge, py)[1], atol=1e-12)
-    corner = packed_eval(packed, 0, [xmax + 1.0], [ymax + 1.0])[0]
-    assert corner[0] == hm.z[-1, -1] and corner[1] == 0.0 and corner[2] == 0.0
+        np.testing.assert_allclose(hm.height(x_out, py), hm.height(x_edge, py), atol=1e-15)
+        gx, gy = hm.gradient(x_out, py)
+        assert np.all(gx == 0)
+        np.testing.assert_allclose(gy, hm.gradient(x_edge, py)[1], atol=1e-12)
+    corner = hm.height(xmax + 1.0, ymax + 1.0)
+    assert corner == hm.z[-1, -1]
+    assert hm.gradient(xmax + 1.0, ymax + 1.0) == (0.0, 0.0)
 
 
 def test_methods_broadcast_and_keep_shapes():
@@ -302,23 +295,20 @@ def test_tensor_stiffness_matches_scipy_per_component_and_stays_symmetric_psd(se
     px = rng.uniform(x[0] - 0.002, x[-1] + 0.002, 40)
     py = rng.uniform(y[0] - 0.002, y[-1] + 0.002, 40)
     clamped = np.c_[np.clip(py, y[0], y[-1]), np.clip(px, x[0], x[-1])]
-    expected = RegularGridInterpolator((y, x), k, method="linear")(clamped)  # a compiled run clamps at the edges
-    inside = (px >= x[0]) & (px <= x[-1]) & (py >= y[0]) & (py <= y[-1])
-    got = sm.tensor(px[inside], py[inside])  # the public query refuses the points off the grid
-    np.testing.assert_allclose(got, expected[inside], rtol=1e-12, atol=1e-9)
+    expected = RegularGridInterpolator((y, x), k, method="linear")(clamped)
+    got = sm.tensor(px, py)
+    np.testing.assert_allclose(got, expected, rtol=1e-12, atol=1e-9)
     np.testing.assert_allclose(got, np.swapaxes(got, -1, -2), atol=0)
     assert np.all(np.linalg.eigvalsh(got) > 0)
     packed = np.concatenate([np.zeros(3), sm.pack()])
     out = np.empty((3, 3))
     for n in range(40):
         stiffness_at(packed, 3, px[n], py[n], out)
-        np.testing.assert_allclose(out, expected[n], rtol=1e-12, atol=1e-9)
-        np.testing.assert_allclose(out, out.T, atol=0)
+        np.testing.assert_allclose(out, got[n], rtol=1e-12, atol=1e-9)
         u = rng.normal(size=3)
         u /= np.linalg.norm(u)
-        assert stiffness_along(packed, 3, px[n], py[n], *u) == pytest.approx(u @ out @ u, rel=1e-10)
-        if inside[n]:
-            assert sm.along(px[n], py[n], u) == pytest.approx(u @ out @ u, rel=1e-12)
+        assert stiffness_along(packed, 3, px[n], py[n], *u) == pytest.approx(u @ got[n] @ u, rel=1e-10)
+        assert sm.along(px[n], py[n], u) == pytest.approx(u @ got[n] @ u, rel=1e-12)
 
 
 def test_stiffness_pack_layout_uses_voigt_order():
@@ -455,20 +445,3 @@ def test_bad_regions_are_named():
         Polygon([[0, 0], [1, 1]], 1.0)
     with pytest.raises(ValueError, match=r"^background: negative stiffness"):
         StiffnessMap.from_regions(GOOD_X, GOOD_Y, -1.0, [])
-
-
-def test_ground_truth_queries_off_the_grid_are_refused_naming_the_point_and_the_bounds():
-    from palpate.plants.fields import HeightMap, StiffnessMap
-
-    x = np.linspace(0.0, 0.01, 5)
-    hm = HeightMap(x, x, np.zeros((5, 5)))
-    sm = StiffnessMap.uniform(x, x, 100.0)
-    for query in (hm.height, hm.gradient, hm.normal):
-        with pytest.raises(ValueError, match=r"point \(0\.02, 0\.005\) m lies outside the height map's grid, "
-                                             r"x in \[0, 0\.01\] m and y in \[0, 0\.01\] m \(HeightMap\.bounds\)"):
-            query(np.array([0.005, 0.02]), np.float64(0.005))
-    for query in (sm.tensor, sm.along):
-        with pytest.raises(ValueError, match=r"point \(0\.005, -0\.001\) m lies outside the stiffness map's grid"):
-            query(0.005, -0.001)
-    edge = np.float64(0.01) + 1e-12  # grid coordinates rounded in the last bits still count as on the grid
-    assert hm.height(edge, 0.0).shape == () and sm.along(edge, edge).shape == ()
