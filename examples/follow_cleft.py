@@ -64,6 +64,17 @@ def ellipses(ax, result, scale, color="tab:blue", highlight=(), lw=0.8):
                              alpha=1.0 if hl else 0.8))
 
 
+def _save(fig, path: Path, *, dpi: int, title: str) -> Path:
+    """Title ``fig``, lay it out, write it to ``path`` (PNG at ``dpi``), close it; returns ``path``."""
+    import matplotlib.pyplot as plt
+
+    fig.suptitle(title)
+    fig.tight_layout()
+    fig.savefig(path, dpi=dpi)
+    plt.close(fig)
+    return path
+
+
 def fig12(out: Path, quick: bool) -> dict:
     import matplotlib.pyplot as plt
 
@@ -140,11 +151,8 @@ def fig12(out: Path, quick: bool) -> dict:
                  f"palpation (0.1 mm p-p)", fontsize=9)
     ax.legend(fontsize=7, loc="lower left")
     ax.grid(alpha=0.3)
-    fig.suptitle("Fig. 12: deep-feature exploration in the foam phantom (simulated: sensor, RLS, robot)")
-    fig.tight_layout()
-    png = out / "fig12_foam.png"
-    fig.savefig(png, dpi=120)
-    plt.close(fig)
+    png = _save(fig, out / "fig12_foam.png", dpi=120,
+                title="Fig. 12: deep-feature exploration in the foam phantom (simulated: sensor, RLS, robot)")
     return dict(png=png, result=r, compile_s=compile_s)
 
 
@@ -196,12 +204,9 @@ def fig13(out: Path, quick: bool) -> dict:
     ax.set_title("progress per cycle (ellipses packed where it is small)", fontsize=10)
     ax.legend(fontsize=8)
     ax.grid(alpha=0.3)
-    fig.suptitle("Fig. 13: exploring a kidney-like fissure with friction (ellipses 0.35 mm per 40 N/m; "
-                 "three highlighted)")
-    fig.tight_layout()
-    png = out / "fig13_kidney.png"
-    fig.savefig(png, dpi=120)
-    plt.close(fig)
+    png = _save(fig, out / "fig13_kidney.png", dpi=120,
+                title="Fig. 13: exploring a kidney-like fissure with friction (ellipses 0.35 mm per 40 N/m; "
+                      "three highlighted)")
     return dict(png=png, runs=runs, build_s=build_s)
 
 
@@ -282,11 +287,8 @@ def failure_boundary(out: Path, quick: bool) -> dict:
     ax.set_title("the end of the cleft", fontsize=9)
     ax.legend(fontsize=7, loc="upper right")
     ax.grid(alpha=0.3)
-    fig.suptitle("Failure boundary of the predictor-corrector (quasi-static geometric model, exact K)")
-    fig.tight_layout()
-    png = out / "failure_boundary.png"
-    fig.savefig(png, dpi=110)
-    plt.close(fig)
+    png = _save(fig, out / "failure_boundary.png", dpi=110,
+                title="Failure boundary of the predictor-corrector (quasi-static geometric model, exact K)")
     return dict(png=png)
 
 
