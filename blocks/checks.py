@@ -16,8 +16,8 @@ Scalars: :func:`real`, :func:`finite`, :func:`positive`, :func:`non_negative`,
 :func:`in_range`. Integers: :func:`integer`, :func:`count`. Arrays:
 :func:`float_array`, :func:`finite_array`, :func:`finite_or_inf`, :func:`per_axis`,
 :func:`vector3`, :func:`symmetric_positive_definite`,
-:func:`symmetric_positive_semidefinite`, :func:`limits`. Others: :func:`one_of`, :func:`identifier`,
-:func:`callable_`, :func:`width`.
+:func:`symmetric_positive_semidefinite`, :func:`symmetric_matrix`, :func:`limits`. Others:
+:func:`one_of`, :func:`identifier`, :func:`callable_`, :func:`width`.
 """
 
 from __future__ import annotations
@@ -31,7 +31,7 @@ import numpy as np
 __all__ = [
     "MAX_WIDTH", "show", "real", "finite", "positive", "non_negative", "in_range", "integer", "count",
     "float_array", "finite_array", "finite_or_inf", "per_axis", "vector3", "symmetric_positive_definite",
-    "symmetric_positive_semidefinite", "limits", "one_of", "identifier", "callable_", "width",
+    "symmetric_positive_semidefinite", "symmetric_matrix", "limits", "one_of", "identifier", "callable_", "width",
 ]
 
 MAX_WIDTH = 2**24
@@ -285,6 +285,26 @@ def symmetric_positive_definite(field: str, value, n: int | None = None, *, semi
 def symmetric_positive_semidefinite(field: str, value, n: int | None = None, **options) -> np.ndarray:
     """:func:`symmetric_positive_definite` with ``semi=True``."""
     return symmetric_positive_definite(field, value, n, semi=True, **options)
+
+
+def symmetric_matrix(field: str, value, n: int, *, tol: float = 0.0, scalar: bool = False) -> np.ndarray:
+    """A finite symmetric (n, n) float64 matrix (no definiteness asked); ``scalar``: s means s I.
+
+    Symmetry is to ``tol`` relative to the largest entry (0: exact); the message gives
+    the largest asymmetry.
+    """
+    expected = f"{'a scalar or ' if scalar else ''}a finite symmetric ({n}, {n}) matrix"
+    arr = float_array(field, value, allow_inf=False, expected=expected)
+    if arr.ndim == 0 and scalar:
+        arr = float(arr) * np.eye(n)
+    if arr.shape != (n, n):
+        raise _fail(field, expected, value, f" (shape {arr.shape})")
+    scale = float(np.abs(arr).max())
+    gap = float(np.abs(arr - arr.T).max())
+    if gap > tol * scale:
+        bound = f" > {tol:g} max |A|" if tol else ""
+        raise _fail(field, expected, value, f" (not symmetric: max |A - A.T| = {gap:g}{bound})")
+    return arr
 
 
 def limits(owner: str, lower, upper, width: int = 1) -> tuple[np.ndarray, np.ndarray]:

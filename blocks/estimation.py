@@ -106,7 +106,7 @@ import numpy as np
 from numba import njit
 
 from . import checks
-from .base import Block, as_float_array
+from .base import Block
 from .layout import Fields
 
 __all__ = [
@@ -567,30 +567,13 @@ def _rls_update(k, x, u, p):
 
 
 def _forgetting(owner: str, value) -> float:
-    lam = float(as_float_array(f"{owner} forgetting", value, ()))
-    if not 0.0 < lam <= 1.0:
-        raise ValueError(f"{owner} forgetting must be in (0, 1] (1 = no forgetting), got {value!r}")
-    return lam
+    """lambda in (0, 1], as :func:`checks.in_range` reports it."""
+    return checks.in_range(f"{owner} forgetting", value, 0.0, 1.0, lo_open=True, unit="(1 = no forgetting)")
 
 
 def _covariance(owner: str, value, n: int) -> np.ndarray:
-    arr = as_float_array(f"{owner} initial_covariance", value)
-    if arr.ndim == 0:
-        arr = float(arr) * np.eye(n)
-    elif arr.shape == (n,):
-        arr = np.diag(arr)
-    elif arr.shape != (n, n):
-        raise ValueError(
-            f"{owner} initial_covariance must be a scalar, the diagonal ({n},) or a ({n}, {n}) matrix, got shape {arr.shape}"
-        )
-    if not np.all(np.isfinite(arr)):
-        raise ValueError(f"{owner} initial_covariance must be finite")
-    if not np.array_equal(arr, arr.T):
-        raise ValueError(f"{owner} initial_covariance must be symmetric")
-    try:
-        np.linalg.cholesky(arr)
-    except np.linalg.LinAlgError:
-        raise ValueError(f"{owner} initial_covariance must be positive definite") from None
+    """P_0, symmetric positive definite, and scaled by its diagonal not singular to within RLS_FLOOR."""
+    arr = checks.symmetric_positive_definite(f"{owner} initial_covariance", value, n)
     d = np.sqrt(np.diag(arr))
     eig = np.linalg.eigvalsh(arr / np.outer(d, d))
     if not eig[0] >= RLS_FLOOR * eig[-1]:
@@ -651,11 +634,14 @@ class RLS(Block):
         n = self.n_params = checks.count(f"{owner} n_params", n_params)
         m = self.n_outputs = checks.count(f"{owner} n_outputs", n_outputs)
         P0 = _covariance(owner, initial_covariance, n)
-        theta0 = _sized(owner, "initial_estimate", initial_estimate, n)
-        w = _sized(owner, "weights", weights, m)
+        theta0 = checks.per_axis(f"{owner} initial_estimate", initial_estimate, n, allow_inf=True)
+        w = checks.per_axis(f"{owner} weights", weights, m, allow_inf=True)
         if np.any(w < 0):
             raise ValueError(f"{owner} weights must be non-negative (0 ignores that output), got {w}")
-        cap = np.diag(P0).copy() if covariance_cap is None else _sized(owner, "covariance_cap", covariance_cap, n)
+        if covariance_cap is None:
+            cap = np.diag(P0).copy()
+        else:
+            cap = checks.per_axis(f"{owner} covariance_cap", covariance_cap, n, allow_inf=True)
         if np.any(~(cap > 0)):
             raise ValueError(f"{owner} covariance_cap must be positive (inf for no cap), got {cap}")
         self._raise = _on_overflow(owner, on_overflow)
@@ -676,9 +662,7 @@ class RLS(Block):
         return {"n": self.n_params, "m": self.n_outputs, "work_rows": self.n_params + 3}
 
     def pack_params(self, values, dt):
-        lam = float(values["forgetting"])
-        if not 0.0 < lam <= 1.0:
-            raise ValueError(f"RLS forgetting must be in (0, 1], got {lam!r}")
+        lam = _forgetting("RLS", values["forgetting"])
         w = np.broadcast_to(values["weights"], (self.n_outputs,))
         cap = np.broadcast_to(values["covariance_cap"], (self.n_params,))
         if np.any(w < 0) or np.any(~(cap > 0)):
@@ -689,11 +673,3 @@ class RLS(Block):
                                 state=_RLS_STATE.bases(**dims), outputs=_RLS_OUTPUTS.bases(**dims),
                                 inputs=_RLS_INPUTS.bases(**dims), weights=w, covariance_cap=cap, scale=self._scale)
 
-
-def _sized(owner: str, name: str, value, n: int) -> np.ndarray:
-    arr = np.atleast_1d(as_float_array(f"{owner} {name}", value)).ravel()
-    if arr.size == 1:
-        arr = np.full(n, arr[0])
-    if arr.size != n:
-        raise ValueError(f"{owner} {name} must have 1 or {n} entries, got {arr.size}")
-    return arr

@@ -18,7 +18,7 @@ from numba import njit
 from .. import checks
 from ..base import Block, as_float_array
 from ..estimation import (
-    RLS_OVERFLOW, RLS_SKIPPED_NONFINITE, RLSOverflowError, _forgetting, _on_overflow, _sized,
+    RLS_OVERFLOW, RLS_SKIPPED_NONFINITE, RLSOverflowError, _forgetting, _on_overflow,
     _worst_scaled_variance, rls_update,
 )
 from ..layout import Fields
@@ -169,17 +169,6 @@ def _impedance_estimator_update(k, x, u, p):
         x[_EX.f_history.previous + i] = u[_EU.f + i]
 
 
-def _symmetric_vech(field: str, value) -> np.ndarray:
-    arr = as_float_array(field, value)
-    if arr.ndim == 0:
-        arr = float(arr) * np.eye(3)
-    if arr.shape != (3, 3) or not np.all(np.isfinite(arr)):
-        raise ValueError(f"{field} must be a finite scalar or 3x3 matrix, got shape {arr.shape}")
-    if np.abs(arr - arr.T).max() > 1e-9 * max(np.abs(arr).max(), 1e-300):
-        raise ValueError(f"{field} must be symmetric")
-    return np.array([arr[r, c] for r, c in VECH_INDEX])
-
-
 class ImpedanceEstimator(Block):
     """The paper's impedance estimator (Sec. 4.3.1) as one block: symmetric K, B, M by RLS.
 
@@ -316,12 +305,12 @@ class ImpedanceEstimator(Block):
         else:
             if len(initial) != 3:
                 raise ValueError(f"{owner} initial must be (K0, B0, M0), got {len(initial)} items")
-            q0 = np.concatenate([_symmetric_vech(f"{owner} initial {n}", v) for n, v in zip("KBM", initial)])
+            matrices = [checks.symmetric_matrix(f"{owner} initial {n}", v, 3, tol=1e-9, scalar=True)
+                        for n, v in zip("KBM", initial)]
+            q0 = np.array([A[r, c] for A in matrices for r, c in VECH_INDEX])
         self.with_bias = bool(with_bias)
         b_std = checks.positive(f"{owner} bias_prior_std (N)", bias_prior_std)
-        b0 = np.zeros(3) if initial_bias is None else _sized(owner, "initial_bias", initial_bias, 3)
-        if not np.all(np.isfinite(b0)):
-            raise ValueError(f"{owner} initial_bias must be finite (N), got {initial_bias!r}")
+        b0 = np.zeros(3) if initial_bias is None else checks.per_axis(f"{owner} initial_bias (N)", initial_bias, 3)
         self.bias_prior_std = b_std if self.with_bias else 0.0
         self._q0 = np.concatenate([q0, b0 if self.with_bias else np.zeros(3)])
         self._P0_diag = np.concatenate([np.repeat(prior**2, 6), np.full(3, self.bias_prior_std**2)])

@@ -162,3 +162,20 @@ def test_limits_broadcasts_and_names_the_offending_channel():
         checks.limits("Clip", np.inf, np.inf)
     with pytest.raises(ValueError, match=r"^Clip upper must not be -inf, got upper\[2\] = -inf"):
         checks.limits("Clip", -np.inf, [0.0, 1.0, -np.inf], 3)
+
+
+def test_symmetric_matrix_takes_a_scalar_and_a_tolerance_and_says_why():
+    np.testing.assert_array_equal(checks.symmetric_matrix("K", 2.0, 3, scalar=True), 2.0 * np.eye(3))
+    a = np.array([[1.0, 2.0], [2.0 + 1e-12, -5.0]])
+    np.testing.assert_array_equal(checks.symmetric_matrix("K", a, 2, tol=1e-9), a)
+    assert "(not symmetric: max |A - A.T| = 1" in _message(checks.symmetric_matrix, "K", a, 2)
+    assert _message(checks.symmetric_matrix, "K", [[1.0, 2.0], [2.5, -5.0]], 2) == (
+        "K must be a finite symmetric (2, 2) matrix, got [[1.0, 2.0], [2.5, -5.0]] "
+        "(not symmetric: max |A - A.T| = 0.5)")
+    assert _message(checks.symmetric_matrix, "K", [[0.0, 1.0], [0.0, 0.0]], 2, tol=1e-9) == (
+        "K must be a finite symmetric (2, 2) matrix, got [[0.0, 1.0], [0.0, 0.0]] "
+        "(not symmetric: max |A - A.T| = 1 > 1e-09 max |A|)")
+    assert _message(checks.symmetric_matrix, "K", np.eye(2), 3, scalar=True) == (
+        "K must be a scalar or a finite symmetric (3, 3) matrix, got [[1.0, 0.0], [0.0, 1.0]] (shape (2, 2))")
+    assert _message(checks.symmetric_matrix, "K", 1.0, 3).endswith("(shape ())")
+    assert "an infinity" in _message(checks.symmetric_matrix, "K", [[np.inf]], 1)

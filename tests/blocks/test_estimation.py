@@ -408,12 +408,14 @@ def test_estimator_reset_input_restarts_the_estimate():
         (dict(rate=2), "give T, not rate"),
         (dict(force_noise_std=-0.01), "force_noise_std"),
         (dict(prior_std=(1.0, 2.0)), "prior_std"),
-        (dict(forgetting=1.5), "forgetting must be in"),
+        (dict(forgetting=1.5), r"forgetting must be a finite number in \(0, 1\] \(1 = no forgetting\), got 1\.5"),
         (dict(initial=(np.eye(3), np.eye(3))), "initial must be"),
-        (dict(initial=(np.arange(9.0).reshape(3, 3), 0.0, 0.0)), "initial K must be symmetric"),
+        (dict(initial=(np.arange(9.0).reshape(3, 3), 0.0, 0.0)),
+         r"initial K must be a scalar or a finite symmetric \(3, 3\) matrix, got an array of shape \(3, 3\) "
+         r"\(not symmetric: max \|A - A\.T\| = 4 > 1e-09 max \|A\|\)"),
         (dict(covariance_cap=np.ones(5)), "covariance_cap must have 1, 18 or 21"),
         (dict(bias_prior_std=0.0), "bias_prior_std"),
-        (dict(initial_bias=[1.0, 2.0]), "initial_bias must have 1 or 3"),
+        (dict(initial_bias=[1.0, 2.0]), r"initial_bias \(N\) must be a scalar or 3 finite numbers, got \[1\.0, 2\.0\]"),
     ],
 )
 def test_estimator_rejects_bad_input(kwargs, match):
@@ -428,11 +430,14 @@ def test_estimator_rejects_bad_input(kwargs, match):
     [
         (dict(n_params=0), "n_params must be an integer >= 1, got 0"),
         (dict(n_outputs=2.5), "n_outputs must be an integer >= 1, got 2.5"),
-        (dict(initial_covariance=-np.eye(3)), "positive definite"),
-        (dict(initial_covariance=np.ones((2, 2))), "initial_covariance must be a scalar"),
+        (dict(initial_covariance=-np.eye(3)), r"initial_covariance must be .* positive definite matrix, got .* "
+                                               r"\(smallest eigenvalue -1\)"),
+        (dict(initial_covariance=np.ones((2, 2))),
+         r"RLS initial_covariance must be a scalar, its diagonal \(3,\) or a \(3, 3\) symmetric positive definite "
+         r"matrix, got \[\[1\.0, 1\.0\], \[1\.0, 1\.0\]\] \(shape \(2, 2\)\)"),
         (dict(weights=[1.0, -1.0]), "weights must be non-negative"),
-        (dict(forgetting=0.0), "forgetting must be in"),
-        (dict(initial_estimate=[1.0, 2.0]), "initial_estimate must have 1 or 3"),
+        (dict(forgetting=0.0), r"RLS forgetting must be a finite number in \(0, 1\] \(1 = no forgetting\), got 0\.0"),
+        (dict(initial_estimate=[1.0, 2.0]), r"RLS initial_estimate must be a scalar or 3 numbers, got \[1\.0, 2\.0\]"),
     ],
 )
 def test_rls_block_rejects_bad_input(kwargs, match):
