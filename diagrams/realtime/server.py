@@ -26,6 +26,7 @@ import traceback
 from palpate.blocks import checks
 
 from ..errors import DiagramError
+from ..sweep import _exit_when_orphaned
 from .frames import CLOSE, HEADER, MAX_DATAGRAM, REPLIES, FramedPlant
 from .runner import _raise_priority
 
@@ -34,13 +35,6 @@ __all__ = ["PlantServer", "WATCHDOG_PERIOD_S", "serve"]
 WATCHDOG_PERIOD_S = 0.25
 """How often a served plant checks that its parent is alive, s."""
 _CLOSE_WAIT_S = 5.0
-
-
-def _exit_when_orphaned(parent: int, period: float) -> None:
-    while True:
-        time.sleep(period)
-        if os.getppid() != parent:
-            os._exit(1)
 
 
 def serve(diagram, host: str = "127.0.0.1", port: int = 0, ticks_per_frame: int = 1, reply: str = "tick",
