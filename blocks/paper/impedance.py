@@ -69,6 +69,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from numba import njit
 
+from .. import checks
 from ..base import Block, StateSpaceLTI
 from ..layout import Fields
 
@@ -112,30 +113,13 @@ DEFAULT_BIAS_PRIOR_STD = 10.0
 # -- validation helpers --------------------------------------------------------
 
 
-def _positive_period(T) -> float:
-    if isinstance(T, bool) or not isinstance(T, numbers.Real):
-        raise ValueError(f"T (sample period, s) must be a positive real number, got {T!r}")
-    T = float(T)
-    if not (np.isfinite(T) and T > 0.0):
-        raise ValueError(f"T (sample period, s) must be positive and finite, got {T!r}")
-    return T
-
-
-def _finite_array(name: str, value, shape=None) -> np.ndarray:
-    try:
-        arr = np.asarray(value, dtype=np.float64)
-    except (TypeError, ValueError) as exc:
-        raise ValueError(f"{name} must be numeric, got {value!r}") from exc
-    if shape is not None and arr.shape != tuple(shape):
-        raise ValueError(f"{name} must have shape {tuple(shape)}, got {arr.shape}")
-    if not np.all(np.isfinite(arr)):
-        bad = np.argwhere(~np.isfinite(arr))
-        raise ValueError(f"{name} contains NaN or infinite values (first at index {tuple(bad[0])})")
-    return arr
+_PERIOD = "T (sample period, s)"
+_SYMMETRY = 1e-9
+"""How far from symmetric (relative to the largest entry) a 3x3 K, B, M or A may be."""
 
 
 def _same_shape_triplet(names, values):
-    arrays = [_finite_array(n, v) for n, v in zip(names, values)]
+    arrays = [checks.finite_array(n, v) for n, v in zip(names, values)]
     shapes = {a.shape for a in arrays}
     if len(shapes) != 1:
         desc = ", ".join(f"{n} {a.shape}" for n, a in zip(names, arrays))
@@ -145,14 +129,6 @@ def _same_shape_triplet(names, values):
 
 def _out(arr: np.ndarray):
     return float(arr) if arr.ndim == 0 else arr
-
-
-def _symmetric3(name: str, value, rtol: float = 1e-9) -> np.ndarray:
-    arr = _finite_array(name, value, (3, 3))
-    scale = max(np.abs(arr).max(), np.finfo(float).tiny)
-    if np.abs(arr - arr.T).max() > rtol * scale:
-        raise ValueError(f"{name} must be symmetric (|{name} - {name}.T| <= {rtol:g} * max|{name}|)")
-    return arr
 
 
 # -- Eq. (6) and (B4) ------------------------------------------------------------
@@ -172,7 +148,7 @@ def bilinear_coefficients(K, B, M, T):
         ``f_k + 2 f_{k-1} + f_{k-2} = A1 p_k + A2 p_{k-1} + A3 p_{k-2}`` is the bilinear
         (Tustin) discretization of ``f = K p + B p' + M p''``.
     """
-    T = _positive_period(T)
+    T = checks.positive(_PERIOD, T)
     K, B, M = _same_shape_triplet(("K", "B", "M"), (K, B, M))
     A1 = K + (2.0 / T) * B + (4.0 / T**2) * M
     A2 = 2.0 * K - (8.0 / T**2) * M
@@ -187,7 +163,7 @@ def impedance_from_coefficients(A1, A2, A3, T):
     ``M = T^2 (A1 - A2 + A3)/16`` (kg). Scalars or arrays of one common shape;
     ``T`` the sample period in s.
     """
-    T = _positive_period(T)
+    T = checks.positive(_PERIOD, T)
     A1, A2, A3 = _same_shape_triplet(("A1", "A2", "A3"), (A1, A2, A3))
     K = (A1 + A2 + A3) / 4.0
     B = T * (A1 - A3) / 4.0
@@ -265,7 +241,7 @@ def impedance_regressor_into(p_k, p_km1, p_km2, T, h):
 
 
 def _position(name: str, value) -> np.ndarray:
-    return np.ascontiguousarray(_finite_array(name, value, (3,)))
+    return np.ascontiguousarray(checks.finite_array(name, value, (3,)))
 
 
 def regressor(p_k, p_km1, p_km2) -> np.ndarray:
@@ -285,7 +261,7 @@ def regressor(p_k, p_km1, p_km2) -> np.ndarray:
 
 def impedance_regressor(p_k, p_km1, p_km2, T) -> np.ndarray:
     """The (3, 18) regressor of ``q = [vech K, vech B, vech M]``; see :func:`impedance_regressor_into`."""
-    T = _positive_period(T)
+    T = checks.positive(_PERIOD, T)
     h = np.empty((3, 18))
     impedance_regressor_into(
         _position("p_k", p_k), _position("p_km1", p_km1), _position("p_km2", p_km2), T, h
@@ -294,7 +270,7 @@ def impedance_regressor(p_k, p_km1, p_km2, T) -> np.ndarray:
 
 
 def _vech(name: str, A) -> np.ndarray:
-    A = _symmetric3(name, A)
+    A = checks.symmetric_matrix(name, A, 3, tol=_SYMMETRY)
     return np.array([A[r, c] for r, c in VECH_INDEX])
 
 
@@ -305,13 +281,9 @@ def _unvech(v) -> np.ndarray:
     return A
 
 
-def _vector18(name: str, value) -> np.ndarray:
-    return _finite_array(name, value, (18,))
-
-
 def theta_from_x(x):
     """(A1, A2, A3), symmetric 3x3 (N/m), from the 18-parameter vector x of Eq. (9) (Eq. B1-B2)."""
-    x = _vector18("x", x)
+    x = checks.finite_array("x", x, (18,))
     return _unvech(x[0:6]), _unvech(x[6:12]), _unvech(x[12:18])
 
 
@@ -327,7 +299,7 @@ def impedance_from_x(x, T):
 
 def x_from_impedance(K, B, M, T) -> np.ndarray:
     """The 18-parameter vector x of Eq. (9) for symmetric K (N/m), B (N s/m), M (kg)."""
-    K, B, M = _symmetric3("K", K), _symmetric3("B", B), _symmetric3("M", M)
+    K, B, M = (checks.symmetric_matrix(n, A, 3, tol=_SYMMETRY) for n, A in (("K", K), ("B", B), ("M", M)))
     return x_from_theta(*bilinear_coefficients(K, B, M, T))
 
 
@@ -367,8 +339,8 @@ def regression_data(positions, forces):
         ``z_k = f_k + 2 f_{k-1} + f_{k-2}``, for k = 2 .. n-1; ``H x = Z`` for noise-free
         data of the bilinear model.
     """
-    p = _finite_array("positions", positions)
-    f = _finite_array("forces", forces)
+    p = checks.finite_array("positions", positions)
+    f = checks.finite_array("forces", forces)
     if p.ndim != 2 or p.shape[1] != 3:
         raise ValueError(f"positions must have shape (n, 3), got {p.shape}")
     if f.shape != p.shape:
@@ -554,9 +526,9 @@ def estimate_impedance(positions, forces, T, weights=None, prior_std=DEFAULT_PRI
             weights, T not positive, fewer than 8 samples (or fewer than 18 weighted
             equations), a bad prior_std or noise_lags.
     """
-    T = _positive_period(T)
-    p = _finite_array("positions", positions)
-    f = _finite_array("forces", forces)
+    T = checks.positive(_PERIOD, T)
+    p = checks.finite_array("positions", positions)
+    f = checks.finite_array("forces", forces)
     if p.ndim != 2 or p.shape[1] != 3:
         raise ValueError(f"positions must have shape (n, 3) (m), got {p.shape}")
     if f.shape != p.shape:
@@ -570,7 +542,7 @@ def estimate_impedance(positions, forces, T, weights=None, prior_std=DEFAULT_PRI
     if weights is None:
         w = np.ones((n - 2, 3))
     else:
-        w_in = _finite_array("weights", weights)
+        w_in = checks.finite_array("weights", weights)
         if w_in.shape == (n,):
             w_in = np.repeat(w_in[:, None], 3, axis=1)
         elif w_in.shape != (n, 3):
@@ -694,7 +666,7 @@ def _impedance_model_update(k, x, u, p):
 
 
 def _matrix3(owner: str, name: str, value) -> np.ndarray:
-    arr = _finite_array(f"{owner} {name}", value)
+    arr = checks.finite_array(f"{owner} {name}", value)
     if arr.ndim == 0:
         return float(arr) * np.eye(3)
     if arr.shape != (3, 3):
@@ -733,11 +705,7 @@ class ImpedanceModel(Block):
         super().__init__(**kw)
         owner = "ImpedanceModel"
         K, B, M = (_matrix3(owner, n, v) for n, v in (("K", K), ("B", B), ("M", M)))
-        p0 = np.atleast_1d(_finite_array(f"{owner} initial_position", initial_position)).ravel()
-        if p0.size == 1:
-            p0 = np.repeat(p0, 3)
-        if p0.shape != (3,):
-            raise ValueError(f"{owner} initial_position must have 1 or 3 entries (m), got {p0.size}")
+        p0 = checks.per_axis(f"{owner} initial_position (m)", initial_position, 3)
         self.declare_param("K", K)
         self.declare_param("B", B)
         self.declare_param("M", M)
