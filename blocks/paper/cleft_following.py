@@ -107,22 +107,6 @@ __all__ = [
 _TINY = 1e-300
 
 
-# ----------------------------------------------------------------------------
-# validation helpers
-
-
-def _unit_or_none(field: str, value) -> np.ndarray | None:
-    if value is None:
-        return None
-    arr = np.atleast_1d(as_float_array(field, value)).ravel()
-    if arr.size != 3 or not np.all(np.isfinite(arr)):
-        raise ValueError(f"{field}: expected 3 finite numbers (a direction) or None, got {value!r}")
-    norm = float(np.linalg.norm(arr))
-    if not norm > 0:
-        raise ValueError(f"{field}: expected a nonzero direction, got {value!r}")
-    return arr / norm
-
-
 _PLANE_FIELDS = Fields("plane of motion", ("has_plane", 1), ("normal", 3))
 _PLANE = _PLANE_FIELDS.size
 _PL = _PLANE_FIELDS.at
@@ -398,7 +382,8 @@ class LeastConstraint(Block):
 
     def __init__(self, plane_normal=(0.0, 0.0, 1.0), anisotropy_max=0.8, wall_ratio_min=0.3, **kw):
         super().__init__(**kw)
-        self.plane_normal = _unit_or_none("LeastConstraint plane_normal", plane_normal)
+        self.plane_normal = None if plane_normal is None else checks.vector3(
+            "LeastConstraint plane_normal", plane_normal, unit=True)
         self.declare_param("anisotropy_max", checks.in_range("LeastConstraint anisotropy_max", anisotropy_max, 0.0, 1.0,
                                                    lo_open=True))
         self.declare_param("wall_ratio_min", checks.in_range("LeastConstraint wall_ratio_min", wall_ratio_min, 0.0))
@@ -450,7 +435,8 @@ class ForceCorrector(Block):
 
     def __init__(self, plane_normal=(0.0, 0.0, 1.0), shrink=0.5, **kw):
         super().__init__(**kw)
-        self.plane_normal = _unit_or_none("ForceCorrector plane_normal", plane_normal)
+        self.plane_normal = None if plane_normal is None else checks.vector3(
+            "ForceCorrector plane_normal", plane_normal, unit=True)
         self.declare_param("shrink", checks.in_range("ForceCorrector shrink", shrink, 0.0, 1.0, lo_open=True))
         _FC_INPUTS.declare_inputs(self, units={"f": "N"})
         _FC_OUTPUTS.declare_outputs(self)
