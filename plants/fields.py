@@ -68,6 +68,7 @@ from typing import Callable, Mapping, Protocol, Sequence
 import numpy as np
 from numba import njit
 
+from palpate.blocks import checks
 from palpate.blocks.arguments import RecordsArguments
 from palpate.blocks.layout import Fields
 
@@ -101,12 +102,6 @@ def _axis(name: str, values) -> np.ndarray:
     return axis
 
 
-def _finite(name: str, values: np.ndarray) -> None:
-    if not np.all(np.isfinite(values)):
-        where = np.argwhere(~np.isfinite(values))[0]
-        raise ValueError(f"{name}: contains NaN or inf (first at index {tuple(int(w) for w in where)}); expected finite values")
-
-
 def _symmetric_psd(name: str, tensors: np.ndarray) -> None:
     """Raise unless every 3x3 tensor in ``tensors`` (..., 3, 3) is symmetric PSD."""
     scale = max(float(np.max(np.abs(tensors))), 1e-300)
@@ -131,7 +126,7 @@ def _stiffness_value(name: str, value) -> np.ndarray:
     k = np.asarray(value, dtype=np.float64)
     if k.shape not in ((), (3, 3)):
         raise ValueError(f"{name}: expected a scalar or a 3x3 tensor (N/m), got shape {k.shape}")
-    _finite(name, k.reshape(-1))
+    checks.finite_array(name, k)
     if k.ndim == 0 and k < 0:
         raise ValueError(f"{name}: negative stiffness {float(k)!r} N/m; expected >= 0")
     if k.ndim == 2:
@@ -384,7 +379,7 @@ class HeightMap(RecordsArguments):
         expected = (self.y.size, self.x.size)
         if z.shape != expected:
             raise ValueError(f"z: expected shape (ny, nx) = {expected}, got {z.shape}")
-        _finite("z", z)
+        checks.finite_array("z", z)
         self.z = z
         self.zx, self.zy, self.zxy = node_derivatives(self.x, self.y, z)
         for a in (self.x, self.y, self.z, self.zx, self.zy, self.zxy):
@@ -500,7 +495,7 @@ class Polygon:
             raise ValueError(f"vertices: expected shape (n, 2), got {v.shape}")
         if v.shape[0] < 3:
             raise ValueError(f"vertices: a polygon needs at least 3 vertices, got {v.shape[0]}")
-        _finite("vertices", v)
+        checks.finite_array("vertices", v)
         v = v.copy()
         v.setflags(write=False)
         object.__setattr__(self, "vertices", v)
@@ -552,7 +547,7 @@ class StiffnessMap(RecordsArguments):
             raise ValueError(
                 f"k: expected shape (ny, nx) = {grid} for scalars or {grid + (3, 3)} for tensors, got {k.shape}"
             )
-        _finite("k", k)
+        checks.finite_array("k", k)
         if k.ndim == 2 and np.any(k < 0):
             j, i = np.argwhere(k < 0)[0]
             raise ValueError(f"k: negative stiffness {float(k[j, i])!r} N/m at node (j={j}, i={i}); expected >= 0")

@@ -411,8 +411,10 @@ def test_bad_axes_are_named(cls, x, y, message):
 
 @pytest.mark.parametrize("z, message", [
     (np.ones((3, 2)), r"^z: expected shape \(ny, nx\) = \(2, 3\), got \(3, 2\)"),
-    (np.array([[0, 0, np.nan], [0, 0, 0]]), r"^z: contains NaN or inf"),
-    (np.array([[0, 0, 0], [0, -np.inf, 0]]), r"^z: contains NaN or inf"),
+    (np.array([[0, 0, np.nan], [0, 0, 0]]),
+     r"^z must be numbers without NaN, got \[\[0\.0, 0\.0, nan\], \[0\.0, 0\.0, 0\.0\]\] \(contains NaN at index \(0, 2\)\)$"),
+    (np.array([[0, 0, 0], [0, -np.inf, 0]]),
+     r"^z must be finite, got \[\[0\.0, 0\.0, 0\.0\], \[0\.0, -inf, 0\.0\]\] \(an infinity at index \(1, 1\)\)$"),
 ])
 def test_bad_heights_are_named(z, message):
     with pytest.raises(ValueError, match=message):
@@ -422,7 +424,8 @@ def test_bad_heights_are_named(z, message):
 def test_bad_stiffness_is_named():
     with pytest.raises(ValueError, match=r"^k: negative stiffness -1\.0 N/m at node \(j=1, i=2\)"):
         StiffnessMap(GOOD_X, GOOD_Y, [[1, 1, 1], [1, 1, -1.0]])
-    with pytest.raises(ValueError, match=r"^k: contains NaN or inf"):
+    with pytest.raises(ValueError, match=r"^k must be numbers without NaN, got \[\[1\.0, 1\.0, nan\], \[1\.0, 1\.0, 1\.0\]\] "
+                                         r"\(contains NaN at index \(0, 2\)\)$"):
         StiffnessMap(GOOD_X, GOOD_Y, [[1, 1, np.nan], [1, 1, 1.0]])
     with pytest.raises(ValueError, match=r"^k: expected shape \(ny, nx\) = \(2, 3\) for scalars or \(2, 3, 3, 3\)"):
         StiffnessMap(GOOD_X, GOOD_Y, np.ones((3, 2)))
