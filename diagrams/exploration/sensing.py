@@ -57,6 +57,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from palpate.blocks import checks
 from palpate.blocks.filters import Decimate, MovingAverage
 from palpate.plants.sensor import NANO17_NOISE_STD, NANO17_RANGE, NANO17_RESOLUTION, ForceSensor, output_noise_std
 
@@ -74,12 +75,10 @@ SLOW_TAPS = 30
 MODES = ("sample", "average")
 
 
-def _check(fast_taps, decimation, slow_taps, mode):
-    for name, v in (("fast_taps", fast_taps), ("decimation", decimation), ("slow_taps", slow_taps)):
-        if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < 1:
-            raise ValueError(f"sensor_chain {name} must be a positive integer, got {v!r}")
-    if mode not in MODES:
-        raise ValueError(f"sensor_chain decimate_mode must be one of {MODES}, got {mode!r}")
+def _chain_sizes(fast_taps, decimation, slow_taps, mode) -> tuple[int, int, int, str]:
+    """The chain's tap counts, decimation factor and decimation mode, through :mod:`palpate.blocks.checks`."""
+    return (checks.count("sensor_chain fast_taps", fast_taps), checks.count("sensor_chain decimation", decimation),
+            checks.count("sensor_chain slow_taps", slow_taps), checks.one_of("sensor_chain decimate_mode", mode, MODES))
 
 
 def sensor_chain(noise_std=NANO17_NOISE_STD, resolution=NANO17_RESOLUTION, bias=0.0, seed=0, limit=NANO17_RANGE,
@@ -94,9 +93,8 @@ def sensor_chain(noise_std=NANO17_NOISE_STD, resolution=NANO17_RESOLUTION, bias=
     first five arguments), ``ma_fast``, ``decimate``, ``ma_slow``; e.g.
     ``sim.set_param("chain.sensor.noise_std", ...)`` when nested as ``"chain"``.
     """
-    _check(fast_taps, decimation, slow_taps, decimate_mode)
-    if not (np.isfinite(sample_period) and sample_period > 0):
-        raise ValueError(f"sensor_chain sample_period must be a positive number of seconds, got {sample_period!r}")
+    fast_taps, decimation, slow_taps, decimate_mode = _chain_sizes(fast_taps, decimation, slow_taps, decimate_mode)
+    sample_period = checks.positive("sensor_chain sample_period (s)", sample_period)
     d = Diagram(dt=None, name="sensor_chain")
     d.add("sensor", ForceSensor(noise_std, resolution, bias, seed, limit, sample_time=sample_period))
     d.add("ma_fast", MovingAverage(fast_taps, sample_time=sample_period))
@@ -115,7 +113,7 @@ def sensor_chain(noise_std=NANO17_NOISE_STD, resolution=NANO17_RESOLUTION, bias=
 def chain_impulse_response(fast_taps: int = FAST_TAPS, decimation: int = DECIMATION, slow_taps: int = SLOW_TAPS,
                            decimate_mode: str = "sample") -> np.ndarray:
     """Weights ``h[n]`` of the filtered output at a 1 kHz instant on the sensor samples ``n`` samples before it."""
-    _check(fast_taps, decimation, slow_taps, decimate_mode)
+    fast_taps, decimation, slow_taps, decimate_mode = _chain_sizes(fast_taps, decimation, slow_taps, decimate_mode)
     h = np.ones(fast_taps) / fast_taps
     if decimate_mode == "average":
         h = np.convolve(h, np.ones(decimation) / decimation)
