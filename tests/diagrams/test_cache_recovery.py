@@ -93,8 +93,10 @@ def test_the_generated_source_holds_no_user_text(tmp_path, monkeypatch):
     """A kernel's name reaches the loop's source only as generated identifiers (issue 19, item 6)."""
     from numba import njit
 
-    from palpate.blocks import Block, Constant
+    from palpate.blocks import Constant
     from palpate.diagrams import Diagram
+
+    from ..kernel_blocks import KernelBlock
 
     marker = tmp_path / "pwned"
 
@@ -105,13 +107,8 @@ def test_the_generated_source_holds_no_user_text(tmp_path, monkeypatch):
     evil_output.py_func.__qualname__ = f"x\nopen({str(marker)!r}, 'w').close()\n#"
     evil_output.py_func.__name__ = "y\n__import__('os')._exit(3)"
 
-    class Doubler(Block):
+    class Doubler(KernelBlock):
         output = staticmethod(evil_output)
-
-        def __init__(self):
-            super().__init__()
-            self.declare_input("u", 1)
-            self.declare_output("y", 1)
 
     monkeypatch.setenv("PALPATE_CACHE_DIR", str(tmp_path / "cache"))
     d = Diagram(dt=1.0)

@@ -23,6 +23,8 @@ from palpate.blocks import ODE, Block, Decimate, FirstOrderLowPass, Gain, Sine, 
 from palpate.diagrams import Diagram, DiagramError, SimulationError
 from palpate.diagrams.export import export_c
 
+from ..kernel_blocks import KernelBlock
+
 ROOT = Path(__file__).resolve().parents[2]
 EXAMPLE = ROOT / "examples" / "c_deploy"
 CC = shutil.which("cc") or shutil.which("gcc")
@@ -204,15 +206,10 @@ def _inverse_output(k, x, u, p, y):
     y[0] = np.linalg.inv(a)[0, 0]
 
 
-class Inverse(Block):
+class Inverse(KernelBlock):
     """1 / u through np.linalg.inv: LAPACK, which only runs inside Python."""
 
     output = staticmethod(_inverse_output)
-
-    def __init__(self):
-        super().__init__()
-        self.declare_input("u", 1)
-        self.declare_output("y", 1)
 
 
 # -- exports shared by the tests -------------------------------------------------------------------

@@ -17,6 +17,7 @@ import os
 import subprocess
 import sys
 import types
+from pathlib import Path
 
 import numpy as np
 from numba import njit
@@ -79,10 +80,13 @@ def test_closure_factory_kernels_in_two_diagrams():
     np.testing.assert_allclose(second, _closed_form(10.5), rtol=1e-13, atol=1e-13)
 
 
+#: holds the ``tests`` package the module below imports its base class from
+REPO = Path(__file__).resolve().parents[2]
+
 MODULE = '''
 from numba import njit
 
-from palpate.blocks import Block
+from tests.kernel_blocks import KernelBlock
 
 GAIN = {gain}
 
@@ -92,13 +96,8 @@ def _output(k, x, u, p, y):
     y[0] = GAIN * u[0]
 
 
-class ModuleGain(Block):
+class ModuleGain(KernelBlock):
     output = staticmethod(_output)
-
-    def __init__(self):
-        super().__init__()
-        self.declare_input("u", 1)
-        self.declare_output("y", 1)
 '''
 
 SCRIPT = '''
@@ -119,7 +118,8 @@ def test_edited_module_constant_is_seen_by_a_new_process(tmp_path):
     module = "palpate_identity_probe"
     source = tmp_path / f"{module}.py"
     env = dict(os.environ, PALPATE_CACHE_DIR=str(tmp_path / "cache"), NUMBA_CACHE_DIR=str(tmp_path / "numba"),
-               PYTHONDONTWRITEBYTECODE="1")
+               PYTHONDONTWRITEBYTECODE="1",
+               PYTHONPATH=os.pathsep.join(filter(None, [str(REPO), os.environ.get("PYTHONPATH")])))
     script = SCRIPT.format(module=module, dt=DT, freq=FREQ, steps=STEPS)
 
     def run_in_new_process():

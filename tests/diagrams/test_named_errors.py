@@ -17,6 +17,8 @@ from palpate.blocks import Block, Constant, Gain
 from palpate.diagrams import Diagram, DiagramError
 from palpate.diagrams import cache, codegen, compiler
 
+from ..kernel_blocks import KernelBlock
+
 
 def test_a_diagram_cannot_hold_itself_or_a_diagram_that_holds_it():
     outer, inner, innermost = Diagram(dt=0.1, name="outer"), Diagram(name="inner"), Diagram(name="innermost")
@@ -78,13 +80,8 @@ def _mistyped_output(k, x, u, p, y):
     y[0] = u[0] + "volts"
 
 
-class Mistyped(Block):
+class Mistyped(KernelBlock):
     output = staticmethod(_mistyped_output)
-
-    def __init__(self):
-        super().__init__()
-        self.declare_input("u", 1)
-        self.declare_output("y", 1)
 
 
 def test_a_kernel_type_error_names_the_block_its_class_and_the_kernel():

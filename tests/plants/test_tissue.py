@@ -24,6 +24,8 @@ from palpate.plants.fields import HeightMap, StiffnessMap
 from palpate.plants.phantoms import foam_cleft, stiffness_phantom
 from palpate.plants.tissue import PROBE_RADIUS, Relaxation, Tissue
 
+from ..kernel_blocks import KernelBlock
+
 MM = 1e-3
 DT = 1e-3
 AXIS = np.linspace(-0.02, 0.02, 5)
@@ -106,16 +108,12 @@ def _split_output(k, x, u, p, y):
         y[i] = u[i]
 
 
-class Split(Block):
+class Split(KernelBlock):
     """``pv`` (6) -> ``p`` (3), ``v`` (3)."""
 
     output = staticmethod(_split_output)
-
-    def __init__(self):
-        super().__init__()
-        self.declare_input("pv", 6)
-        self.declare_output("p", 3)
-        self.declare_output("v", 3)
+    INPUTS = {"pv": 6}
+    OUTPUTS = {"p": 3, "v": 3}
 
 
 def closed_loop(tissue, probe, steps, dt=DT):
