@@ -327,22 +327,18 @@ def test_help_lists_draw_and_run(capsys):
 def _saved_loop(tmp_path, fmt="toml"):
     import numpy as np
 
-    from palpate.blocks import PID, MovingAverage, Sine, StateSpace, Sum
+    from palpate.blocks import PID, MovingAverage, Sine, StateSpace
     from palpate.diagrams import Diagram
 
-    d = Diagram(dt=1e-3, name="loop")
-    d.add("ref", Sine(amplitude=[0.01, 0.02], frequency=1.0))
-    d.add("err", Sum("+-"))
-    d.add("pid", PID(kp=200.0, ki=5000.0, kd=15.0, derivative_filter=200.0, upper=float("inf")))
+    from .loops import feedback_loop
+
     two = np.eye(2)
-    d.add("plant", StateSpace(np.kron(two, [[0, 1], [-200, -4]]), np.kron(two, [[0], [2]]), np.kron(two, [[1, 0]]),
-                              np.zeros((2, 2)), method="zoh"))
-    d.add("filt", MovingAverage(40))
-    d.connect("ref.y", "err.u1")
-    d.connect("filt.y", "err.u2")
-    d.connect("err.y", "pid.u")
-    d.connect("pid.y", "plant.u")
-    d.connect("plant.y", "filt.u")
+    d = feedback_loop(Diagram(dt=1e-3, name="loop"), ("ref", Sine(amplitude=[0.01, 0.02], frequency=1.0)), {
+        "pid": PID(kp=200.0, ki=5000.0, kd=15.0, derivative_filter=200.0, upper=float("inf")),
+        "plant": StateSpace(np.kron(two, [[0, 1], [-200, -4]]), np.kron(two, [[0], [2]]), np.kron(two, [[1, 0]]),
+                            np.zeros((2, 2)), method="zoh"),
+        "filt": MovingAverage(40),
+    })
     d.export_output("position", "plant.y")
     return d, d.save(tmp_path / f"loop.{fmt}")
 

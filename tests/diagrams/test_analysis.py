@@ -19,6 +19,8 @@ from palpate.diagrams.analysis import (
 from palpate.diagrams.compiler import build_layout
 from palpate.plants import CartesianRobot, ForceSensor, HeightMap, StiffnessMap, Tissue
 
+from ..loops import feedback_loop
+
 matplotlib.use("Agg")
 
 T = 1e-3
@@ -136,17 +138,11 @@ KP, KI, KD, NF = 20.0, 40.0, 0.5, 100.0
 
 
 def pid_loop() -> Diagram:
-    d = Diagram(dt=T)
-    d.add("err", Sum("+-"))
-    d.add("pid", PID(KP, KI, KD, derivative_filter=NF))
-    d.add("plant", StateSpace(*PLANT, 0.0, method="zoh"))
-    d.add("filt", MovingAverage(8))
-    d.export_input("ref", "err.u1", width=1)
-    d.connect("filt.y", "err.u2")
-    d.connect("err.y", "pid.u")
-    d.connect("pid.y", "plant.u")
-    d.connect("plant.y", "filt.u")
-    return d
+    return feedback_loop(Diagram(dt=T), "ref", {
+        "pid": PID(KP, KI, KD, derivative_filter=NF),
+        "plant": StateSpace(*PLANT, 0.0, method="zoh"),
+        "filt": MovingAverage(8),
+    })
 
 
 def references():

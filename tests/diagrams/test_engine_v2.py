@@ -6,26 +6,20 @@ import math
 import numpy as np
 import pytest
 
-from palpate.blocks import PID, Constant, DiscreteStateSpace, FirstOrderLowPass, MovingAverage, Sine, Sum
+from palpate.blocks import PID, Constant, DiscreteStateSpace, FirstOrderLowPass, MovingAverage, Sine
 from palpate.diagrams import Diagram, DiagramError, SimulationError
 from palpate.diagrams.compiler import DISPATCH, LITERAL_MAX, MAX_VARIANTS, build_layout, sizes_read
 
+from ..loops import feedback_loop
 from .test_runtime import FailAtTick7, TickCounter
 
 
 def _pid_loop():
-    d = Diagram(dt=1e-3)
-    d.add("ref", Sine(amplitude=1.0, frequency=2.0))
-    d.add("err", Sum("+-"))
-    d.add("pid", PID(kp=3.0, ki=20.0, kd=0.05, derivative_filter=100.0, lower=-5.0, upper=5.0))
-    d.add("plant", DiscreteStateSpace([[1.0, 1e-3], [-0.1, 0.99]], [[0.0], [1e-3]], [[1.0, 0.0]]))
-    d.add("ma", MovingAverage(5))
-    d.connect("ref.y", "err.u1")
-    d.connect("ma.y", "err.u2")
-    d.connect("err.y", "pid.u")
-    d.connect("pid.y", "plant.u")
-    d.connect("plant.y", "ma.u")
-    return d
+    return feedback_loop(Diagram(dt=1e-3), ("ref", Sine(amplitude=1.0, frequency=2.0)), {
+        "pid": PID(kp=3.0, ki=20.0, kd=0.05, derivative_filter=100.0, lower=-5.0, upper=5.0),
+        "plant": DiscreteStateSpace([[1.0, 1e-3], [-0.1, 0.99]], [[0.0], [1e-3]], [[1.0, 0.0]]),
+        "ma": MovingAverage(5),
+    })
 
 
 def test_variants_give_the_small_sizes_a_kernel_reads_literals_and_cap_the_branches_per_kind():

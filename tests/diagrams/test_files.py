@@ -19,6 +19,8 @@ from numba import njit
 from palpate.diagrams import Diagram, DiagramError
 from palpate.diagrams.files import FORMAT, VERSION, diagram_to_dict
 
+from ..loops import feedback_loop
+
 INF = math.inf
 STEPS = 60
 DT = 2e-4
@@ -242,20 +244,13 @@ def test_a_loaded_diagram_compiles_to_the_same_trajectory(tmp_path):
 
 
 def _readme_loop() -> Diagram:
-    from palpate.blocks import PID, MovingAverage, Sine, StateSpace, Sum
+    from palpate.blocks import PID, MovingAverage, Sine, StateSpace
 
-    d = Diagram(dt=1e-3, name="loop")
-    d.add("ref", Sine(amplitude=0.01, frequency=1.0))
-    d.add("err", Sum("+-"))
-    d.add("pid", PID(kp=200.0, ki=5000.0, kd=15.0, derivative_filter=200.0, upper=INF))
-    d.add("plant", StateSpace([[0, 1], [-200, -4]], [[0], [2]], [[1, 0]], [[0]], method="zoh"))
-    d.add("filt", MovingAverage(40))
-    d.connect("ref.y", "err.u1")
-    d.connect("filt.y", "err.u2")
-    d.connect("err.y", "pid.u")
-    d.connect("pid.y", "plant.u")
-    d.connect("plant.y", "filt.u")
-    return d
+    return feedback_loop(Diagram(dt=1e-3, name="loop"), ("ref", Sine(amplitude=0.01, frequency=1.0)), {
+        "pid": PID(kp=200.0, ki=5000.0, kd=15.0, derivative_filter=200.0, upper=INF),
+        "plant": StateSpace([[0, 1], [-200, -4]], [[0], [2]], [[1, 0]], [[0]], method="zoh"),
+        "filt": MovingAverage(40),
+    })
 
 
 def test_the_table_makes_every_listed_block():

@@ -3,9 +3,10 @@
 import numpy as np
 import pytest
 
-from palpate.blocks import Constant, FirstOrderLowPass, MovingAverage, Playback, Sine, Sum, UnitDelay
+from palpate.blocks import Constant, FirstOrderLowPass, MovingAverage, Playback, Sine, UnitDelay
 from palpate.diagrams import Diagram
 
+from ..loops import feedback_loop
 from .test_runtime import StopWhen, TickCounter, UpdateLog, _closed_loop
 
 
@@ -21,16 +22,8 @@ def _multirate():
 
 
 def _gathered_loop():
-    d = Diagram(dt=0.01)
-    d.add("a", Sine(amplitude=[1.0, 2.0], frequency=[1.0, 3.0]))
-    d.add("z", UnitDelay(width=2))
-    d.add("s", Sum("+-"))
-    d.add("lp", FirstOrderLowPass(cutoff=4.0))
-    d.connect("a.y", "s.u1")
-    d.connect("z.y", "s.u2")
-    d.connect("s.y", "lp.u")
-    d.connect("lp.y", "z.u")
-    return d
+    return feedback_loop(Diagram(dt=0.01), ("a", Sine(amplitude=[1.0, 2.0], frequency=[1.0, 3.0])),
+                         {"lp": FirstOrderLowPass(cutoff=4.0), "z": UnitDelay(width=2)}, sum_name="s")
 
 
 def _stopping():
