@@ -74,17 +74,17 @@ ROUNDS = 3
 """Every timing is the best of this many rounds, the implementations of one table interleaved in each."""
 
 
-def _runner(sim, n_ticks: int, signal: str):
+def _runner(sim, n_ticks: int, signal: str, **run_options):
     def once():
         sim.reset()
-        return sim.run(steps=n_ticks)
+        return sim.run(steps=n_ticks, **run_options)
 
     return once, lambda: once()[signal][:, 0]
 
 
-def palpate_w1(n_ticks: int, specialize: bool = False):
-    """(timed call, trajectory) of W1 compiled as the table loop or specialized."""
-    return _runner(w1_diagram().compile(log=["plant.y"], specialize=specialize), n_ticks, "plant.y")
+def palpate_w1(n_ticks: int, specialize: bool = False, **run_options):
+    """(timed call, trajectory) of W1 compiled as the table loop or specialized (``run_options`` for ``run``)."""
+    return _runner(w1_diagram().compile(log=["plant.y"], specialize=specialize), n_ticks, "plant.y", **run_options)
 
 
 def palpate_chain(diagram_and_last, n_ticks: int, specialize: bool = False):
@@ -117,14 +117,17 @@ def main(argv=None) -> int:
     load_start = os.getloadavg()[0]
     table_once, table_y = palpate_w1(n)
     spec_once, spec_y = palpate_w1(n, specialize=True)
-    best = rounds({"hand": lambda: H.w1_hand_fused(n), "table": table_once, "spec": spec_once}, 15)
-    t_hand, t_pal, t_spec = best["hand"], best["table"], best["spec"]
+    unchecked_once, _ = palpate_w1(n, check_finite=False)
+    best = rounds({"hand": lambda: H.w1_hand_fused(n), "table": table_once, "spec": spec_once,
+                   "unchecked": unchecked_once}, 15)
+    t_hand, t_pal, t_spec, t_unchecked = best["hand"], best["table"], best["spec"], best["unchecked"]
     ref = H.w1_hand_fused(n)
     y_pal, y_spec = table_y(), spec_y()
     w1_compile = compile_times("w1")
     w1_spec_compile = compile_times("w1-specialized")
     report["w1"] = dict(hand_s=t_hand, palpate_s=t_pal, ratio=t_pal / t_hand, specialized_s=t_spec,
-                        specialized_ratio=t_spec / t_hand, max_abs_diff=float(np.max(np.abs(y_pal - ref))),
+                        specialized_ratio=t_spec / t_hand, unchecked_s=t_unchecked,
+                        check_finite_cost=t_pal / t_unchecked - 1, max_abs_diff=float(np.max(np.abs(y_pal - ref))),
                         specialized_max_abs_diff=float(np.max(np.abs(y_spec - ref))),
                         compile=w1_compile, specialized_compile=w1_spec_compile)
     print(f"W1 hand-fused {1e3 * t_hand:.3f} ms, palpate {1e3 * t_pal:.3f} ms (x{t_pal / t_hand:.2f}), "
@@ -197,12 +200,19 @@ def main(argv=None) -> int:
         f"| **palpate**, shared table loop (default) | {1e3 * t_pal:.3f} | {t_pal / t_hand:.2f} | {report['w1']['max_abs_diff']:.1e} |",
         f"| **palpate**, `compile(specialize=True)` | {1e3 * t_spec:.3f} | {t_spec / t_hand:.2f} | "
         f"{report['w1']['specialized_max_abs_diff']:.1e} |",
+        f"| palpate, table loop, `run(check_finite=False)` | {1e3 * t_unchecked:.3f} | {t_unchecked / t_hand:.2f} | "
+        f"{report['w1']['max_abs_diff']:.1e} |",
     ]
     for r in peers_w1:
         scale = n / r["n_ticks"]
         lines.append(f"| {r['impl']} | {1e3 * r['run_s'] * scale:.1f} | {r['run_s'] * scale / t_hand:.0f} | {r['max_abs']:.1e} |")
     c, cs = report["w1"]["compile"], report["w1"]["specialized_compile"]
+    cost = report["w1"]["check_finite_cost"]
     lines += [
+        "",
+        f"`run()` checks by default that every value stayed finite (issue 24; a chunk of ticks checked at its end, "
+        f"replayed at every tick only if something went non-finite): it costs W1 {100 * cost:.1f} % "
+        f"(target at most 5 %, {'met' if cost <= 0.05 else 'missed'}).",
         "",
         "Peers run the same equations; their rows are scaled to 10,000 ticks when timed on fewer."
         if peers_w1 else "Peers not run (`--no-peers`); their last figures are in this file's git history.",
