@@ -48,32 +48,48 @@ _X = _STATE.at
 
 
 @njit(cache=True)
-def _noise_output(k, x, u, p, y):
-    w = y.size
-    z = np.uint64(int(p[_P.header.seed])) + np.uint64(0x9E3779B97F4A7C15)
+def stream_key(seed):
+    """The splitmix64 key of a stream: the finalizer of ``seed + golden gamma`` (``seed`` an exact float64)."""
+    z = np.uint64(int(seed)) + np.uint64(0x9E3779B97F4A7C15)
     z = (z ^ (z >> np.uint64(30))) * np.uint64(0xBF58476D1CE4E5B9)
     z = (z ^ (z >> np.uint64(27))) * np.uint64(0x94D049BB133111EB)
-    key = z ^ (z >> np.uint64(31))
+    return z ^ (z >> np.uint64(31))
+
+
+@njit(cache=True)
+def normal_pair(key, c):
+    """Two independent standard normals from counters ``c`` and ``c + 1`` of stream ``key`` (Box-Muller).
+
+    Each counter gives a uniform from the splitmix64 finalizer of ``key + counter * gamma`` (53 bits;
+    the first shifted by half a step so that it is never 0).
+    """
+    z = key + c * np.uint64(0x9E3779B97F4A7C15)
+    z = (z ^ (z >> np.uint64(30))) * np.uint64(0xBF58476D1CE4E5B9)
+    z = (z ^ (z >> np.uint64(27))) * np.uint64(0x94D049BB133111EB)
+    z = z ^ (z >> np.uint64(31))
+    u1 = (np.float64(z >> np.uint64(11)) + 0.5) * 1.1102230246251565e-16
+    z = key + (c + np.uint64(1)) * np.uint64(0x9E3779B97F4A7C15)
+    z = (z ^ (z >> np.uint64(30))) * np.uint64(0xBF58476D1CE4E5B9)
+    z = (z ^ (z >> np.uint64(27))) * np.uint64(0x94D049BB133111EB)
+    z = z ^ (z >> np.uint64(31))
+    u2 = np.float64(z >> np.uint64(11)) * 1.1102230246251565e-16
+    r = np.sqrt(-2.0 * np.log(u1))
+    return r * np.cos(2.0 * np.pi * u2), r * np.sin(2.0 * np.pi * u2)
+
+
+@njit(cache=True)
+def _noise_output(k, x, u, p, y):
+    w = y.size
+    key = stream_key(p[_P.header.seed])
     pairs = (w + 1) // 2
     mean0 = _P.std + w
     base = np.uint64(int(x[_X.count])) * np.uint64(pairs)
     for j in range(pairs):
-        c = (base + np.uint64(j)) * np.uint64(2) + np.uint64(1)
-        z = key + c * np.uint64(0x9E3779B97F4A7C15)
-        z = (z ^ (z >> np.uint64(30))) * np.uint64(0xBF58476D1CE4E5B9)
-        z = (z ^ (z >> np.uint64(27))) * np.uint64(0x94D049BB133111EB)
-        z = z ^ (z >> np.uint64(31))
-        u1 = (np.float64(z >> np.uint64(11)) + 0.5) * 1.1102230246251565e-16
-        z = key + (c + np.uint64(1)) * np.uint64(0x9E3779B97F4A7C15)
-        z = (z ^ (z >> np.uint64(30))) * np.uint64(0xBF58476D1CE4E5B9)
-        z = (z ^ (z >> np.uint64(27))) * np.uint64(0x94D049BB133111EB)
-        z = z ^ (z >> np.uint64(31))
-        u2 = np.float64(z >> np.uint64(11)) * 1.1102230246251565e-16
-        r = np.sqrt(-2.0 * np.log(u1))
+        g0, g1 = normal_pair(key, (base + np.uint64(j)) * np.uint64(2) + np.uint64(1))
         i = 2 * j
-        y[i] = p[mean0 + i] + p[_P.std + i] * (r * np.cos(2.0 * np.pi * u2))
+        y[i] = p[mean0 + i] + p[_P.std + i] * g0
         if i + 1 < w:
-            y[i + 1] = p[mean0 + i + 1] + p[_P.std + i + 1] * (r * np.sin(2.0 * np.pi * u2))
+            y[i + 1] = p[mean0 + i + 1] + p[_P.std + i + 1] * g1
 
 
 @njit(cache=True)

@@ -8,17 +8,15 @@ gathers, and the block kinds for the generated loop (see ``codegen``).
 
 from __future__ import annotations
 
-import copy
 import dis
 import heapq
 import os
-import types
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING
 
 import numpy as np
 
-from palpate.blocks.base import Block, Port
+from palpate.blocks.base import Block, kernels_of, working_copy
 from palpate.blocks.sources import Constant
 
 from .cache import Fingerprint, kernel_cachable, kernel_fingerprint, safe_name
@@ -256,32 +254,6 @@ def _ratio(child_dt: float, parent_dt: float, where: str) -> int:
     return m
 
 
-def _port_copy(owner: Block, port: Port) -> Port:
-    twin = Port(owner, port.name, port.width, port.is_input, port.unit, port.finite)
-    twin.declared_width = port.declared_width
-    return twin
-
-
-def working_copy(block: Block) -> Block:
-    """The block compile works on: the user's block with its own ports, parameters and states.
-
-    Resolving widths, ``configure`` and the period then change only the copy, so
-    compiling never changes a user's block: one block object can go into several
-    diagrams, compiled one after the other, and each simulator keeps its own layout.
-    """
-    twin = copy.copy(block)
-    twin.inputs = {n: _port_copy(twin, p) for n, p in block.inputs.items()}
-    twin.outputs = {n: _port_copy(twin, p) for n, p in block.outputs.items()}
-    twin.params = {n: np.array(v, copy=True) for n, v in block.params.items()}
-    twin.states = {n: np.array(v, copy=True) for n, v in block.states.items()}
-    twin.feedthrough = None if block.feedthrough is None else set(block.feedthrough)
-    twin.finite_params = set(block.finite_params)
-    twin.nonfinite_states = set(block.nonfinite_states)
-    twin._base_dt = None
-    twin._effective_rate = None
-    return twin
-
-
 def _flatten(diagram: Diagram, prefix: str, dt_here: float, multiple: int, base_dt: float,
              out: list[FlatBlock], aliases: dict[str, tuple[str, str]], nested_in: dict | None = None,
              memory: list | None = None):
@@ -512,17 +484,6 @@ def _output_order(blocks: list[FlatBlock], drivers) -> list[FlatBlock]:
 
 
 # -- kinds and layout -------------------------------------------------------------
-
-
-def kernels_of(block: Block) -> tuple[object, object]:
-    """The (output, update) kernels of a block: class attributes, or per-instance properties."""
-    found = []
-    for role in ("output", "update"):
-        fn = getattr(block, role)
-        if isinstance(fn, types.MethodType):
-            fn = fn.__func__
-        found.append(fn)
-    return found[0], found[1]
 
 
 def _check_kernels(fb: FlatBlock) -> None:

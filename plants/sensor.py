@@ -49,6 +49,7 @@ from numba import njit
 from palpate.blocks import checks
 from palpate.blocks.base import Block
 from palpate.blocks.layout import Fields
+from palpate.blocks.noise import normal_pair, stream_key
 
 __all__ = ["ForceSensor", "output_noise_std", "NANO17_RESOLUTION", "NANO17_NOISE_STD", "NANO17_RANGE"]
 
@@ -87,32 +88,10 @@ _X = _STATE.at
 
 @njit(cache=True)
 def _sensor_output(k, x, u, p, y):
-    z = np.uint64(int(p[_P.seed])) + np.uint64(0x9E3779B97F4A7C15)
-    z = (z ^ (z >> np.uint64(30))) * np.uint64(0xBF58476D1CE4E5B9)
-    z = (z ^ (z >> np.uint64(27))) * np.uint64(0x94D049BB133111EB)
-    key = z ^ (z >> np.uint64(31))
+    key = stream_key(p[_P.seed])
     base = np.uint64(int(x[_X.count])) * np.uint64(4)
-    g0 = 0.0
-    g1 = 0.0
-    g2 = 0.0
-    for pair in range(2):
-        c = base + np.uint64(2 * pair + 1)
-        z = key + c * np.uint64(0x9E3779B97F4A7C15)
-        z = (z ^ (z >> np.uint64(30))) * np.uint64(0xBF58476D1CE4E5B9)
-        z = (z ^ (z >> np.uint64(27))) * np.uint64(0x94D049BB133111EB)
-        z = z ^ (z >> np.uint64(31))
-        u1 = (np.float64(z >> np.uint64(11)) + 0.5) * 1.1102230246251565e-16
-        z = key + (c + np.uint64(1)) * np.uint64(0x9E3779B97F4A7C15)
-        z = (z ^ (z >> np.uint64(30))) * np.uint64(0xBF58476D1CE4E5B9)
-        z = (z ^ (z >> np.uint64(27))) * np.uint64(0x94D049BB133111EB)
-        z = z ^ (z >> np.uint64(31))
-        u2 = np.float64(z >> np.uint64(11)) * 1.1102230246251565e-16
-        r = np.sqrt(-2.0 * np.log(u1))
-        if pair == 0:
-            g0 = r * np.cos(2.0 * np.pi * u2)
-            g1 = r * np.sin(2.0 * np.pi * u2)
-        else:
-            g2 = r * np.cos(2.0 * np.pi * u2)
+    g0, g1 = normal_pair(key, base + np.uint64(1))
+    g2, _ = normal_pair(key, base + np.uint64(3))
     for i in range(3):
         g = g0 if i == 0 else (g1 if i == 1 else g2)
         v = u[i] + p[_P.noise_std + i] * g + p[_P.bias + i]
