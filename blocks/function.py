@@ -20,25 +20,14 @@ from numba import njit
 
 from . import checks
 from .base import Block
+from .ode import jit_user_function
 
 __all__ = ["Function"]
 
 MAX_INPUT_PORTS = 8
 """The most input ports a :class:`Function` declares (``inputs`` given as a list of widths)."""
 
-_jitted: dict[int, tuple] = {}
 _kernels: dict[tuple, tuple] = {}
-
-
-def _jit(fn):
-    if isinstance(fn, numba.core.dispatcher.Dispatcher) or numba.config.DISABLE_JIT:
-        return fn
-    memo = _jitted.get(id(fn))
-    if memo is not None and memo[0] is fn:
-        return memo[1]
-    jitted = njit(fn)
-    _jitted[id(fn)] = (fn, jitted)
-    return jitted
 
 
 def _caller(fn, widths: tuple[int, ...]):
@@ -145,7 +134,7 @@ class Function(Block):
             raise ValueError(f"{owner} feedthrough must be True or False, got {feedthrough!r}")
         self.feedthrough_declared = bool(feedthrough)
         self.widths, self.q = widths, q
-        self._fn = _jit(fn)
+        self._fn = jit_user_function(owner, "fn", fn)
         self._probe(owner, name)
         for port, w in zip(ports, widths):
             self.declare_input(port, w)

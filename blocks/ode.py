@@ -128,7 +128,7 @@ class ODEError(ValueError):
         return f"ODE {label!r}: {what} returned {self.index} values, expected {int(self.value)} (at t = {self.t:g} s)"
 
 
-def _jit(owner: str, field: str, fn):
+def jit_user_function(owner: str, field: str, fn):
     """``fn`` as a numba dispatcher (compiled once per function object)."""
     if fn is None:
         return None
@@ -381,8 +381,8 @@ class ODE(Block):
         self._user_names = list(values)
         npu = int(sum(v.size for v in values.values()))
 
-        self._derivative = _jit(owner, "derivative", derivative)
-        self._output_fn = _jit(owner, "output", output)
+        self._derivative = jit_user_function(owner, "derivative", derivative)
+        self._output_fn = jit_user_function(owner, "output", output)
         self.n, self.m, self.q, self.n_positions = n, m, q, nq
         self.feedthrough_declared = bool(feedthrough)
         self._probe(owner, x0, self._flat_user(values))
@@ -590,12 +590,12 @@ class ODE(Block):
                 form = "(t, x, u, p)" if with_p else "(t, x, u)"
                 hint = " (params were given)" if with_p else (" (p needs params=...)" if arity == 4 else "")
                 raise ValueError(f"{owner} {field} takes {arity} arguments, expected {form}{hint}")
-        rhs_j = _jit(owner, "rhs", rhs)
+        rhs_j = jit_user_function(owner, "rhs", rhs)
         m = checks.count(f"{owner} inputs", inputs, 0)
         derivative = cls._wrapped(owner, name, "rhs", rhs_j, n, with_p, x0_arr, m, params, _wrap_rhs)
         out_fn, q = None, None
         if output is not None:
-            out_j = _jit(owner, "output", output)
+            out_j = jit_user_function(owner, "output", output)
             q = cls._returned_width(owner, "output", out_j, x0_arr, m, params, with_p)
             out_fn = cls._wrapped(owner, name, "output", out_j, q, with_p, x0_arr, m, params, _wrap_output)
         return cls(derivative, x0_arr, inputs=m, output=out_fn, outputs=q, feedthrough=feedthrough, params=params,
