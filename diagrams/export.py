@@ -260,6 +260,22 @@ def _exception_text(data: bytes) -> str:
     return f"{name}: {', '.join(shown)}" if shown else name
 
 
+def _exception_key(data: bytes):
+    """What identifies a raise site whatever compiled it: the class, the constant arguments, the function and line.
+
+    Not the bytes: numba pickles the source file's absolute path, so a loop served from a cache written
+    elsewhere (another checkout, another machine) carries other bytes for the same ``raise``.
+    """
+    try:
+        cls, args, loc = _NamesOnly(io.BytesIO(data)).load()
+    except Exception:  # noqa: BLE001 - unreadable: only identical bytes are the same site
+        return data
+    args = args if isinstance(args, tuple) else (args,)
+    shown = tuple("<value>" if isinstance(a, _Opaque) else repr(a) for a in args)
+    where = (loc[0], Path(str(loc[1])).name, loc[2]) if isinstance(loc, tuple) and len(loc) == 3 else None
+    return (getattr(cls, "__module__", ""), getattr(cls, "qualname", type(cls).__name__), shown, where)
+
+
 def _exceptions(module) -> dict[str, bytes]:
     """numba's pickled exceptions in ``module``: each ``.const.pickledata.*`` global's name, to its bytes.
 
@@ -339,7 +355,7 @@ def _kernel_modules(kind, machine):
 
 @dataclass
 class _KindUse:
-    exceptions: set[bytes]
+    exceptions: set  # of _exception_key
     undefined: set[str]
 
 
@@ -348,7 +364,7 @@ def _kind_uses(layout, machine) -> list[_KindUse]:
     for kind in layout.kinds:
         exceptions, undefined = set(), set()
         for module in _kernel_modules(kind, machine):
-            exceptions |= set(_exceptions(module).values())
+            exceptions |= {_exception_key(data) for data in _exceptions(module).values()}
             undefined |= _undefined(module)
         uses.append(_KindUse(exceptions, undefined))
     return uses
@@ -1023,7 +1039,8 @@ def export_c(sim_or_diagram, directory, name: str = "loop", target: str = "host"
                                _blocks_of(layout, {i for i in range(len(uses))})))
     exceptions = {}
     for glob, data in _exceptions(module).items():
-        kinds = {i for i, use in enumerate(uses) if data in use.exceptions}
+        key = _exception_key(data)
+        kinds = {i for i, use in enumerate(uses) if key in use.exceptions}
         blocks = _blocks_of(layout, kinds)
         where = (f"in block {blocks[0]}" if len(blocks) == 1 else
                  f"in one of the blocks {', '.join(blocks)}" if blocks else "in the generated loop")

@@ -427,6 +427,23 @@ def test_a_stop_a_raising_kernel_and_reset_behave_as_in_python(cc, out_dir, tmp_
 PYTHON_OR_NUMBA = re.compile(r"^(_?Py|NRT_|numba_)")
 
 
+def test_a_raise_is_attributed_to_its_block_whatever_path_the_loop_was_compiled_at():
+    """numba pickles the source's absolute path with each raise: a loop served from a cache written in another
+    checkout holds other bytes for the same raise, and must still name the block (CI compiles at /check/...)."""
+    import pickle
+
+    from palpate.diagrams.export import _exception_key
+
+    def pickled(path, line=190, args=(1, 2.5)):
+        return pickle.dumps((ValueError, args, ("commit", path, line)))
+
+    here = _exception_key(pickled("/work/main/blocks/ode.py"))
+    assert _exception_key(pickled("/check/work/main/blocks/ode.py")) == here
+    assert _exception_key(pickled("/work/main/blocks/ode.py", line=191)) != here
+    assert _exception_key(pickled("/work/main/blocks/other.py")) != here
+    assert _exception_key(pickled("/work/main/blocks/ode.py", args=(2, 2.5))) != here
+
+
 def test_the_object_needs_only_libc_and_libm_and_defines_only_its_prefix(cc, readme, multirate):
     if NM is None:
         pytest.skip("no nm on PATH to list the object's symbols")
