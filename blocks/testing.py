@@ -19,6 +19,11 @@ output widths come from :meth:`Block.infer_output_widths`. The run works on a
 copy of the block (:func:`palpate.blocks.base.working_copy`), so the block passed
 in is never changed and can go into a diagram afterwards.
 
+With ``jit=True`` the kernels run as the loop runs them: as the engine's fresh
+copies (:func:`palpate.diagrams.cache.compiled_copy`), whose identity covers every
+value they and their helpers read, so a constant edited in another module is
+never served stale from numba's cache of the user's own dispatchers.
+
 ``jit=False`` calls the kernels' Python functions (``kernel.py_func``), so a
 breakpoint or ``pdb`` inside a kernel stops there; functions the kernel calls
 stay compiled.
@@ -113,7 +118,12 @@ def run_block(block: Block, inputs: dict | None = None, steps: int | None = None
     output, update = kernels_of(twin)
     if any(widths.values()) and output is None:
         raise ValueError(f"{who} has outputs but its class defines no output kernel")
-    if not jit:
+    if jit:
+        from palpate.diagrams.cache import Fingerprint, compiled_copy
+
+        memo = Fingerprint()
+        output, update = (compiled_copy(fn, "call", memo) for fn in (output, update))
+    else:
         output, update = (getattr(fn, "py_func", fn) for fn in (output, update))
 
     y_log = np.zeros((steps, y.size))

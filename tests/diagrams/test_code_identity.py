@@ -256,3 +256,30 @@ def test_the_identity_covers_enum_members_and_class_attributes():
     assert fingerprint(0, 0) == fingerprint(0, 0)
     assert fingerprint(0, 0) != fingerprint(1, 0)
     assert fingerprint(0, 0) != fingerprint(0, 1)
+
+
+def test_run_block_reads_the_edited_constant(probe_folder, monkeypatch):
+    """The block test harness runs the loop's copies too: a helper's edited global is never served stale."""
+    monkeypatch.syspath_prepend(str(probe_folder))
+    monkeypatch.setenv("PALPATE_CACHE_DIR", str(probe_folder / "cache"))
+    for name in ("probe_consts", "probe_kernels"):
+        sys.modules.pop(name, None)
+    try:
+        import probe_kernels
+
+        from palpate.blocks.testing import run_block
+
+        def outputs():
+            return {name: run_block(probe_kernels.Probe(kernel), {"u": U}, steps=2).outputs["y"][:, 0]
+                    for name, kernel in (("helper", probe_kernels.helper_output),
+                                         ("called", probe_kernels.called_output))}
+
+        for name, y in outputs().items():
+            np.testing.assert_allclose(y, 2.0 * U, rtol=1e-12, err_msg=name)
+        assert probe_kernels.helper(1.0) == 2.0  # the user's own dispatcher, compiled with the old value
+        probe_kernels.GAIN = 7.0
+        for name, y in outputs().items():
+            np.testing.assert_allclose(y, 7.0 * U, rtol=1e-12, err_msg=name)
+    finally:
+        for name in ("probe_consts", "probe_kernels"):
+            sys.modules.pop(name, None)
