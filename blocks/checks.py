@@ -16,7 +16,8 @@ Scalars: :func:`real`, :func:`finite`, :func:`positive`, :func:`non_negative`,
 :func:`in_range`. Integers: :func:`integer`, :func:`count`. Arrays:
 :func:`float_array`, :func:`finite_array`, :func:`finite_or_inf`, :func:`per_axis`,
 :func:`vector3`, :func:`symmetric_positive_definite`,
-:func:`symmetric_positive_semidefinite`, :func:`symmetric_matrix`, :func:`limits`. Others:
+:func:`symmetric_positive_semidefinite`, :func:`symmetric_matrix`, :func:`limits`. Points:
+:func:`within_rectangle`. Others:
 :func:`one_of`, :func:`identifier`, :func:`callable_`, :func:`width`.
 """
 
@@ -31,7 +32,8 @@ import numpy as np
 __all__ = [
     "MAX_WIDTH", "show", "real", "finite", "positive", "non_negative", "in_range", "integer", "count",
     "float_array", "finite_array", "finite_or_inf", "per_axis", "vector3", "symmetric_positive_definite",
-    "symmetric_positive_semidefinite", "symmetric_matrix", "limits", "one_of", "identifier", "callable_", "width",
+    "symmetric_positive_semidefinite", "symmetric_matrix", "limits", "within_rectangle", "one_of", "identifier",
+    "callable_", "width",
 ]
 
 MAX_WIDTH = 2**24
@@ -207,6 +209,37 @@ def finite_or_inf(field: str, value, shape=None, *, broadcast: bool = False) -> 
     return float_array(field, value, shape, allow_inf=True, broadcast=broadcast)
 
 
+def positive_array(field: str, value, shape=None) -> np.ndarray:
+    """``value`` as a float64 array of finite numbers, every one > 0 (``shape`` as in :func:`float_array`)."""
+    arr = finite_array(field, value, shape)
+    if not np.all(arr > 0):
+        raise _fail(field, "positive and finite", value)
+    return arr
+
+
+def derived_finite(field: str, what: str, value) -> np.ndarray:
+    """A coefficient computed from ``field`` (``what``: its name and unit) as a float64 array, if finite.
+
+    For parameters that are finite themselves but whose derived coefficients overflow
+    (a frequency of 1e308 times 2 pi): "``field`` must give a finite ``what``, got ...".
+    """
+    arr = np.asarray(value, dtype=np.float64)
+    if not np.isfinite(arr).all():
+        raise ValueError(f"{field} must give a finite {what}, got {show(arr)}")
+    return arr
+
+
+def matrix(field: str, value, n: int, *, scalar: bool = False) -> np.ndarray:
+    """A finite (n, n) float64 matrix, a new array; ``scalar``: a number s means s I (isotropic)."""
+    expected = f"{'a scalar (isotropic) or ' if scalar else ''}a finite ({n}, {n}) matrix"
+    arr = finite_array(field, value)
+    if arr.ndim == 0 and scalar:
+        return float(arr) * np.eye(n)
+    if arr.shape != (n, n):
+        raise _fail(field, expected, value, f" (shape {arr.shape})")
+    return arr
+
+
 def per_axis(field: str, value, n: int = 3, *, minimum: float | None = None, strict: bool = True,
              allow_inf: bool = False) -> np.ndarray:
     """A scalar (the same on every axis) or ``n`` values, as an (n,) float64 array.
@@ -327,6 +360,43 @@ def limits(owner: str, lower, upper, width: int = 1) -> tuple[np.ndarray, np.nda
         raise ValueError(f"{owner} lower must not exceed upper: lower[{i}] = {lo[i]} > upper[{i}] = {hi[i]}"
                          + (f" (and {bad.size - 1} more)" if bad.size > 1 else ""))
     return lo, hi
+
+
+# -- points ----------------------------------------------------------------------------
+
+RECTANGLE_TOLERANCE = 1e-9
+"""How far past an edge a point still counts as on :func:`within_rectangle`'s rectangle, as a fraction of
+the rectangle's extent along that axis (the rounding of coordinates computed from the edges)."""
+
+
+def within_rectangle(field: str, x, y, bounds, *, what: str, unit: str = "m", rel_tol: float = RECTANGLE_TOLERANCE,
+                     note: str = "") -> tuple[np.ndarray, np.ndarray]:
+    """Points ``(x, y)``, broadcast together as two float64 arrays, if every one lies in ``bounds``.
+
+    ``bounds`` = (x_min, x_max, y_min, y_max), in ``unit``, is the closed rectangle of ``what``
+    (e.g. "the HeightMap's grid"); a point past an edge by at most ``rel_tol`` times the
+    rectangle's extent along that axis counts as on the edge. Python and numpy scalars and
+    arrays alike; NaN lies outside. Otherwise a ValueError naming the first point outside (in
+    C order, with its index in an array) and the rectangle::
+
+        <field> must lie inside <what>, x in [x_min, x_max] <unit> and y in [y_min, y_max] <unit>,
+        got (x, y) <unit>[ at index (i, ...)][ (<note>)]
+    """
+    px = float_array(f"{field} x", x, allow_nan=True)
+    py = float_array(f"{field} y", y, allow_nan=True)
+    try:
+        px, py = np.broadcast_arrays(px, py)
+    except ValueError:
+        raise ValueError(f"{field} x and y must broadcast together, got shapes {px.shape} and {py.shape}") from None
+    x0, x1, y0, y1 = (float(b) for b in bounds)
+    tx, ty = rel_tol * (x1 - x0), rel_tol * (y1 - y0)
+    inside = (px >= x0 - tx) & (px <= x1 + tx) & (py >= y0 - ty) & (py <= y1 + ty)
+    if not inside.all():
+        at = tuple(int(i) for i in np.argwhere(~inside)[0])
+        where = (f" at index {at}" if at else "") + (f" ({note})" if note else "")
+        raise ValueError(f"{field} must lie inside {what}, x in [{x0!r}, {x1!r}] {unit} and y in [{y0!r}, {y1!r}] "
+                         f"{unit}, got ({float(px[at])!r}, {float(py[at])!r}) {unit}{where}")
+    return px, py
 
 
 # -- others ----------------------------------------------------------------------------

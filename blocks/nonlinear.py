@@ -215,18 +215,12 @@ class Quantizer(_ElementWise):
 
     def __init__(self, step, width: int | None = None, **kw):
         super().__init__(**kw)
-        arrays = {"step": _step(_finite("Quantizer", "step", step))}
+        arrays = {"step": checks.positive_array("Quantizer step", _channel_values("Quantizer", "step", step))}
         self._declare_ports("Quantizer", width, arrays)
 
     def pack_params(self, values, dt):
         (step,) = self._rows(values, ("step",))
-        return _step(step)
-
-
-def _step(step: np.ndarray) -> np.ndarray:
-    if np.any(~(step > 0)) or not np.isfinite(step).all():
-        raise ValueError(f"Quantizer step must be positive and finite, got {np.asarray(step).tolist()}")
-    return step
+        return checks.positive_array("Quantizer step", step)
 
 
 # -- relay -------------------------------------------------------------------------------------

@@ -36,13 +36,6 @@ def _broadcast(owner: str, arrays: dict[str, np.ndarray]) -> tuple[int, dict[str
     return width, out
 
 
-def _finite_coefficient(field: str, what: str, value) -> None:
-    """ValueError naming ``field`` when a coefficient derived from it (``what``) is not finite."""
-    arr = np.asarray(value, dtype=np.float64)
-    if not np.isfinite(arr).all():
-        raise ValueError(f"{field} must give a finite {what}, got {checks.show(arr)}")
-
-
 # -- Constant ---------------------------------------------------------------------
 
 
@@ -174,7 +167,7 @@ class Sine(Block):
         w = values["amplitude"].size
         with np.errstate(over="ignore"):
             omega = 2.0 * np.pi * np.asarray(values["frequency"], dtype=np.float64)
-        _finite_coefficient("Sine frequency", "2 pi frequency (rad/s)", omega)
+        checks.derived_finite("Sine frequency", "2 pi frequency (rad/s)", omega)
         return _SINE_PARAMS.pack(dims={"w": w}, dt=dt, **values)
 
 
@@ -268,7 +261,7 @@ class Chirp(Block):
             c1, c2, phi_T, mode = self._coefficients(f0, f1, T)
             omega1 = 2 * np.pi * f1
         for name, value in (("c1", c1), ("c2", c2), ("phi_T", phi_T), ("omega1", omega1)):
-            _finite_coefficient("Chirp f0, f1, duration", f"phase coefficient {name}", value)
+            checks.derived_finite("Chirp f0, f1, duration", f"phase coefficient {name}", value)
         w = f0.size
         return _CHIRP_PARAMS.pack(dims={"w": w}, at=_CHIRP_PARAMS.bases(w=w), T=T, dt=dt,
                                   amplitude=values["amplitude"], c1=c1, c2=c2, phi_T=phi_T, omega1=omega1,

@@ -95,7 +95,7 @@ import numpy as np
 from numba import njit
 
 from .. import checks
-from ..base import Block, as_float_array
+from ..base import Block
 from ..layout import Fields
 
 __all__ = [
@@ -728,9 +728,7 @@ class TargetRamp(Block):
 
     def __init__(self, x0, **kw):
         super().__init__(**kw)
-        x0 = np.atleast_1d(as_float_array("TargetRamp x0", x0)).ravel()
-        if x0.size != 3 or not np.all(np.isfinite(x0)):
-            raise ValueError(f"TargetRamp x0: expected 3 finite coordinates (m), got {x0!r}")
+        x0 = checks.vector3("TargetRamp x0 (m)", x0)
         _RAMP_INPUTS.declare_inputs(self, units={"target": "m", "speed": "m/s"})
         _RAMP_OUTPUTS.declare_outputs(self, units={"p": "m", "v": "m/s"})
         self.declare_no_feedthrough()

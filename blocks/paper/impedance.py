@@ -665,15 +665,6 @@ def _impedance_model_update(k, x, u, p):
     x[_X.f_km1 + 2] = f2
 
 
-def _matrix3(owner: str, name: str, value) -> np.ndarray:
-    arr = checks.finite_array(f"{owner} {name}", value)
-    if arr.ndim == 0:
-        return float(arr) * np.eye(3)
-    if arr.shape != (3, 3):
-        raise ValueError(f"{owner} {name} must be a scalar (isotropic) or a 3x3 matrix, got shape {arr.shape}")
-    return arr.copy()
-
-
 class ImpedanceModel(Block):
     """A linear environment: position in, force out, by the bilinear recursion of Eq. (6).
 
@@ -704,7 +695,7 @@ class ImpedanceModel(Block):
     def __init__(self, K, B=0.0, M=0.0, initial_position=0.0, **kw):
         super().__init__(**kw)
         owner = "ImpedanceModel"
-        K, B, M = (_matrix3(owner, n, v) for n, v in (("K", K), ("B", B), ("M", M)))
+        K, B, M = (checks.matrix(f"{owner} {n}", v, 3, scalar=True) for n, v in (("K", K), ("B", B), ("M", M)))
         p0 = checks.per_axis(f"{owner} initial_position (m)", initial_position, 3)
         self.declare_param("K", K)
         self.declare_param("B", B)

@@ -179,3 +179,34 @@ def test_symmetric_matrix_takes_a_scalar_and_a_tolerance_and_says_why():
         "K must be a scalar or a finite symmetric (3, 3) matrix, got [[1.0, 0.0], [0.0, 1.0]] (shape (2, 2))")
     assert _message(checks.symmetric_matrix, "K", 1.0, 3).endswith("(shape ())")
     assert "an infinity" in _message(checks.symmetric_matrix, "K", [[np.inf]], 1)
+
+
+def test_positive_arrays_refuse_zero_negative_nan_and_inf_and_keep_numpy_inputs():
+    np.testing.assert_array_equal(checks.positive_array("q", np.float32(0.5)), np.array(0.5))
+    np.testing.assert_array_equal(checks.positive_array("q", np.array([1e-300, 2.0])), [1e-300, 2.0])
+    for bad, message in (([1.0, 0.0], "q must be positive and finite, got \\[1.0, 0.0\\]"),
+                         ([-1.0], "q must be positive and finite"), ([np.nan], "contains NaN"),
+                         ([np.inf], "q must be finite"), ("a", "q must be numeric")):
+        with pytest.raises(ValueError, match=message):
+            checks.positive_array("q", bad)
+
+
+def test_derived_coefficients_must_be_finite():
+    omega = 2 * math.pi * 1e308  # overflows to inf from a finite parameter
+    with pytest.raises(ValueError, match=r"Sine frequency must give a finite 2 pi frequency \(rad/s\), got inf"):
+        checks.derived_finite("Sine frequency", "2 pi frequency (rad/s)", omega)
+    assert checks.derived_finite("f", "what", np.float64(3.0)) == 3.0
+
+
+def test_matrix_takes_a_scalar_as_isotropic_and_names_the_shape():
+    np.testing.assert_array_equal(checks.matrix("K", np.float64(2.0), 3, scalar=True), 2.0 * np.eye(3))
+    given = np.arange(9.0).reshape(3, 3)
+    got = checks.matrix("K", given, 3)
+    np.testing.assert_array_equal(got, given)
+    assert got is not given
+    with pytest.raises(ValueError, match=r"K must be a finite \(3, 3\) matrix, got 2.0 \(shape \(\)\)"):
+        checks.matrix("K", 2.0, 3)
+    with pytest.raises(ValueError, match=r"K must be a scalar \(isotropic\) or a finite \(3, 3\) matrix.*shape \(2, 2\)"):
+        checks.matrix("K", np.eye(2), 3, scalar=True)
+    with pytest.raises(ValueError, match="K must be finite"):
+        checks.matrix("K", np.full((3, 3), np.inf), 3)

@@ -521,7 +521,7 @@ def test_impedance_model_lti_after_compile_uses_its_period():
 @pytest.mark.parametrize(
     "kwargs, match",
     [
-        (dict(K=np.eye(2)), "K must be a scalar .isotropic. or a 3x3"),
+        (dict(K=np.eye(2)), r"K must be a scalar \(isotropic\) or a finite \(3, 3\) matrix"),
         (dict(B=np.full((3, 3), np.nan)),
          r"ImpedanceModel B must be numbers without NaN, got an array of shape \(3, 3\) "
          r"\(contains NaN at index \(0, 0\)\)"),
