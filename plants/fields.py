@@ -31,10 +31,20 @@ interpolants with those derivatives. On an edge ``x = x_i`` the height and
 both slopes depend only on the data of that edge's nodes, which both
 neighbouring cells share: that is the C1 continuity.
 
-Outside the grid a query is clamped to the nearest point of the grid's
-rectangle: the field continues its edge values unchanged, so the gradient
-component across the crossed edge is zero there (it is the derivative of the
-clamped field; C1 holds inside the rectangle).
+Outside the grid
+----------------
+The public queries (``HeightMap.height``, ``gradient``, ``normal``;
+``StiffnessMap.tensor``, ``along``) refuse a point outside the grid's rectangle
+(``bounds``, m) with a ValueError naming the point and the bounds; an array of
+points is refused if any one is outside, naming the first (C order). A point
+past an edge by at most :data:`EDGE_TOLERANCE` of the grid's extent along that
+axis (rounding) counts as on the edge and is evaluated there (slopes included). ``outside="edge"`` asks for the edge
+continuation instead, explicitly: the query is clamped to the nearest point of
+the rectangle, so the field continues its edge values unchanged and the
+gradient component across the crossed edge is zero there (the derivative of the
+clamped field; C1 holds inside the rectangle). The packed kernels below always
+continue the edge so: a probe that drifts past an edge inside a compiled run
+keeps the edge's values.
 
 Stiffness: bilinear
 -------------------
@@ -136,6 +146,28 @@ def _stiffness_value(name: str, value) -> np.ndarray:
 
 def _as_tensor(k: np.ndarray) -> np.ndarray:
     return k * np.eye(3) if k.ndim == 0 else k
+
+
+# ----------------------------------------------------------------------------
+# queries: inside the grid, or the edge continued on request
+
+EDGE_TOLERANCE = checks.RECTANGLE_TOLERANCE
+"""How far past a grid's edge a query still counts as on it: this fraction of the grid's extent along that axis."""
+OUTSIDE = ("raise", "edge")
+"""What a query does with a point off the grid: refuse it (ValueError, the default) or continue the edge's values."""
+
+
+def _query_points(owner: str, method: str, bounds, x, y, outside):
+    """(shape, flat x, flat y) of the points of ``owner.method``, refused off the grid unless ``outside="edge"``."""
+    query = f"{owner}.{method}"
+    checks.one_of(f"{query} outside", outside, OUTSIDE)
+    if outside == "raise":
+        x, y = checks.within_rectangle(f"{query} point (x, y)", x, y, bounds, what=f"the {owner}'s grid",
+                                       rel_tol=EDGE_TOLERANCE,
+                                       note=f"{owner}.bounds; outside=\"edge\" continues the edge's values")
+        x0, x1, y0, y1 = bounds
+        x, y = np.clip(x, x0, x1), np.clip(y, y0, y1)
+    return _broadcast_xy(x, y)
 
 
 # ----------------------------------------------------------------------------
@@ -403,14 +435,24 @@ class HeightMap(RecordsArguments):
         """(xmin, xmax, ymin, ymax) of the grid, m."""
         return float(self.x[0]), float(self.x[-1]), float(self.y[0]), float(self.y[-1])
 
-    def height(self, x, y) -> np.ndarray:
-        """Surface height (m) at points (x, y) m, broadcast together."""
-        shape, xf, yf = _broadcast_xy(x, y)
+    def height(self, x, y, outside: str = "raise") -> np.ndarray:
+        """Surface height (m) at points (x, y) m, broadcast together.
+
+        A point off the grid raises a ValueError naming it and :attr:`bounds`;
+        ``outside="edge"`` continues the edge's heights there (module docstring).
+        """
+        shape, xf, yf = _query_points("HeightMap", "height", self.bounds, x, y, outside)
         return _bicubic(self.x, self.y, self._nodes, xf, yf)[0].reshape(shape)
 
-    def gradient(self, x, y) -> tuple[np.ndarray, np.ndarray]:
-        """Slopes (dz/dx, dz/dy) (dimensionless) at points (x, y) m."""
-        shape, xf, yf = _broadcast_xy(x, y)
+    def gradient(self, x, y, outside: str = "raise") -> tuple[np.ndarray, np.ndarray]:
+        """Slopes (dz/dx, dz/dy) (dimensionless) at points (x, y) m; ``outside`` as in :meth:`height`.
+
+        Continued past an edge (``outside="edge"``), the slope across that edge is zero.
+        """
+        shape, xf, yf = _query_points("HeightMap", "gradient", self.bounds, x, y, outside)
+        return self._gradient(shape, xf, yf)
+
+    def _gradient(self, shape, xf, yf):
         _, dzdx, dzdy = _bicubic(self.x, self.y, self._nodes, xf, yf)
         return dzdx.reshape(shape), dzdy.reshape(shape)
 
@@ -418,9 +460,9 @@ class HeightMap(RecordsArguments):
     def _nodes(self):
         return self.z, self.zx, self.zy, self.zxy
 
-    def normal(self, x, y) -> np.ndarray:
-        """Unit upward normals, shape (..., 3), at points (x, y) m."""
-        gx, gy = self.gradient(x, y)
+    def normal(self, x, y, outside: str = "raise") -> np.ndarray:
+        """Unit upward normals, shape (..., 3), at points (x, y) m; ``outside`` as in :meth:`height`."""
+        gx, gy = self._gradient(*_query_points("HeightMap", "normal", self.bounds, x, y, outside))
         n = np.stack([-gx, -gy, np.ones_like(gx)], axis=-1)
         return n / np.linalg.norm(n, axis=-1, keepdims=True)
 
@@ -624,18 +666,29 @@ class StiffnessMap(RecordsArguments):
             k[lab == key] = _as_tensor(v) if tensor else v
         return cls(xa, ya, k)
 
-    def tensor(self, x, y) -> np.ndarray:
-        """Stiffness tensors (..., 3, 3), N/m, at points (x, y) m."""
-        shape, xf, yf = _broadcast_xy(x, y)
+    def tensor(self, x, y, outside: str = "raise") -> np.ndarray:
+        """Stiffness tensors (..., 3, 3), N/m, at points (x, y) m.
+
+        A point off the grid raises a ValueError naming it and :attr:`bounds`;
+        ``outside="edge"`` continues the edge's stiffness there (module docstring).
+        """
+        shape, xf, yf = _query_points("StiffnessMap", "tensor", self.bounds, x, y, outside)
+        return self._tensor(shape, xf, yf)
+
+    def _tensor(self, shape, xf, yf):
         k = _bilinear(self.x, self.y, self.k, xf, yf)
         if not self.is_tensor:
             k = k[:, None, None] * np.eye(3)
         return k.reshape(shape + (3, 3))
 
-    def along(self, x, y, direction=(0.0, 0.0, 1.0)) -> np.ndarray:
-        """Directional stiffness u^T K u (N/m) at (x, y) m for unit direction(s) u (..., 3)."""
+    def along(self, x, y, direction=(0.0, 0.0, 1.0), outside: str = "raise") -> np.ndarray:
+        """Directional stiffness u^T K u (N/m) at (x, y) m for unit direction(s) u (..., 3).
+
+        ``outside`` as in :meth:`tensor`.
+        """
         u = np.asarray(direction, dtype=np.float64)
-        return np.einsum("...a,...ab,...b->...", u, self.tensor(x, y), u)
+        K = self._tensor(*_query_points("StiffnessMap", "along", self.bounds, x, y, outside))
+        return np.einsum("...a,...ab,...b->...", u, K, u)
 
     def pack(self) -> np.ndarray:
         """Flat float64 ``[nx, ny, ncomp, x, y, k]`` for :func:`stiffness_at` (see module doc)."""

@@ -58,6 +58,7 @@ from __future__ import annotations
 import math
 import time
 from dataclasses import dataclass, field, replace
+from functools import partial
 
 import numpy as np
 
@@ -217,10 +218,11 @@ class ShapeScanResult:
         """Per contact point, how steeply the surface rises along the desired motion, seen in the scan frame.
 
         ``-(n . d) / (n . w)`` with n the true unit surface normal at the point
-        (``surface_normal(x, y)``, default the HeightMap's), d the motion direction
-        and w the a-priori normal: > 0 uphill (the probe must rise along w), < 0 downhill.
+        (``surface_normal(x, y)``, default the HeightMap's, continued past its grid's edge as the
+        plant continued it for the probe: ``outside="edge"``), d the motion direction and w the
+        a-priori normal: > 0 uphill (the probe must rise along w), < 0 downhill.
         """
-        fn = self.settings["surface"].normal if surface_normal is None else surface_normal
+        fn = partial(self.settings["surface"].normal, outside="edge") if surface_normal is None else surface_normal
         n = np.asarray(fn(self.contact[:, 0], self.contact[:, 1]), dtype=np.float64).reshape(-1, 3)
         return -np.einsum("ij,ij->i", n, self.samples["direction"]) / (n @ self.normal)
 
@@ -318,7 +320,8 @@ def shape_scan(surface: HeightMap, area, pattern: str = "cycloid", normal=(0.0, 
     a, b: the trochoid of Eq. (3), m. friction: the tissue's Coulomb coefficient.
     seed: the force sensor's noise seed. speed: tangential speed, m/s.
     stiffness: a StiffnessMap or N/m (default 40, ``palpate.plants.phantoms.KIDNEY_STIFFNESS``).
-    truth: callable (x, y) -> true height (default ``surface.height``).
+    truth: callable (x, y) -> true height (default ``surface.height`` continued past the grid's edge,
+        ``outside="edge"``, as the plant continued it: the residuals score every contact, off the grid too).
     filter_points: apply the motion-space force filter (default: for the cycloid only, as the paper, and
         only without compensation: the filter stood in for the varying indentation, which the
         compensation takes out).
@@ -353,7 +356,7 @@ def shape_scan(surface: HeightMap, area, pattern: str = "cycloid", normal=(0.0, 
         e_u, e_v, e_w = tangent_frame(normal)
     except ValueError as exc:
         raise ValueError(str(exc)) from None
-    truth = surface.height if truth is None else truth
+    truth = partial(surface.height, outside="edge") if truth is None else truth
     if filter_points is None:
         filter_points = pattern == "cycloid" and not compensate
 
@@ -367,7 +370,8 @@ def shape_scan(surface: HeightMap, area, pattern: str = "cycloid", normal=(0.0, 
     start = origin + uv_area[0] * e_u + path.lines()[0] * e_v
     if pattern == "cycloid":
         start = start - b * e_v
-    x0 = start + e_w * ((float(surface.height(start[0], start[1])) - start[2]) / e_w[2] + clearance / e_w[2])
+    z_start = float(surface.height(start[0], start[1], outside="edge"))  # the cycloid may start past the grid's edge
+    x0 = start + e_w * ((z_start - start[2]) / e_w[2] + clearance / e_w[2])
     if not isinstance(compensate, bool):
         raise ValueError(f"compensate must be True or False, got {compensate!r}")
     if continuous is not None and not isinstance(continuous, ContinuousSettings):

@@ -1,5 +1,7 @@
 """HeightMap and StiffnessMap against closed forms, scipy and matplotlib."""
 
+import re
+
 import numpy as np
 import pytest
 from hypothesis import given, settings, strategies as st
@@ -7,6 +9,7 @@ from matplotlib.path import Path
 from scipy.interpolate import CubicHermiteSpline, RegularGridInterpolator
 
 from palpate.plants.fields import (
+    EDGE_TOLERANCE,
     Disc,
     HeightMap,
     Polygon,
@@ -214,8 +217,8 @@ def test_packed_evaluation_equals_python_inside_and_outside(seed):
     px[:10] = rng.choice(hm.x, 10)
     py[10:20] = rng.choice(hm.y, 10)
     got = packed_eval(packed, prefix.size, px, py)
-    gx, gy = hm.gradient(px, py)
-    np.testing.assert_allclose(got[:, 0], hm.height(px, py), rtol=0, atol=1e-15)
+    gx, gy = hm.gradient(px, py, outside="edge")
+    np.testing.assert_allclose(got[:, 0], hm.height(px, py, outside="edge"), rtol=0, atol=1e-15)
     np.testing.assert_allclose(got[:, 1], gx, rtol=1e-12, atol=1e-12)
     np.testing.assert_allclose(got[:, 2], gy, rtol=1e-12, atol=1e-12)
 
@@ -225,13 +228,13 @@ def test_outside_the_grid_the_edge_value_continues_with_zero_cross_slope():
     xmin, xmax, ymin, ymax = hm.bounds
     py = rng.uniform(ymin, ymax, 20)
     for x_out, x_edge in ((xmin - 0.003, xmin), (xmax + 0.003, xmax)):
-        np.testing.assert_allclose(hm.height(x_out, py), hm.height(x_edge, py), atol=1e-15)
-        gx, gy = hm.gradient(x_out, py)
+        np.testing.assert_allclose(hm.height(x_out, py, outside="edge"), hm.height(x_edge, py), atol=1e-15)
+        gx, gy = hm.gradient(x_out, py, outside="edge")
         assert np.all(gx == 0)
         np.testing.assert_allclose(gy, hm.gradient(x_edge, py)[1], atol=1e-12)
-    corner = hm.height(xmax + 1.0, ymax + 1.0)
+    corner = hm.height(xmax + 1.0, ymax + 1.0, outside="edge")
     assert corner == hm.z[-1, -1]
-    assert hm.gradient(xmax + 1.0, ymax + 1.0) == (0.0, 0.0)
+    assert hm.gradient(xmax + 1.0, ymax + 1.0, outside="edge") == (0.0, 0.0)
 
 
 def test_methods_broadcast_and_keep_shapes():
@@ -296,7 +299,7 @@ def test_tensor_stiffness_matches_scipy_per_component_and_stays_symmetric_psd(se
     py = rng.uniform(y[0] - 0.002, y[-1] + 0.002, 40)
     clamped = np.c_[np.clip(py, y[0], y[-1]), np.clip(px, x[0], x[-1])]
     expected = RegularGridInterpolator((y, x), k, method="linear")(clamped)
-    got = sm.tensor(px, py)
+    got = sm.tensor(px, py, outside="edge")
     np.testing.assert_allclose(got, expected, rtol=1e-12, atol=1e-9)
     np.testing.assert_allclose(got, np.swapaxes(got, -1, -2), atol=0)
     assert np.all(np.linalg.eigvalsh(got) > 0)
@@ -308,7 +311,7 @@ def test_tensor_stiffness_matches_scipy_per_component_and_stays_symmetric_psd(se
         u = rng.normal(size=3)
         u /= np.linalg.norm(u)
         assert stiffness_along(packed, 3, px[n], py[n], *u) == pytest.approx(u @ got[n] @ u, rel=1e-10)
-        assert sm.along(px[n], py[n], u) == pytest.approx(u @ got[n] @ u, rel=1e-12)
+        assert sm.along(px[n], py[n], u, outside="edge") == pytest.approx(u @ got[n] @ u, rel=1e-12)
 
 
 def test_stiffness_pack_layout_uses_voigt_order():
@@ -448,3 +451,112 @@ def test_bad_regions_are_named():
         Polygon([[0, 0], [1, 1]], 1.0)
     with pytest.raises(ValueError, match=r"^background: negative stiffness"):
         StiffnessMap.from_regions(GOOD_X, GOOD_Y, -1.0, [])
+
+
+# ---------------------------------------------------------------- queries off the grid
+
+def maps_on_one_grid(seed=11):
+    """A HeightMap (x in [-10, 20] mm, y in [-5, 5] mm, uneven nodes) and a scalar StiffnessMap on its nodes."""
+    hm, rng = random_map(seed)
+    return hm, StiffnessMap(hm.x, hm.y, rng.uniform(100.0, 5000.0, hm.shape))
+
+
+QUERIES = [("HeightMap", "height"), ("HeightMap", "gradient"), ("HeightMap", "normal"),
+           ("StiffnessMap", "tensor"), ("StiffnessMap", "along")]
+
+
+def query(owner, method):
+    hm, sm = maps_on_one_grid()
+    return getattr(hm if owner == "HeightMap" else sm, method), hm.bounds
+
+
+def bounds_text(bounds):
+    x0, x1, y0, y1 = bounds
+    return re.escape(f"x in [{x0!r}, {x1!r}] m and y in [{y0!r}, {y1!r}] m")
+
+
+@pytest.mark.parametrize("owner, method", QUERIES)
+@pytest.mark.parametrize("point", [(0.0205, 0.0), (-0.0101, 0.001), (0.0, 0.0051), (0.003, -0.006), (1.0, 1.0)])
+@pytest.mark.parametrize("kind", [float, np.float64, np.float32, np.asarray])
+def test_a_point_off_the_grid_is_refused_naming_the_point_and_the_bounds(owner, method, point, kind):
+    fn, bounds = query(owner, method)
+    px, py = kind(point[0]), kind(point[1])
+    named = re.escape(f"got ({float(px)!r}, {float(py)!r}) m")
+    with pytest.raises(ValueError, match=rf"^{owner}\.{method} point \(x, y\) must lie inside the {owner}'s grid, "
+                                         rf"{bounds_text(bounds)}, {named} \({owner}\.bounds; outside=\"edge\""):
+        fn(px, py)
+
+
+@pytest.mark.parametrize("owner, method", QUERIES)
+def test_an_array_with_one_point_off_the_grid_is_refused_naming_the_first(owner, method):
+    fn, bounds = query(owner, method)
+    px, py = np.full((3, 4), 0.001), np.array([-0.004, 0.0, 0.004, 0.002])
+    fn(px, py)
+    px[1, 2], px[2, 3] = 0.05, -0.05
+    with pytest.raises(ValueError, match=bounds_text(bounds) + re.escape(", got (0.05, 0.004) m at index (1, 2)")):
+        fn(px, py)
+    with pytest.raises(ValueError, match=re.escape("got (0.001, -0.01) m at index (5,)")):
+        fn(np.float64(0.001), np.r_[np.zeros(5), -0.01, 0.0])
+
+
+@pytest.mark.parametrize("owner, method", QUERIES)
+def test_points_on_an_edge_up_to_rounding_are_on_the_grid(owner, method):
+    fn, (x0, x1, y0, y1) = query(owner, method)
+    wx, wy = EDGE_TOLERANCE * (x1 - x0), EDGE_TOLERANCE * (y1 - y0)
+    px = np.array([x0, x1, x0 - 0.5 * wx, x1 + 0.5 * wx, x1, 0.0])
+    py = np.array([y0, y1, y0, y1 + 0.5 * wy, 0.0, y0 - 0.5 * wy])
+    on, at_edge = fn(px, py), fn(np.clip(px, x0, x1), np.clip(py, y0, y1))
+    np.testing.assert_array_equal(np.stack(on) if method == "gradient" else on,
+                                  np.stack(at_edge) if method == "gradient" else at_edge)
+    with pytest.raises(ValueError, match=re.escape(f"got ({x1 + 2 * wx!r}, 0.0) m")):
+        fn(x1 + 2 * wx, 0.0)
+    with pytest.raises(ValueError, match=re.escape(f"got (0.0, {y0 - 2 * wy!r}) m")):
+        fn(0.0, y0 - 2 * wy)
+
+
+def test_a_grid_edge_met_by_rounding_and_the_corner_nodes():
+    hm = HeightMap([0.0, 0.1, 0.3], [0.0, 0.2], [[1.0, 2.0, 3.0], [4.0, 5.0, 6.0]])
+    assert 0.1 + 0.2 > 0.3
+    assert float(hm.height(0.1 + 0.2, 0.2)) == pytest.approx(6.0, abs=1e-12)
+    hm2, sm = maps_on_one_grid()
+    x0, x1, y0, y1 = hm2.bounds
+    for (x, y), (j, i) in (((x0, y0), (0, 0)), ((x1, y0), (0, -1)), ((x0, y1), (-1, 0)), ((x1, y1), (-1, -1))):
+        assert float(hm2.height(x, y)) == pytest.approx(hm2.z[j, i], abs=1e-15)
+        assert float(sm.along(x, y)) == pytest.approx(sm.k[j, i], rel=1e-14)
+
+
+def test_outside_must_be_raise_or_edge():
+    hm, sm = maps_on_one_grid()
+    with pytest.raises(ValueError, match=r"^HeightMap.normal outside must be one of 'raise', 'edge', got 'clamp'$"):
+        hm.normal(0.0, 0.0, outside="clamp")
+    with pytest.raises(ValueError, match=r"^StiffnessMap.along outside must be one of 'raise', 'edge', got None$"):
+        sm.along(0.0, 0.0, outside=None)
+
+
+def test_the_edge_continued_query_repeats_the_grids_edge_row():
+    """Past an edge the queries take the values of the grid's edge row or column (independent: numpy's linear
+    interpolation of that column for the bilinear stiffness; the edge nodes themselves and scipy's 1-D cubic
+    Hermite of the edge with numpy's second-order slopes for the height)."""
+    hm, sm = maps_on_one_grid()
+    x0, x1, y0, y1 = hm.bounds
+    rng = np.random.default_rng(2)
+    py, px = rng.uniform(y0, y1, 25), rng.uniform(x0, x1, 25)
+    for x_out, col in ((x0 - 3e-3, 0), (x1 + 3e-3, -1)):
+        k_edge = np.interp(py, sm.y, sm.k[:, col])
+        np.testing.assert_allclose(sm.along(x_out, py, outside="edge"), k_edge, rtol=1e-13)
+        np.testing.assert_allclose(sm.tensor(np.full(25, x_out), py, outside="edge"), k_edge[:, None, None] * np.eye(3),
+                                   rtol=1e-13)
+        np.testing.assert_allclose(hm.height(x_out, hm.y, outside="edge"), hm.z[:, col], rtol=0, atol=1e-15)
+        edge = CubicHermiteSpline(hm.y, hm.z[:, col], np.gradient(hm.z[:, col], hm.y, edge_order=2))
+        np.testing.assert_allclose(hm.height(x_out, py, outside="edge"), edge(py), rtol=0, atol=1e-15)
+        gx, gy = hm.gradient(x_out, py, outside="edge")
+        assert np.all(gx == 0.0)
+        np.testing.assert_allclose(gy, edge.derivative()(py), rtol=1e-12, atol=1e-12)
+        n = np.c_[np.zeros(25), -edge.derivative()(py), np.ones(25)]
+        np.testing.assert_allclose(hm.normal(x_out, py, outside="edge"), n / np.linalg.norm(n, axis=1, keepdims=True),
+                                   atol=1e-12)
+    for y_out, row in ((y0 - 2e-3, 0), (y1 + 2e-3, -1)):
+        np.testing.assert_allclose(sm.along(px, y_out, outside="edge"), np.interp(px, sm.x, sm.k[row]), rtol=1e-13)
+        np.testing.assert_allclose(hm.height(hm.x, y_out, outside="edge"), hm.z[row], rtol=0, atol=1e-15)
+    assert float(hm.height(x1 + 1.0, y1 + 1.0, outside="edge")) == pytest.approx(hm.z[-1, -1], abs=1e-15)
+    assert float(sm.along(x0 - 1.0, y1 + 1.0, outside="edge")) == pytest.approx(sm.k[-1, 0], rel=1e-14)
