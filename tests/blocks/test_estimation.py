@@ -665,3 +665,116 @@ def test_an_overflow_without_forgetting_does_not_blame_forgetting():
         d.compile(log=None).run(steps=3)
     assert "forgetting winds up" not in str(info.value)
     assert isinstance(info.value.__cause__, RLSOverflowError) and info.value.__cause__.forgetting == 1.0
+
+
+# -- the in-kernel eigensolver of the floor's last resort (no LAPACK: the estimators export to C) ---------------
+
+from palpate.blocks.estimation import _clip_eigenvalues, jacobi_eigen  # noqa: E402
+
+EPS = np.finfo(np.float64).eps
+
+
+def symmetric_cases(n, seed):
+    """(kind, S) of order n: random, near-singular (eigenvalues 1e-17 to 1), repeated eigenvalues, diagonal."""
+    rng = np.random.default_rng(seed)
+    X = rng.standard_normal((n, n))
+    Q = np.linalg.qr(rng.standard_normal((n, n)))[0]
+    near = 10.0 ** rng.uniform(-15.0, 0.0, n)
+    near[0] = 1e-17
+    repeated = np.resize(np.repeat(rng.standard_normal(max(1, n // 3)), 3), n)
+    return [("random", 0.5 * (X + X.T)), ("near-singular", Q @ np.diag(near) @ Q.T),
+            ("repeated", Q @ np.diag(repeated) @ Q.T), ("diagonal", np.diag(rng.standard_normal(n)))]
+
+
+@pytest.mark.parametrize("n", range(1, 19))
+def test_jacobi_eigen_equals_numpy_eigh_and_reconstructs_the_matrix(n):
+    for seed in range(3):
+        for kind, S in symmetric_cases(n, 100 * n + seed):
+            S = 0.5 * (S + S.T)
+            A, V = S.copy(), np.full((n, n), np.nan)
+            sweeps = jacobi_eigen(A, V, np.ones(n))
+            assert 0 <= sweeps <= 15, (kind, sweeps)
+            norm = np.linalg.norm(S)
+            # measured: within 7 eps ||S|| of LAPACK (orders 1-18), V diag V^T within 4 eps ||S|| of S
+            np.testing.assert_allclose(np.sort(np.diag(A)), np.linalg.eigh(S)[0], rtol=0, atol=50 * EPS * norm,
+                                       err_msg=kind)
+            np.testing.assert_allclose(V @ np.diag(np.diag(A)) @ V.T, S, rtol=0, atol=50 * EPS * norm, err_msg=kind)
+            np.testing.assert_allclose(V.T @ V, np.eye(n), rtol=0, atol=50 * EPS, err_msg=kind)
+            off = A - np.diag(np.diag(A))
+            assert np.array_equal(A, A.T) and np.linalg.norm(off) <= EPS * norm
+            if kind == "diagonal":
+                assert sweeps == 0 and np.array_equal(A, S) and np.array_equal(V, np.eye(n))
+
+
+def test_jacobi_eigen_leaves_inactive_rows_alone_and_reports_the_sweep_cap():
+    rng = np.random.default_rng(5)
+    X = rng.standard_normal((7, 7))
+    S = X + X.T
+    active = np.array([1.0, 0.0, 1.0, 1.0, 0.0, 1.0, 1.0])
+    on = active != 0
+    A, V = S.copy(), np.full((7, 7), -3.0)
+    assert jacobi_eigen(A, V, active) > 0
+    np.testing.assert_allclose(np.sort(np.diag(A)[on]), np.linalg.eigvalsh(S[np.ix_(on, on)]), atol=50 * EPS * 30)
+    assert np.array_equal(A[~on], S[~on]) and np.array_equal(A[:, ~on], S[:, ~on])
+    assert np.all(V[~on] == -3.0) and np.all(V[:, ~on] == -3.0)
+    # one sweep is not enough for a dense 7 x 7: -1, and what is left is still an orthogonal similarity of S
+    A, V = S.copy(), np.zeros((7, 7))
+    assert jacobi_eigen(A, V, np.ones(7), 1) == -1
+    off = np.linalg.norm(A - np.diag(np.diag(A)))
+    assert off > EPS * np.linalg.norm(S)
+    np.testing.assert_allclose(V @ A @ V.T, S, atol=50 * EPS * np.linalg.norm(S))
+    assert np.all(np.abs(np.sort(np.diag(A)) - np.linalg.eigvalsh(S)) <= off + 50 * EPS * np.linalg.norm(S))
+    assert jacobi_eigen(np.full((3, 3), np.nan), np.zeros((3, 3)), np.ones(3)) == -1
+
+
+def test_clipping_raises_only_the_small_eigenvalues_of_the_scaled_covariance_as_numpy_does():
+    rng = np.random.default_rng(9)
+    n = 8
+    Q = np.linalg.qr(rng.standard_normal((n - 2, n - 2)))[0]
+    S = Q @ np.diag([1.0, 0.3, 1e-13, 3e-14, 0.02, 1e-15]) @ Q.T
+    c = 10.0 ** rng.uniform(-6, 6, n)
+    c[[2, 5]] = 0.0  # fixed parameters: their rows and columns are zero and stay as they are
+    on = c > 0
+    P = np.zeros((n, n))
+    P[np.ix_(on, on)] = S * np.sqrt(np.outer(c[on], c[on]))
+    P = 0.5 * (P + P.T)
+    root = np.where(on, 1.0 / np.sqrt(np.where(on, c, 1.0)), 0.0)
+    level = 4e-12
+    clipped = P.copy()
+    _clip_eigenvalues(clipped, root, level, np.zeros((n, n)), np.zeros(n))
+    lam, W = np.linalg.eigh(S)
+    reference = W @ np.diag(np.maximum(lam, level)) @ W.T
+    d = np.sqrt(c[on])
+    got = clipped[np.ix_(on, on)] / np.outer(d, d)
+    np.testing.assert_allclose(got, reference, rtol=0, atol=50 * EPS)
+    np.testing.assert_allclose(np.linalg.eigvalsh(got), np.maximum(lam, level), rtol=0, atol=50 * EPS)
+    assert np.array_equal(clipped, clipped.T)
+    assert np.all(clipped[~on] == 0.0) and np.all(clipped[:, ~on] == 0.0)
+    bad = P.copy()
+    bad[0, 1] = bad[1, 0] = np.nan
+    kept = bad.copy()
+    _clip_eigenvalues(bad, root, level, np.zeros((n, n)), np.zeros(n))
+    assert np.array_equal(bad, kept, equal_nan=True)
+
+
+def test_the_floor_check_clips_three_lost_directions_by_jacobi_after_two_repairs():
+    from palpate.blocks.estimation import RLS_FLOOR, rls_floor_check
+
+    rng = np.random.default_rng(4)
+    n = 10
+    Q = np.linalg.qr(rng.standard_normal((n, n)))[0]
+    lam = np.concatenate([[1.0, 0.5, 0.2, 0.1, 0.05, 0.02, 0.01], [1e-14, -2e-13, 3e-15]])  # three below the floor
+    c = 10.0 ** rng.uniform(-3, 3, n)
+    P = (Q @ np.diag(lam) @ Q.T) * np.sqrt(np.outer(c, c))
+    P = 0.5 * (P + P.T)
+    bounds = np.array([1.0, 1e-15, 0.0])
+    repairs = rls_floor_check(P, c, bounds, Q[:, 7] * np.sqrt(c), np.zeros((n + 3, n)))
+    assert repairs == 3  # two rank-one repairs, then the eigenvalues are clipped
+    S = P / np.sqrt(np.outer(c, c))
+    eig = np.linalg.eigvalsh(S)
+    floor = RLS_FLOOR * bounds[0]
+    assert np.array_equal(P, P.T) and bounds[1] == 2.0 * floor
+    np.linalg.cholesky(P)
+    assert eig[0] >= 2.0 * floor * (1 - 1e-3)
+    # the well-determined directions keep their variances
+    np.testing.assert_allclose(eig[3:], np.sort(lam[:7]), rtol=1e-9)
