@@ -37,7 +37,11 @@ with an eigenvalue floor that acts only where it is needed.
   :func:`rls_floor_check` estimates the smallest eigenvalue by inverse iteration
   and proves a new ``l >= 2 rho L`` by a Cholesky factorization of ``S - l I``;
   where the smallest eigenvalue is below ``2 rho L`` it is raised to ``4 rho L`` by
-  an exactly symmetric rank-one repair along its eigenvector (Eq. F3). So after
+  an exactly symmetric rank-one repair along its eigenvector (Eq. F3); should two repairs in one check
+  not suffice, every eigenvalue below ``4 rho L`` is raised to it (Eq. F4,
+  ``S = V max(Lambda, 4 rho L) V^T``), with the eigenvectors from :func:`jacobi_eigen`, a cyclic
+  Jacobi solver in plain loops over the ``work`` scratch: no LAPACK and no allocation, so the RLS
+  and ImpedanceEstimator kernels export to C (``palpate.diagrams.export.export_c``). So after
   every update ``S`` is positive definite with a condition number below
   ``1/rho = 5e11`` (:data:`RLS_FLOOR` ``rho = 2e-12``, about 10^4 times the rounding
   error of a downdate, so rounding cannot make ``P`` indefinite), and its Cholesky
@@ -121,6 +125,7 @@ __all__ = [
     "rls_apply_forgetting",
     "rls_bounds",
     "rls_floor_check",
+    "jacobi_eigen",
 ]
 
 RLS_UPDATED = 0
@@ -272,8 +277,9 @@ def _normalize(v, root):
 
 
 JACOBI_MAX_SWEEPS = 60
-"""Sweep cap of :func:`jacobi_eigen`. Measured: random symmetric matrices of order 6-21 converge in 5-8 sweeps (40: 7-8),
-the near-singular and repeated-eigenvalue ones of tests/blocks/test_estimation.py in at most 12."""
+"""Sweep cap of :func:`jacobi_eigen`. Measured: random symmetric matrices of order 6-21 converge in 5-8
+sweeps (order 40: 7-8), the near-singular and repeated-eigenvalue ones of tests/blocks/test_estimation.py
+in at most 12."""
 
 
 @njit(cache=True)
@@ -453,7 +459,8 @@ def rls_floor_check(P, scale, bounds, start, work):
     certificate. Where none can be proven, ``P`` gets the rank-one repair (Eq. F3)
     ``P += (4 rho L - mu) C^1/2 v v^T C^1/2`` (exactly symmetric) and the check repeats;
     after :data:`RLS_REPAIRS` repairs the eigenvalues below ``4 rho L`` are clipped
-    instead. ``work``: (n + 3, n) scratch. Returns the number of repairs.
+    instead (Eq. F4, :func:`jacobi_eigen` on the first n rows of ``work``). ``work``: (n + 3, n)
+    scratch. Returns the number of repairs (a clip counts as one more).
     """
     n = P.shape[0]
     floor = RLS_FLOOR * bounds[0]
