@@ -354,7 +354,11 @@ def discretize(A, B, C, D, T: float, method: str = "bilinear", prewarp_hz: float
 
 # -- state-space kernels --------------------------------------------------------------
 # n = x.size // 2 (the state and its scratch), m = u.size, q = y.size; the matrices are
-# row-major and each starts where the previous one ends (_SS_PARAMS).
+# row-major and each starts where the previous one ends (_SS_PARAMS). Every size comes from
+# an array's size, never from p: the loops write a kind's small sizes into their source as
+# literals (diagrams.compiler.Variant; every size in the specialized loop), so these loops
+# compile fully unrolled for the block's own n, m, q, and the sums start at their first
+# term (no "0.0 +" on the loop's critical path; only the sign of a zero sum differs).
 
 _SS_PARAMS = Fields("state-space kernel parameters", ("feedthrough", 1), ("A", ("n", "n")), ("B", ("n", "m")),
                     ("C", ("q", "n")), ("D", ("q", "m")))
@@ -371,17 +375,16 @@ def _ss_output(k, x, u, p, y):
     q = y.size
     c0 = _SS_A + n * n + n * m
     d0 = c0 + q * n
+    feedthrough = p[_SS_FEEDTHROUGH] != 0.0
     for i in range(q):
-        acc = 0.0
-        for j in range(n):
-            acc += p[c0 + i * n + j] * x[j]
-        y[i] = acc
-    if p[_SS_FEEDTHROUGH] != 0.0:
-        for i in range(q):
-            acc = y[i]
+        row = c0 + i * n
+        acc = p[row] * x[0] if n > 0 else 0.0
+        for j in range(1, n):
+            acc += p[row + j] * x[j]
+        if feedthrough:
             for j in range(m):
                 acc += p[d0 + i * m + j] * u[j]
-            y[i] = acc
+        y[i] = acc
 
 
 @njit(cache=True)
@@ -390,9 +393,10 @@ def _ss_update(k, x, u, p):
     m = u.size
     b0 = _SS_A + n * n
     for i in range(n):
-        acc = 0.0
-        for j in range(n):
-            acc += p[_SS_A + i * n + j] * x[j]
+        row = _SS_A + i * n
+        acc = p[row] * x[0]
+        for j in range(1, n):
+            acc += p[row + j] * x[j]
         for j in range(m):
             acc += p[b0 + i * m + j] * u[j]
         x[n + i] = acc
@@ -540,40 +544,51 @@ class StateSpace(_StateSpaceBlock):
 
 
 # -- transfer functions: direct form II transposed ----------------------------------------
-# The filter of order L is normalized so a0 = 1 (taps = L + 1 values of b, then a1 .. aL); the state is z of
-# each channel, channel-major: channel c's delays at c * L .. c * L + L - 1.
+# The filter of order L is normalized so a0 = 1: b0, then b1 .. bL, then a1 .. aL (_TF_PARAMS); the
+# state is z of each channel, channel-major: channel c's delays at c * L .. c * L + L - 1. The kernels
+# take L from the state's size (L = x.size // w), as the state-space kernels take n: a literal in the
+# loops, so the recursion compiles unrolled for the block's own order and width.
 
-_TF_PARAMS = Fields("DF2T kernel parameters", ("order", 1), ("feedthrough", 1), ("b", "taps"), ("a", "L"))
-_TFP = _TF_PARAMS.at
+_TF_PARAMS = Fields("DF2T kernel parameters", ("feedthrough", 1), ("b0", 1), ("b", "L"), ("a", "L"))
+_TF_BASE, _TF_PER_L = _TF_PARAMS.linear("L")
+_TF_FEEDTHROUGH = int(_TF_BASE.feedthrough)     # int globals, folded by numba (see the state-space kernels)
+_TF_B0 = int(_TF_BASE.b0)
+_TF_B = int(_TF_BASE.b)
+_TF_A = int(_TF_BASE.a)
+_TF_A_PER_L = int(_TF_PER_L.a)
 
 
 @njit(cache=True)
 def _df2t_output(k, x, u, p, y):
-    L = int(p[_TFP.order])
     w = y.size
-    b0 = p[_TFP.b]
-    for c in range(w):
-        acc = x[c * L] if L > 0 else 0.0
-        if p[_TFP.feedthrough] != 0.0:
-            acc = b0 * u[c] + acc
-        y[c] = acc
+    L = x.size // w if w > 0 else 0
+    if L == 0:
+        for c in range(w):
+            y[c] = p[_TF_B0] * u[c] if p[_TF_FEEDTHROUGH] != 0.0 else 0.0
+    elif p[_TF_FEEDTHROUGH] != 0.0:
+        b0 = p[_TF_B0]
+        for c in range(w):
+            y[c] = b0 * u[c] + x[c * L]
+    else:
+        for c in range(w):
+            y[c] = x[c * L]
 
 
 @njit(cache=True)
 def _df2t_update(k, x, u, p):
-    L = int(p[_TFP.order])
+    w = u.size
+    L = x.size // w if w > 0 else 0
     if L == 0:
         return
-    w = u.size
-    b = _TFP.b
-    a0 = b + L + 1
+    a = _TF_A + _TF_A_PER_L * L
+    b0 = p[_TF_B0]
     for c in range(w):
         xc = u[c]
         base = c * L
-        yc = p[b] * xc + x[base]
+        yc = b0 * xc + x[base]
         for i in range(L - 1):
-            x[base + i] = x[base + i + 1] + xc * p[b + 1 + i] - yc * p[a0 + i]
-        x[base + L - 1] = xc * p[b + L] - yc * p[a0 + L - 1]
+            x[base + i] = x[base + i + 1] + xc * p[_TF_B + i] - yc * p[a + i]
+        x[base + L - 1] = xc * p[_TF_B + L - 1] - yc * p[a + L - 1]
 
 
 def _df2t_lti(b: np.ndarray, a: np.ndarray, w: int, T):
@@ -615,8 +630,8 @@ class _TransferFunctionBlock(Block):
                 "was built without it; make a new block"
             )
         L = b.size - 1
-        return _TF_PARAMS.resolve(taps=L + 1, L=L).pack(order=float(L), feedthrough=1.0 if self._has_feedthrough
-                                                        else 0.0, b=b, a=a[1:])
+        return _TF_PARAMS.resolve(L=L).pack(feedthrough=1.0 if self._has_feedthrough else 0.0, b0=b[:1], b=b[1:],
+                                            a=a[1:])
 
     def coefficients(self, dt: float | None = None):
         """The normalized ``(b, a)`` in powers of ``z^-1`` (``a[0] = 1``, equal lengths) the kernel runs."""
