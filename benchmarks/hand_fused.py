@@ -10,6 +10,8 @@ exact up to rounding:
 * W1's moving average keeps a running sum over a 40-slot ring buffer
   (O(1) per tick) and multiplies by 1/40; the PID multiplies by the
   precomputed ``1/(1 + Nf T)``; ``C = [1, 0]`` is used as ``y = x0``.
+* W1-generic keeps the DF2T delays ``z0, z1`` and the plant state in locals,
+  with the moving average as in W1.
 * W2 evaluates each block exactly as written, ``y = z + alpha (u - z)``.
 
 Parameters are computed once at import (scipy's ZOH discretization) and
@@ -18,6 +20,7 @@ passed to the kernels as one float64 array, so a call times only the loop.
 Public API:
 
 * ``w1_hand_fused(n_ticks) -> y`` (plant position, shape ``(n_ticks,)``)
+* ``w1_generic_hand_fused(n_ticks) -> y`` (W1-generic's plant position)
 * ``w2_hand_fused(n_blocks, n_ticks) -> y`` (last block's output, ``(n_ticks,)``)
 * ``w1_reference(n_ticks)``, ``w2_reference(n_blocks, n_ticks)``: plain
   Python / numpy / scipy references written for clarity, not speed.
@@ -32,7 +35,7 @@ from scipy.signal import lfilter
 
 from benchmarks import workloads as W
 
-__all__ = ["w1_hand_fused", "w2_hand_fused", "w1_reference", "w2_reference",
+__all__ = ["w1_hand_fused", "w1_generic_hand_fused", "w2_hand_fused", "w1_reference", "w2_reference",
            "w1_params", "w1_kernel", "w2_kernel", "warmup"]
 
 
@@ -97,6 +100,59 @@ def w1_hand_fused(n_ticks: int = W.N_TICKS) -> np.ndarray:
     return w1_kernel(n_ticks, _W1_P, W.MA_TAPS)
 
 
+# --------------------------------------------------------------------------- W1-generic
+def w1_generic_params() -> np.ndarray:
+    """Parameter vector of :func:`w1_generic_kernel` (see the kernel for the layout)."""
+    Ad, Bd, C, D = W.plant_discrete()
+    assert C[0, 0] == 1.0 and C[0, 1] == 0.0 and D[0, 0] == 0.0
+    b, a = W.pid_transfer_function()
+    return np.array([
+        Ad[0, 0], Ad[0, 1], Ad[1, 0], Ad[1, 1], Bd[0, 0], Bd[1, 0],   # 0-5
+        W.OMEGA_REF, W.DT,                                            # 6-7
+        1.0 / W.MA_TAPS,                                              # 8
+        b[0], b[1], b[2], a[1], a[2],                                 # 9-13
+    ])
+
+
+_W1G_P = w1_generic_params()
+
+
+@njit(cache=True, nogil=True)
+def w1_generic_kernel(n_ticks, p, n_taps):
+    """W1-generic as one fused loop (DF2T PID, 2-state plant); returns y[0 .. n_ticks-1]."""
+    a00 = p[0]; a01 = p[1]; a10 = p[2]; a11 = p[3]; b0 = p[4]; b1 = p[5]
+    omega = p[6]; dt = p[7]; inv_n = p[8]
+    n0 = p[9]; n1 = p[10]; n2 = p[11]; d1 = p[12]; d2 = p[13]
+    out = np.empty(n_ticks)
+    buf = np.zeros(n_taps)
+    j = 0
+    s = 0.0
+    x0 = 0.0; x1 = 0.0
+    z0 = 0.0; z1 = 0.0
+    for k in range(n_ticks):
+        r = np.sin(omega * (k * dt))
+        y = x0
+        out[k] = y
+        s += y - buf[j]
+        buf[j] = y
+        j += 1
+        if j == n_taps:
+            j = 0
+        e = r - s * inv_n
+        u = n0 * e + z0
+        z0 = z1 + n1 * e - d1 * u
+        z1 = n2 * e - d2 * u
+        x0n = a00 * x0 + a01 * x1 + b0 * u
+        x1 = a10 * x0 + a11 * x1 + b1 * u
+        x0 = x0n
+    return out
+
+
+def w1_generic_hand_fused(n_ticks: int = W.N_TICKS) -> np.ndarray:
+    """W1-generic plant position trajectory, shape ``(n_ticks,)`` (hand-fused numba)."""
+    return w1_generic_kernel(n_ticks, _W1G_P, W.MA_TAPS)
+
+
 # --------------------------------------------------------------------------- W2
 @njit(cache=True, nogil=True)
 def w2_kernel(n_blocks, n_ticks, alpha, omega, dt):
@@ -124,6 +180,7 @@ def w2_hand_fused(n_blocks: int, n_ticks: int = W.N_TICKS) -> np.ndarray:
 def warmup() -> None:
     """Compile (or load from cache) both kernels so timings exclude compilation."""
     w1_hand_fused(10)
+    w1_generic_hand_fused(10)
     w2_hand_fused(2, 10)
 
 

@@ -1,8 +1,9 @@
-"""W1 and W2 (``benchmarks.workloads``) as palpate diagrams."""
+"""W1, W1-generic and W2 (``benchmarks.workloads``) as palpate diagrams."""
 
 from __future__ import annotations
 
-from palpate.blocks import PID, DiscreteStateSpace, FirstOrderLowPass, MovingAverage, Sine, Sum
+from palpate.blocks import (PID, DiscreteStateSpace, DiscreteTransferFunction, FirstOrderLowPass, MovingAverage, Sine,
+                            Sum)
 from palpate.diagrams import Diagram
 
 from . import workloads as W
@@ -27,6 +28,24 @@ def w1_diagram(exported_reference: bool = False) -> Diagram:
         d.export_output("y", "plant.y")
     else:
         d.connect("ref.y", "err.u1")
+    d.connect("ma.y", "err.u2")
+    d.connect("err.y", "pid.u")
+    d.connect("pid.y", "plant.u")
+    d.connect("plant.y", "ma.u")
+    return d
+
+
+def w1_generic_diagram() -> Diagram:
+    """W1 from the generic LTI blocks: a second-order DiscreteTransferFunction PID, a 2-state DiscreteStateSpace."""
+    Ad, Bd, C, D = W.plant_discrete()
+    num, den = W.pid_transfer_function()
+    d = Diagram(dt=W.DT, name="W1-generic")
+    d.add("ref", Sine(amplitude=1.0, frequency=W.F_REF))
+    d.add("err", Sum("+-"))
+    d.add("pid", DiscreteTransferFunction(num, den))
+    d.add("plant", DiscreteStateSpace(Ad, Bd, C, D))
+    d.add("ma", MovingAverage(W.MA_TAPS))
+    d.connect("ref.y", "err.u1")
     d.connect("ma.y", "err.u2")
     d.connect("err.y", "pid.u")
     d.connect("pid.y", "plant.u")

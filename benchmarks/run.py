@@ -28,7 +28,7 @@ from palpate.diagrams.runtime import SPECIALIZE_MAX_BLOCKS
 from . import hand_fused as H
 from .agreement import exit_code
 from . import workloads as W
-from .palpate_workloads import dss_chain_diagram, w1_diagram, w2_diagram
+from .palpate_workloads import dss_chain_diagram, w1_diagram, w1_generic_diagram, w2_diagram
 
 HERE = Path(__file__).resolve().parent
 ROOT = HERE.parent
@@ -87,6 +87,11 @@ def palpate_w1(n_ticks: int, specialize: bool = False, **run_options):
     return _runner(w1_diagram().compile(log=["plant.y"], specialize=specialize), n_ticks, "plant.y", **run_options)
 
 
+def palpate_w1_generic(n_ticks: int, specialize: bool = False):
+    """(timed call, trajectory) of W1-generic (DiscreteTransferFunction PID, DiscreteStateSpace plant)."""
+    return _runner(w1_generic_diagram().compile(log=["plant.y"], specialize=specialize), n_ticks, "plant.y")
+
+
 def palpate_chain(diagram_and_last, n_ticks: int, specialize: bool = False):
     d, last = diagram_and_last
     return _runner(d.compile(log=[last], specialize=specialize), n_ticks, last)
@@ -134,6 +139,17 @@ def main(argv=None) -> int:
           f"specialized {1e3 * t_spec:.3f} ms (x{t_spec / t_hand:.2f}), "
           f"compile cold {w1_compile['cold']['compile_s']:.2f} s / {w1_spec_compile['cold']['compile_s']:.2f} s, "
           f"cached {w1_compile['cached']['compile_s']:.2f} s / {w1_spec_compile['cached']['compile_s']:.2f} s")
+    gen_table_once, gen_table_y = palpate_w1_generic(n)
+    gen_spec_once, gen_spec_y = palpate_w1_generic(n, specialize=True)
+    best = rounds({"hand": lambda: H.w1_generic_hand_fused(n), "table": gen_table_once, "spec": gen_spec_once}, 15)
+    ref_generic = H.w1_generic_hand_fused(n)
+    report["w1_generic"] = dict(hand_s=best["hand"], palpate_s=best["table"], ratio=best["table"] / best["hand"],
+                                specialized_s=best["spec"], specialized_ratio=best["spec"] / best["hand"],
+                                max_abs_diff=float(np.max(np.abs(gen_table_y() - ref_generic))),
+                                specialized_max_abs_diff=float(np.max(np.abs(gen_spec_y() - ref_generic))))
+    generic = report["w1_generic"]
+    print(f"W1-generic hand-fused {1e3 * generic['hand_s']:.3f} ms, palpate {1e3 * generic['palpate_s']:.3f} ms "
+          f"(x{generic['ratio']:.2f}), specialized {1e3 * generic['specialized_s']:.3f} ms (x{generic['specialized_ratio']:.2f})")
     peers_w1 = []
     if not args.no_peers:
         from .check_peers import measure_w1
@@ -231,6 +247,23 @@ def main(argv=None) -> int:
         "the PID's and the state-space block's general forms (limits, derivative filter flag, matrix loops), "
         "the log, and the table loop's dispatch and loads of offsets.",
         "",
+        "## W1-generic: W1 from the generic LTI blocks, 10,000 ticks at 1 kHz",
+        "",
+        "The PID as a `DiscreteTransferFunction` second order in z^-1, the plant as a 2-state "
+        "`DiscreteStateSpace` (`benchmarks.workloads`), against a hand-fused loop of the same recursions, timed in "
+        "the same process in interleaved rounds.",
+        "",
+        "| implementation | run [ms] | x hand-fused | max abs diff to hand-fused |",
+        "|---|---:|---:|---:|",
+        f"| hand-fused @njit | {1e3 * generic['hand_s']:.3f} | 1.00 | 0 |",
+        f"| **palpate**, shared table loop (default) | {1e3 * generic['palpate_s']:.3f} | {generic['ratio']:.2f} | "
+        f"{generic['max_abs_diff']:.1e} |",
+        f"| **palpate**, `compile(specialize=True)` | {1e3 * generic['specialized_s']:.3f} | {generic['specialized_ratio']:.2f} | "
+        f"{generic['specialized_max_abs_diff']:.1e} |",
+        "",
+        f"Targets (issue 28): the table loop at most 2.5x hand-fused, {_verdict(generic['ratio'], 2.5)}; the specialized "
+        f"loop at most 1.3x, {_verdict(generic['specialized_ratio'], 1.3)}.",
+        "",
         "## W2: a chain of N first-order low-pass blocks, 10,000 ticks",
         "",
         "| N | hand-fused [ns/block-tick] | palpate [ns/block-tick] | x hand-fused | max abs diff | "
@@ -290,7 +323,9 @@ def main(argv=None) -> int:
                                                                load=[load_start, load_end]), indent=2))
     print(f"wrote {section} and {args.out}")
     checked = [("W1 table loop", report["w1"]["max_abs_diff"]),
-               ("W1 specialized loop", report["w1"]["specialized_max_abs_diff"])]
+               ("W1 specialized loop", report["w1"]["specialized_max_abs_diff"]),
+               ("W1-generic table loop", report["w1_generic"]["max_abs_diff"]),
+               ("W1-generic specialized loop", report["w1_generic"]["specialized_max_abs_diff"])]
     checked += [(f"W2 N={r['n_blocks']}", r["max_abs_diff"]) for r in w2]
     checked += [(f"W2 N={r['n_blocks']} specialized", r["specialized_max_abs_diff"]) for r in w2
                 if "specialized_max_abs_diff" in r]

@@ -47,6 +47,27 @@ Linear-system forms used by the peers (all exact, no approximation):
   (see :func:`pid_ss`).
 * Moving average as a 39-state delay line (see :func:`moving_average_ss`).
 
+W1-generic: W1 built from the generic LTI blocks (1 kHz, 10,000 ticks)
+-----------------------------------------------------------------------
+The same loop, gains and plant as W1, with the PID as a transfer function
+second order in ``z^-1`` (:func:`pid_transfer_function`) and the plant as a
+two-state discrete state space of any ``(Ad, Bd, C, D)`` (here W1's ZOH
+mass-spring-damper). At tick k::
+
+    r[k]  = sin(2 pi F_REF (k DT))
+    y[k]  = C x[k] + D u[k]                    (D = 0: no feedthrough)
+    ma[k] = (y[k] + ... + y[k-39]) / 40        as in W1
+    e[k]  = r[k] - ma[k]
+    u[k]  = b0 e[k] + z0[k]                    direct form II transposed (lfilter's)
+    z0[k+1] = z1[k] + b1 e[k] - a1 u[k]
+    z1[k+1] =         b2 e[k] - a2 u[k]
+    x[k+1] = Ad x[k] + Bd u[k]
+
+with ``x[0] = 0``, ``z[0] = 0`` and ``(b, a)`` of :func:`pid_transfer_function`.
+The transfer function is exactly W1's PID, ``U(z)/E(z) = Kp + Ki T z^-1 / (1 - z^-1)
++ g (1 - z^-1) / (1 - a z^-1)`` (``a = 1/(1 + Nf T)``, ``g = Kd Nf a``; Eq. W1g-1),
+so the trajectory is W1's up to rounding. The recorded trajectory is ``y[k]``.
+
 W2: chain of first-order low-pass blocks (1 kHz, 10,000 ticks)
 ---------------------------------------------------------------
 ``s[k] = sin(2 pi F_REF (k DT))`` feeds a chain of ``N`` blocks, block i::
@@ -139,6 +160,24 @@ def moving_average_ss(n_taps: int = MA_TAPS):
     C = np.full((1, n), 1.0 / n_taps)
     D = np.array([[1.0 / n_taps]])
     return A, B, C, D
+
+
+def pid_transfer_function():
+    """W1's PID (no limits) as ``(num, den)`` in powers of ``z^-1``, ``den[0] = 1`` (Eq. W1g-1).
+
+    Over the common denominator ``(1 - z^-1)(1 - a z^-1) = 1 - (1 + a) z^-1 + a z^-2``::
+
+        num = [Kp + g,  Ki T - (1 + a) Kp - 2 g,  a Kp - a Ki T + g]
+
+    ``a = 1/(1 + Nf T)`` (dimensionless), ``g = Kd Nf a`` [N s/m / s]; ``u`` in N for ``e`` in m.
+    """
+    T = DT
+    a = 1.0 / (1.0 + NF * T)
+    g = KD * NF * a
+    kit = KI * T
+    num = np.array([KP + g, kit - (1.0 + a) * KP - 2.0 * g, a * KP - a * kit + g])
+    den = np.array([1.0, -(1.0 + a), a])
+    return num, den
 
 
 def lowpass_ss():
