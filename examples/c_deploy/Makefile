@@ -21,3 +21,9 @@ udp:
 	$(PYTHON) udp_plant.py
 
 .PHONY: udp
+
+# make palpation: the paper's palpation controller exported and run from C against the rig (palpation_controller.py)
+palpation:
+	$(PYTHON) palpation_controller.py
+
+.PHONY: palpation

@@ -1,4 +1,4 @@
-"""Every generic block but RLS, and the rig's robot, tissue and force sensor, in one diagram exported to C.
+"""Every generic block, and the rig's robot, tissue and force sensor, in one diagram exported to C.
 
     python every_block.py [--ticks N]
 
@@ -8,11 +8,10 @@ generic blocks at 1 kHz (sources, Mux/Demux/Selector, Gain, Sum, Product, Satura
 delays and filters, the LTI blocks, an ODE, PID, DiscreteIntegrator, a StateMachine), with
 one exported input, and every other generic block on a branch of its own (noise sources,
 dead zone, delay line, Function, lookup tables, quantizer, rate limiter, relay, switch,
-Kalman filter). The diagram is exported with ``export_c``, driven
+Kalman filter, recursive least squares). The diagram is exported with ``export_c``, driven
 from a C program for N ticks on random inputs, and compared with ``sim.step`` bit for bit.
 Compiling it takes a while (about 30 s on a quiet machine; ODE and StateMachine kernels are
-generated per block, so the loop is not cached on disk). ``RLS`` is left out: it is refused
-(its covariance floor's last resort calls ``np.linalg.eigh``); the script shows that too.
+generated per block, so the loop is not cached on disk).
 """
 
 from __future__ import annotations
@@ -32,7 +31,7 @@ from palpate.blocks import (
     LookupTable2D, Machine, MovingAverage, Mux, Playback, Product, Quantizer, RateLimiter, Relay, Saturation, Selector,
     Sine, StateMachine, StateSpace, Step, Sum, Switch, TransferFunction, UnitDelay, WhiteNoise,
 )
-from palpate.diagrams import Diagram, DiagramError
+from palpate.diagrams import Diagram
 from palpate.diagrams.exploration.rig import RigSettings, rig_diagram
 from palpate.plants.fields import HeightMap, StiffnessMap
 from palpate.plants.tissue import Tissue
@@ -142,7 +141,7 @@ def diagram() -> Diagram:
     add_signal_blocks(d)
     for name, source in (("p", "rig.p"), ("f", "rig.f_sensed"), ("f_raw", "rig.f_raw"), ("delay", "delay.y"),
                          ("int", "int.y"), ("sm", "sm.y"), ("sat", "sat.y"), ("fn", "fn.y"), ("switch", "switch.y"),
-                         ("kf", "kf.x"), ("relay", "relay.y")):
+                         ("kf", "kf.x"), ("relay", "relay.y"), ("rls", "rls.theta")):
         d.export_output(name, source)
     return d
 
@@ -182,23 +181,9 @@ def add_signal_blocks(d: Diagram) -> None:
     d.connect("relay.y", "switch.select")
     d.add("kf", KalmanFilter([[1.0, T], [0.0, 1.0]], None, [[1.0, 0.0]], np.eye(2) * 1e-6, [[1e-2]], **kw))
     d.connect("noisy.y", "kf.z")
-
-
-def rls_is_refused() -> str:
-    d = Diagram(dt=T)
-    d.add("h", Constant([1.0, 0.5]))
-    d.add("z", Sine())
-    d.add("rls", RLS(2))
-    d.connect("h.y", "rls.h")
-    d.connect("z.y", "rls.z")
-    from palpate.diagrams.export import export_c
-
-    with tempfile.TemporaryDirectory() as tmp:
-        try:
-            export_c(d, tmp, name="rls")
-        except DiagramError as exc:
-            return str(exc)
-    return "RLS exported"
+    d.add("rls", RLS(2, forgetting=0.99, **kw))
+    d.connect("pair.y", "rls.h")
+    d.connect("noisy.y", "rls.z")
 
 
 def main(ticks: int = 5000) -> bool:
@@ -222,7 +207,6 @@ def main(ticks: int = 5000) -> bool:
     kinds = sorted({type(fb.block).__name__ for fb in sim.layout.blocks})
     print(f"{len(sim.layout.blocks)} blocks of {len(kinds)} classes ({', '.join(kinds)}):")
     print(f"  C and sim.step over {ticks} ticks: {'bit-identical' if same else 'DIFFERENT'}")
-    print(f"  RLS: {rls_is_refused()}")
     return same
 
 

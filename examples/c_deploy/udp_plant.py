@@ -11,8 +11,7 @@ frame and gets back what the sensors read. The plant (5 kHz): the rig around the
 ticks a frame and ``reply="after"``. The same controller then runs in Python against the same
 served plant (``sim.step`` and ``UdpPlant``): the two trajectories must be the same doubles.
 
-(The paper's palpation controller does not export yet: its impedance estimator's covariance
-floor calls ``np.linalg.eigh``, LAPACK through SciPy; ``export_c`` says so.)
+``palpation_controller.py`` does the same with the paper's palpation controller.
 """
 
 from __future__ import annotations
