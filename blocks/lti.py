@@ -23,7 +23,10 @@ block's period: a mismatch is an error when the diagram compiles (``dt=True``,
 unspecified, matches any period).
 
 State spaces share one pair of kernels (one block kind), transfer functions
-another (direct form II transposed, the recursion of ``lfilter``). A block has
+another (direct form II transposed, the recursion of ``lfilter``). The kernels
+read every size (states, inputs, outputs, order, channels) from their arrays'
+sizes, which a compiled loop writes into its source as literals, so they run
+unrolled for each block's own sizes while one kind still serves every size. A block has
 direct feedthrough only where its discrete ``D`` is structurally nonzero, so a
 strictly proper plant (e.g. a ZOH-discretized mass-spring-damper) closes a loop
 without a delay.
