@@ -88,6 +88,7 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit
 
+from palpate.blocks import checks
 from palpate.blocks.base import Block
 from palpate.blocks.layout import Fields
 
@@ -506,15 +507,12 @@ class Tissue(Block):
         return (x >= x0 - tol) & (x <= x1 + tol) & (y >= y0 - tol) & (y <= y1 + tol)
 
     def check_inside(self, x, y, what: str = "point") -> None:
-        """ValueError naming the first point (m) outside :attr:`bounds`, and the bounds, if any is."""
-        x, y = np.broadcast_arrays(np.asarray(x, dtype=np.float64), np.asarray(y, dtype=np.float64))
-        ok = self.contains(x, y)
-        if not np.all(ok):
-            i = int(np.flatnonzero(~ok.reshape(-1))[0])
-            px, py = float(x.reshape(-1)[i]), float(y.reshape(-1)[i])
-            x0, x1, y0, y1 = self.bounds
-            raise ValueError(f"{what} ({px:g}, {py:g}) m lies outside the tissue's maps, x in [{x0:g}, {x1:g}] m "
-                             f"and y in [{y0:g}, {y1:g}] m (Tissue.bounds)")
+        """ValueError naming the first point (m) outside :attr:`bounds`, and the bounds, if any is.
+
+        :func:`palpate.blocks.checks.within_rectangle`: a point past an edge by at most
+        ``RECTANGLE_TOLERANCE`` of the extent counts as on it.
+        """
+        checks.within_rectangle(what, x, y, self.bounds, what="the tissue's maps (Tissue.bounds)")
 
     def contact_stiffness(self, x, y) -> np.ndarray:
         """The top surface's stiffness tensor K (3x3, N/m) at (x, y) m, as the contact uses it.

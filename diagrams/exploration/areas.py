@@ -7,7 +7,7 @@ import numpy as np
 
 from palpate.blocks.checks import show
 
-__all__ = ["checked_area", "area_within", "point_within"]
+__all__ = ["checked_area", "area_within"]
 
 
 def checked_area(area, field: str = "area") -> tuple[float, float, float, float]:
@@ -36,12 +36,3 @@ def area_within(area, bounds, what: str, field: str = "area", tol: float = 1e-12
         raise ValueError(f"{field} {list(a)} m lies outside {what}, x in [{x0:g}, {x1:g}] m and y in "
                          f"[{y0:g}, {y1:g}] m")
     return a
-
-
-def point_within(x, y, bounds, what: str, field: str = "point", tol: float = 1e-12) -> None:
-    """ValueError naming the point (m) and ``bounds`` (x_min, x_max, y_min, y_max, m) of ``what`` when
-    (x, y) lies outside them."""
-    x0, x1, y0, y1 = (float(v) for v in bounds)
-    if not (x0 - tol <= x <= x1 + tol and y0 - tol <= y <= y1 + tol):
-        raise ValueError(f"{field} ({x:g}, {y:g}) m lies outside {what}, x in [{x0:g}, {x1:g}] m and y in "
-                         f"[{y0:g}, {y1:g}] m")

@@ -17,7 +17,8 @@ from palpate.plants.fields import HeightMap, StiffnessMap
 from palpate.plants.tissue import Tissue
 
 MM = 1e-3
-BOUNDS_TEXT = r"x in \[-0\.008, 0\.008\] m and y in \[-0\.006, 0\.006\] m \(Tissue\.bounds\)"
+OUTSIDE = (r" must lie inside the tissue's maps \(Tissue\.bounds\), x in \[-0\.008, 0\.008\] m and y in "
+           r"\[-0\.006, 0\.006\] m, got ")
 
 
 @pytest.fixture(scope="module")
@@ -35,13 +36,13 @@ def test_the_bounds_are_where_both_maps_are(tissue):
 
 
 def test_a_ground_truth_query_off_the_maps_names_the_point_and_the_bounds(tissue):
-    with pytest.raises(ValueError, match=r"point \(0\.05, 0\) m lies outside the tissue's maps, " + BOUNDS_TEXT):
+    with pytest.raises(ValueError, match=r"^point" + OUTSIDE + r"\(0\.05, 0\.0\) m$"):
         tissue.contact_stiffness(0.05, 0.0)
     assert tissue.contact_stiffness(0.0, 0.0)[2, 2] == pytest.approx(1500.0)
 
 
 def test_palpate_far_outside_raises_before_anything_runs(tissue):
-    with pytest.raises(ValueError, match=r"point \(0\.1, 0\.1\) m lies outside the tissue's maps, " + BOUNDS_TEXT):
+    with pytest.raises(ValueError, match=r"^point" + OUTSIDE + r"\(0\.1, 0\.1\) m$"):
         palpate(tissue, [0.1, 0.1, 0.0], [0.0, 0.0, 1.0])
 
 
@@ -52,7 +53,7 @@ def test_explore_over_an_area_100_mm_away_raises_before_anything_runs(tissue):
 
 
 def test_follow_cleft_from_a_start_off_the_maps_raises_before_the_compile(tissue):
-    with pytest.raises(ValueError, match=r"start \(0\.02, 0\) m lies outside the tissue's maps, " + BOUNDS_TEXT):
+    with pytest.raises(ValueError, match=r"^start" + OUTSIDE + r"\(0\.02, 0\.0\) m$"):
         follow_cleft(tissue, [20 * MM, 0.0, -1 * MM], [1.0, 0.0, 0.0], 5 * MM)
 
 
@@ -74,5 +75,5 @@ def test_a_palpation_whose_probe_drifts_past_the_edge_says_so(tissue):
     start_x = 8 * MM + settings.standoff * math.sqrt(0.5)
     assert start_x > tissue.bounds[1]
     assert tilted.off_map
-    with pytest.raises(ValueError, match=re.escape("point (0.0081, 0) m lies outside")):
+    with pytest.raises(ValueError, match=r"^point" + OUTSIDE + r"\(0\.0081\d*, 0\.0\) m$"):
         palpator.palpate([8.1 * MM, 0.0, 0.0], [0.0, 0.0, 1.0])
