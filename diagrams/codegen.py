@@ -79,7 +79,7 @@ def drop_cache_entry(loop, exc: BaseException) -> None:
     sys.modules.pop(module_name, None)
 
 
-def _header(kinds: list[Kind], check: bool = False) -> list[str]:
+def _header(kinds: list[Kind], check: bool = False, specialized: bool = False) -> list[str]:
     """Comment lines naming the kinds and their identities: generated names and hex digests only."""
     lines = [
         *[f"# kernel {k.index} ({safe_name(k.name)}): {_identity(k, 'output')} | {_identity(k, 'update')}"
@@ -87,8 +87,10 @@ def _header(kinds: list[Kind], check: bool = False) -> list[str]:
         f"# numba {numba.__version__}, codegen {CODEGEN_VERSION}, inline max {compiler.INLINE_MAX}",
     ]
     called = [f"{role}_{k.index}" for k in kinds for role in ("output", "update")
-              if _called(getattr(k, role), check)]
-    if called:
+              if _called(getattr(k, role), check, specialized)]
+    if specialized and not check:
+        lines.append("# every kernel called, not inlined by numba (LLVM inlines the small ones)")
+    elif called:
         lines.append(f"# called, not inlined: {', '.join(called)}")
     if not _cachable(kinds):
         lines.append("# no disk cache: a kernel comes from a module that is not registered in sys.modules")
@@ -241,11 +243,103 @@ STACK_MAX = 32768
 """The specialized loop keeps working copies on its stack when state, signals and scratch total at most this many values."""
 STACK_PARAM_MAX = 256
 """A block's parameters of at most this many values are copied to the stack; larger ones (recorded data) stay on the heap."""
+SEGMENT_BLOCKS = 48
+"""A specialized loop of more blocks runs them in segments of at most this many, each its own compiled function.
+
+numba compiles a function of n kernel calls in time growing faster than n (LLVM's SROA
+pass on numba's allocas: 0.35 s at 48 blocks, 6.7 s at 200 in one function), while n/48
+segments of 48 cost about n/48 times one. Measured on 2 shared cores (load 6), chains of
+low-pass blocks at 200 blocks: 16, 48 and 100 blocks a segment compiled in 23, 19 and
+18 s and ran alike; at 1,000 blocks 48 and 100 compiled in 79 and 90 s
+(``benchmarks/large_specialized.py``).
+"""
 
 
 def stack_fits(layout) -> bool:
     """Whether the specialized loop of ``layout`` works on stack copies (:data:`STACK_MAX`)."""
     return layout.x0.size + layout.n_signals + layout.n_gather_scratch <= STACK_MAX
+
+
+class _Specialized:
+    """The pieces of one layout's specialized source: where each block's slices are, and its code.
+
+    On the stack (``stack``) the signals, the gather scratch, the state and the small
+    parameters are one working array ``w_`` (in that order), so LLVM sees that any two
+    blocks' slices are disjoint offsets of one array, also inside a segment function that
+    gets ``w_`` as an argument; otherwise they are the heap arrays ``S``, ``U``, ``X``, ``P``.
+    """
+
+    def __init__(self, layout, check: bool):
+        self.layout, self.check = layout, check
+        self.rows = [[int(v) for v in r] for r in layout.sched]
+        self.stack = not check and stack_fits(layout)
+        self.n_signals, self.n_scratch = int(layout.n_signals), int(layout.n_gather_scratch)
+        self.n_state = int(layout.x0.size)
+        self.p_at: dict[int, int] = {}
+        at = 0
+        if self.stack:
+            for i, r in enumerate(self.rows):
+                if 0 < r[PHI] - r[PLO] <= STACK_PARAM_MAX:
+                    self.p_at[i], at = at, at + r[PHI] - r[PLO]
+        self.n_params = at
+        if self.stack:
+            self.S = self.U = self.X = self.P = "w_"
+            self.at_s, self.at_u = 0, self.n_signals
+            self.at_x = self.n_signals + self.n_scratch
+            self.at_p = self.at_x + self.n_state
+            self.arrays = "w_, P"
+        else:
+            self.S, self.U, self.X, self.P = "S", "U", "X", "P"
+            self.at_s = self.at_u = self.at_x = self.at_p = 0
+            self.arrays = "S, U, X, P"
+
+    def views(self, i: int) -> tuple[str, str, str, str]:
+        r = self.rows[i]
+        x = f"view({self.X}, {self.at_x + r[XLO]}, {self.at_x + r[XHI]})"
+        if r[GHI] > r[GLO]:
+            u = f"view({self.U}, {self.at_u + r[ULO]}, {self.at_u + r[UHI]})"
+        else:
+            u = f"view({self.S}, {self.at_s + r[ULO]}, {self.at_s + r[UHI]})"
+        if i in self.p_at:
+            p = f"view({self.P}, {self.at_p + self.p_at[i]}, {self.at_p + self.p_at[i] + r[PHI] - r[PLO]})"
+        else:
+            p = f"view(P, {r[PLO]}, {r[PHI]})"
+        return x, u, p, f"view({self.S}, {self.at_s + r[YLO]}, {self.at_s + r[YHI]})"
+
+    def body(self, items: list[tuple[int, bool, bool, int]], indent: str, stop: str) -> list[str]:
+        """The code of ``items`` (block, its output?, its update?, the stop code it sets), in order.
+
+        Consecutive blocks of one rate and offset share one gate; a block that asks to stop
+        sets ``stop`` to its code.
+        """
+        kinds, lines, gate = self.layout.kinds, [], None
+        for i, with_output, with_update, code in items:
+            r = self.rows[i]
+            kind = kinds[r[KIND]]
+            due = None if r[RATE] == 1 else (r[RATE], r[OFFSET])
+            if due != gate:
+                if lines and lines[-1].endswith(":"):
+                    lines.append(indent + "    pass")
+                gate = due
+                if due is not None:
+                    lines.append(f"{indent}if k >= {due[1]} and (k - {due[1]}) % {due[0]} == 0:")
+            at = indent + ("    " if gate is not None else "")
+            x, u, p, y = self.views(i)
+            for j in range(r[GLO], r[GHI]):
+                lines.append(f"{at}{self.U}[{self.at_u + r[ULO] + j - r[GLO]}] = "
+                             f"{self.S}[{self.at_s + int(self.layout.gather_index[j])}]")
+            if self.check:
+                lines.append(f"{at}status[3] = {i}")
+            if with_output and kind.output is not None:
+                lines.append(f"{at}output_{kind.index}(k, {x}, {u}, {p}, {y})")
+            if with_update and kind.update is not None:
+                if kind.can_stop:
+                    lines += [f"{at}if update_{kind.index}(k, {x}, {u}, {p}) != 0:", f"{at}    {stop} = {code}"]
+                else:
+                    lines.append(f"{at}update_{kind.index}(k, {x}, {u}, {p})")
+        if not lines or lines[-1].endswith(":"):
+            lines.append(indent + ("    " if gate is not None else "") + "pass")
+        return lines
 
 
 def generate_specialized_source(layout, check: bool = False) -> str:
@@ -256,9 +350,20 @@ def generate_specialized_source(layout, check: bool = False) -> str:
     diagram; but what is compiled now grows with the number of blocks, and
     every layout compiles on its own (once: it is cached on disk like the table loop).
 
-    Unless ``check``, and when they fit (:data:`STACK_MAX`), each block's state,
-    its parameters (up to :data:`STACK_PARAM_MAX` values), the signals and the
-    gather scratch are worked on in copies on the loop's stack
+    Unless ``check``, the kernels are called, each its own compiled copy that LLVM
+    inlines where small, rather than inlined by numba (which cost 54 s of a 238 s compile
+    at 200 blocks). A diagram of more than :data:`SEGMENT_BLOCKS` blocks runs in segments,
+    each a compiled function of at most that many blocks over the shared arrays, called in
+    order (the output phase's, then after the log the late updates'); a segment returns the
+    code of the last block in it that asked to stop (its position in the tick: ``i`` in the
+    output phase, ``n_blocks + m`` for the late update ``late[m]``), so the loop's
+    ``max`` of the codes names the last one, as one function would. The source keeps
+    numba's SSA pass shallow: every variable the loop body assigns more than once
+    (``row``, ``next_log``, ``stop``) is assigned outside any long chain of branches.
+
+    Unless ``check``, and when they fit (:data:`STACK_MAX`), the state, the small
+    parameters (up to :data:`STACK_PARAM_MAX` values a block), the signals and the
+    gather scratch are worked on in one copy on the loop's stack
     (:func:`palpate.diagrams.views.stack_array`), copied in at entry and back at
     the end or an early stop. If a kernel raises, nothing is copied back and
     the status is not written: the heap arrays still hold the state of the
@@ -267,136 +372,111 @@ def generate_specialized_source(layout, check: bool = False) -> str:
     as the table loop leaves it.
     """
     sched, kinds = layout.sched, layout.kinds
-    stack = not check and stack_fits(layout)
-    n_signals, n_scratch = int(layout.n_signals), int(layout.n_gather_scratch)
+    sp = _Specialized(layout, check)
+    n_blocks = sched.shape[0]
+    first = [(i, True, int(sched[i, MODE]) == UPDATE_INLINE, i) for i in range(n_blocks)]
+    late = [(int(i), False, True, n_blocks + m) for m, i in enumerate(layout.late)]
+    segmented = n_blocks > SEGMENT_BLOCKS
     head = [
         "# Generated by palpate (palpate.diagrams.codegen), specialized to one layout of "
-        f"{sched.shape[0]} blocks; {len(kinds)} kinds{'; checked' if check else ''}"
-        f"{'; working copies on the stack' if stack else ''}",
-        *_header(kinds, check),
+        f"{n_blocks} blocks; {len(kinds)} kinds{'; checked' if check else ''}"
+        f"{'; working copies on the stack' if sp.stack else ''}"
+        f"{f'; in segments of at most {SEGMENT_BLOCKS} blocks' if segmented else ''}",
+        *_header(kinds, check, specialized=True),
         "from numba import njit",
         "",
         "",
-        _decorator(kinds, check),
-        "def run_ticks(k0, n_ticks, sched, late, X, P, S, U, G, log_idx, LOG, log_every, status):",
-        "    n_log = log_idx.shape[0]",
-        "    max_rows = LOG.shape[0]",
-        "    row = status[1]",
-        "    next_log = (k0 + log_every - 1) // log_every * log_every",
     ]
-    rows = [[int(v) for v in r] for r in sched]
-    names = {"S": "S", "U": "U"}
-    local_x: dict[int, str] = {}
-    local_p: dict[int, str] = {}
+    t = " " * 8
+    if segmented:
+        calls_first, calls_late = [], []
+        for phase, items, calls in (("outputs", first, calls_first), ("late", late, calls_late)):
+            for s in range(0, len(items), SEGMENT_BLOCKS):
+                name = f"{phase}_{s // SEGMENT_BLOCKS}"
+                head += [_decorator(kinds, check), f"def {name}(k, {sp.arrays}, status):", "    stop = -1",
+                         *sp.body(items[s:s + SEGMENT_BLOCKS], "    ", "stop"), "    return stop", "", ""]
+                calls.append(f"{t}stop = max(stop, {name}(k, {sp.arrays}, status))")
+    else:
+        calls_first, calls_late = sp.body(first, t, "stop"), sp.body(late, t, "stop") if late else []
+    head += [_decorator(kinds, check),
+             "def run_ticks(k0, n_ticks, sched, late, X, P, S, U, G, log_idx, LOG, log_every, status):",
+             "    n_log = log_idx.shape[0]",
+             "    max_rows = LOG.shape[0]"]
     copy_back: list[str] = []
-    if stack:
-        names = {"S": "s_", "U": "g_"}
-        head += [f"    s_ = stack_array({n_signals})", f"    for j in range({n_signals}):", "        s_[j] = S[j]",
-                 f"    g_ = stack_array({n_scratch})"]
-        copy_back += [f"for j in range({n_signals}):", "    S[j] = s_[j]"]
-        for i, r in enumerate(rows):
-            nx, npar = r[XHI] - r[XLO], r[PHI] - r[PLO]
-            if nx > 0:
-                local_x[i] = f"x{i}_"
-                head += [f"    x{i}_ = stack_array({nx})", f"    for j in range({nx}):",
-                         f"        x{i}_[j] = X[{r[XLO]} + j]"]
-                copy_back += [f"for j in range({nx}):", f"    X[{r[XLO]} + j] = x{i}_[j]"]
-            if 0 < npar <= STACK_PARAM_MAX:
-                local_p[i] = f"p{i}_"
-                head += [f"    p{i}_ = stack_array({npar})", f"    for j in range({npar}):",
-                         f"        p{i}_[j] = P[{r[PLO]} + j]"]
-    base = " " * 4
-    head += [f"{base}for k in range(k0, k0 + n_ticks):", f"{base}    stop = -1"]
-    S_, U_ = names["S"], names["U"]
-
-    def block(i: int, with_output: bool, with_update: bool) -> list[str]:
-        r = rows[i]
-        kind = kinds[r[KIND]]
-        lines = []
-        indent = base + " " * 4
-        if r[RATE] != 1:
-            lines.append(f"{indent}if k >= {r[OFFSET]} and (k - {r[OFFSET]}) % {r[RATE]} == 0:")
-            indent += " " * 4
-        if r[GHI] > r[GLO]:
-            for j in range(r[GLO], r[GHI]):
-                lines.append(f"{indent}{U_}[{r[ULO] + j - r[GLO]}] = {S_}[{int(layout.gather_index[j])}]")
-            u = f"view({U_}, {r[ULO]}, {r[UHI]})"
-        else:
-            u = f"view({S_}, {r[ULO]}, {r[UHI]})"
-        if check:
-            lines.append(f"{indent}status[3] = {i}")
-        lines.append(f"{indent}x = {local_x[i] if i in local_x else f'view(X, {r[XLO]}, {r[XHI]})'}")
-        lines.append(f"{indent}u = {u}")
-        lines.append(f"{indent}p = {local_p[i] if i in local_p else f'view(P, {r[PLO]}, {r[PHI]})'}")
-        if with_output and kind.output is not None:
-            lines.append(f"{indent}output_{kind.index}(k, x, u, p, view({S_}, {r[YLO]}, {r[YHI]}))")
-        if with_update and kind.update is not None:
-            if kind.can_stop:
-                lines += [f"{indent}if update_{kind.index}(k, x, u, p) != 0:", f"{indent}    stop = {i}"]
+    if sp.stack:
+        head += [f"    w_ = stack_array({sp.at_p + sp.n_params})",
+                 f"    for js in range({sp.n_signals}):", "        w_[js] = S[js]",
+                 f"    for jx in range({sp.n_state}):", f"        w_[{sp.at_x} + jx] = X[jx]"]
+        runs: list[list[int]] = []  # [P start, P stop, w_ start]: contiguous small parameters copied in one loop
+        for i, at in sp.p_at.items():
+            r = sp.rows[i]
+            if runs and runs[-1][1] == r[PLO] and runs[-1][2] + runs[-1][1] - runs[-1][0] == at:
+                runs[-1][1] = r[PHI]
             else:
-                lines.append(f"{indent}update_{kind.index}(k, x, u, p)")
-        return lines
-
-    body = []
-    for i in range(sched.shape[0]):
-        body += block(i, True, int(sched[i, MODE]) == UPDATE_INLINE)
-    t = base + " " * 4
-    body += [
+                runs.append([r[PLO], r[PHI], at])
+        for n, (lo, hi, at) in enumerate(runs):
+            head += [f"    for jp{n} in range({hi - lo}):", f"        w_[{sp.at_p + at} + jp{n}] = P[{lo} + jp{n}]"]
+        copy_back = [f"for {{j}} in range({sp.n_signals}):", "    S[{j}] = w_[{j}]",
+                     f"for {{j}}x in range({sp.n_state}):", f"    X[{{j}}x] = w_[{sp.at_x} + {{j}}x]"]
+    head += ["    row = status[1]",
+             "    next_log = (k0 + log_every - 1) // log_every * log_every",
+             "    for k in range(k0, k0 + n_ticks):",
+             f"{t}stop = -1"]
+    body = [
+        *calls_first,
         f"{t}if k == next_log:",
         f"{t}    next_log += log_every",
         f"{t}    if n_log > 0 and row < max_rows:",
-        f"{t}        for j in range(n_log):",
-        f"{t}            LOG[row, j] = {S_}[log_idx[j]]",
+        f"{t}        for jl in range(n_log):",
+        f"{t}            LOG[row, jl] = {sp.S}[log_idx[jl]]",
         f"{t}        row += 1",
     ]
-    if not stack:
+    if not sp.stack:
         body.append(f"{t}        status[1] = row")
-    for i in layout.late:
-        body += block(int(i), False, True)
-    if stack:
-        back = [t + "    " + line for line in copy_back]
+    body += calls_late
+    stopped = [f"{t}if stop >= 0:"]
+    if late:
+        stopped += [f"{t}    if stop >= {n_blocks}:", f"{t}        stop = late[stop - {n_blocks}]"]
+    if sp.stack:
         tail = [
-            f"{t}if stop >= 0:",
-            *back,
+            *stopped,
+            *[t + "    " + line.format(j="jstop") for line in copy_back],
             f"{t}    status[0] = k + 1",
             f"{t}    status[1] = row",
             f"{t}    status[2] = stop",
             f"{t}    return",
-            *["    " + line for line in copy_back],
+            *["    " + line.format(j="jend") for line in copy_back],
             "    status[0] = k0 + n_ticks",
             "    status[1] = row",
             "",
         ]
     else:
-        tail = [
-            f"{t}status[0] = k + 1",
-            f"{t}if stop >= 0:",
-            f"{t}    status[2] = stop",
-            f"{t}    return",
-            "",
-        ]
+        tail = [f"{t}status[0] = k + 1", *stopped, f"{t}    status[2] = stop", f"{t}    return", ""]
     return "\n".join(head + body + tail)
 
 
-def _called(fn, check: bool = False) -> bool:
+def _called(fn, check: bool = False, specialized: bool = False) -> bool:
     """Whether the loop calls ``fn`` (a large compiled kernel) instead of inlining it (``compiler.INLINE_MAX``).
 
-    The bounds-checked loop (``check``) inlines every kernel, so its bounds checks cover them.
+    The bounds-checked loop (``check``) inlines every kernel, so its bounds checks cover them;
+    the specialized loop (``specialized``) calls every other one (:func:`generate_specialized_source`).
     """
     if check or fn is None or numba.config.DISABLE_JIT or not isinstance(fn, numba.core.dispatcher.Dispatcher):
         return False
+    if specialized:
+        return True
     n = compiler.instruction_count(fn)
     return n is not None and n > compiler.INLINE_MAX
 
 
-def _bound(kind: Kind, role: str, check: bool = False):
+def _bound(kind: Kind, role: str, check: bool = False, specialized: bool = False):
     """What the loop's ``output_i``/``update_i`` name is bound to: the kernel's compiled copy, called or inlined.
 
     A copy (:func:`palpate.diagrams.cache.compiled_copy`), never the user's own
     dispatcher, so what runs is what the kind's identity describes.
     """
     fn = getattr(kind, role)
-    return compiled_copy(fn, "call" if _called(fn, check) else "inline", kind.identities)
+    return compiled_copy(fn, "call" if _called(fn, check, specialized) else "inline", kind.identities)
 
 
 def _python_view(array, start, stop):
@@ -443,8 +523,8 @@ def load_loop(kinds: list[Kind], layout=None, check: bool = False, variants: lis
         module.__dict__["view"] = view
         module.__dict__["stack_array"] = stack_array
     for kind in kinds:
-        module.__dict__[f"output_{kind.index}"] = _bound(kind, "output", check)
-        module.__dict__[f"update_{kind.index}"] = _bound(kind, "update", check)
+        module.__dict__[f"output_{kind.index}"] = _bound(kind, "output", check, layout is not None)
+        module.__dict__[f"update_{kind.index}"] = _bound(kind, "update", check, layout is not None)
     sys.modules[module_name] = module
     if on_disk:
         spec.loader.exec_module(module)

@@ -13,7 +13,6 @@ import difflib
 import math
 import os
 import time
-import warnings
 
 import numpy as np
 
@@ -136,13 +135,14 @@ def _fast_input(value, width: int):
     return None
 
 
-SPECIALIZE_MAX_BLOCKS = 48
-"""The most blocks ``compile(specialize=True)`` specializes; a larger diagram runs the shared table loop.
+SPECIALIZE_MAX_BLOCKS = math.inf
+"""The most blocks ``compile(specialize=True)`` specializes: no limit (issue 28; kept for callers comparing with it).
 
-Measured (2 cores, numba 0.68): a chain of 50 low-pass blocks specializes and runs 1.5x faster than the
-table loop; from about 60 blocks numba's SSA pass overflows Python's recursion limit without the
-stack copies, and with them the loop of 64-100 blocks compiles but runs at 0.2-0.45 s per tick,
-some 10^5 times slower than the table loop (not understood yet)."""
+It was 48: above about 60 blocks the generated loop never compiled (numba's SSA pass recursed once
+per dominator level of its many small copy loops, past Python's recursion limit), and the
+replay meant for a kernel's exception ran every call in the table loop after a failed compile
+of some 8 s, which looked like 0.2-0.45 s per tick. A large diagram now runs in segments
+(``codegen.SEGMENT_BLOCKS``), and a loop that failed to compile raises."""
 
 
 class PerformanceWarning(UserWarning):
@@ -162,12 +162,6 @@ class Simulator:
                  specialize: bool = False, check: bool = False):
         self.layout = layout
         self.dt = layout.dt
-        if specialize and len(layout.blocks) > SPECIALIZE_MAX_BLOCKS:
-            warnings.warn(f"compile(specialize=True): this diagram has {len(layout.blocks)} blocks, more than the "
-                          f"{SPECIALIZE_MAX_BLOCKS} a specialized loop is used for (beyond that numba either fails "
-                          "to compile it or compiles a loop far slower than the shared one); using the shared table "
-                          "loop", PerformanceWarning, stacklevel=3)
-            specialize = False
         self.specialized = bool(specialize)
         self.checked = bool(check)
         self._loop = load_loop(layout.kinds, layout if specialize else None, self.checked, layout.variants)
@@ -234,8 +228,8 @@ class Simulator:
             self._loop(k0, n, lay.sched, lay.late, self.X, self.P, self.S, self.U,
                        lay.gather_index, log_idx, log_rows, log_every, status)
         except Exception as exc:
-            if not self._stacked or is_cache_error(exc):
-                raise
+            if not self._stacked or is_cache_error(exc) or getattr(self._loop, "signatures", True) == []:
+                raise  # not a kernel's exception: the loop itself failed to compile
             # a kernel raised inside the specialized loop's working copies: X, S and the status are as at k0
             status[0], status[1] = k0, row0
             if self._replay is None:

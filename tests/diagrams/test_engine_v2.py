@@ -236,23 +236,26 @@ def test_a_process_generates_few_new_sized_loops_per_set_of_kinds_then_shares_th
         np.testing.assert_array_equal(sim.run(steps=50)["lp.y"], reference)
 
 
-def test_a_large_diagram_is_not_specialized_and_says_so():
-    """Above SPECIALIZE_MAX_BLOCKS blocks, specialize=True warns and runs the shared loop, same numbers."""
+def test_a_diagram_above_one_segment_is_specialized_without_a_warning():
+    """More than SEGMENT_BLOCKS blocks: specialize=True specializes (in segments), no warning, same numbers.
+
+    It used to warn and run the table loop above 48 blocks (issue 28).
+    """
     import warnings
 
-    from palpate.diagrams.runtime import SPECIALIZE_MAX_BLOCKS, PerformanceWarning
+    from palpate.diagrams.codegen import SEGMENT_BLOCKS
 
     d = Diagram(dt=1e-3)
     d.add("src", Sine(amplitude=1.0, frequency=2.0))
     prev = "src.y"
-    for i in range(SPECIALIZE_MAX_BLOCKS):
+    for i in range(SEGMENT_BLOCKS):
         d.add(f"lp{i}", FirstOrderLowPass(0.02))
         d.connect(prev, f"lp{i}.u")
         prev = f"lp{i}.y"
-    with pytest.warns(PerformanceWarning, match=f"{SPECIALIZE_MAX_BLOCKS + 1} blocks"):
-        sim = d.compile(log=[prev], specialize=True, progress=False)
-    assert not sim.specialized
     with warnings.catch_warnings():
-        warnings.simplefilter("error", PerformanceWarning)
-        ref = d.compile(log=[prev], progress=False).run(steps=200)[prev]
+        warnings.simplefilter("error")
+        sim = d.compile(log=[prev], specialize=True, progress=False)
+    assert sim.specialized and sim._stacked
+    assert "outputs_1" in sim._loop.py_func.__globals__   # the second segment's function
+    ref = d.compile(log=[prev], progress=False).run(steps=200)[prev]
     np.testing.assert_array_equal(sim.run(steps=200)[prev], ref)
