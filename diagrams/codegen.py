@@ -260,19 +260,34 @@ def stack_fits(layout) -> bool:
     return layout.x0.size + layout.n_signals + layout.n_gather_scratch <= STACK_MAX
 
 
+COPY_UNROLL_MAX = 8
+"""A stack copy of at most this many values is written as that many assignments, not as a loop."""
+
+
+def _copy(target: str, at_target: int, source: str, at_source: int, n: int, index: str) -> list[str]:
+    """Lines copying ``source[at_source:at_source + n]`` to ``target[at_target:...]``, unrolled when short."""
+    if n <= COPY_UNROLL_MAX:
+        return [f"{target}[{at_target + j}] = {source}[{at_source + j}]" for j in range(n)]
+    return [f"for {index} in range({n}):", f"    {target}[{at_target} + {index}] = {source}[{at_source} + {index}]"]
+
+
 class _Specialized:
     """The pieces of one layout's specialized source: where each block's slices are, and its code.
 
-    On the stack (``stack``) the signals, the gather scratch, the state and the small
-    parameters are one working array ``w_`` (in that order), so LLVM sees that any two
-    blocks' slices are disjoint offsets of one array, also inside a segment function that
-    gets ``w_`` as an argument; otherwise they are the heap arrays ``S``, ``U``, ``X``, ``P``.
+    On the stack (``stack``), in one function: the signals ``s_``, the gather scratch ``g_``
+    and each block's state ``x{i}_`` and small parameters ``p{i}_``, arrays of their own, so
+    LLVM keeps them in registers (one array for all costs W1 12 %). In segments: one working
+    array ``w_`` (signals, scratch, state, small parameters, in that order), so LLVM sees that
+    any two blocks' slices are disjoint offsets of one array inside a segment function that gets
+    it as an argument (as separate arrays it reloaded every value: 1.5 us a tick at 200 blocks
+    instead of 0.97). Off the stack: the heap arrays ``S``, ``U``, ``X``, ``P``.
     """
 
-    def __init__(self, layout, check: bool):
+    def __init__(self, layout, check: bool, segmented: bool):
         self.layout, self.check = layout, check
         self.rows = [[int(v) for v in r] for r in layout.sched]
         self.stack = not check and stack_fits(layout)
+        self.one_array = self.stack and segmented
         self.n_signals, self.n_scratch = int(layout.n_signals), int(layout.n_gather_scratch)
         self.n_state = int(layout.x0.size)
         self.p_at: dict[int, int] = {}
@@ -282,29 +297,81 @@ class _Specialized:
                 if 0 < r[PHI] - r[PLO] <= STACK_PARAM_MAX:
                     self.p_at[i], at = at, at + r[PHI] - r[PLO]
         self.n_params = at
-        if self.stack:
+        self.at_s = self.at_u = self.at_x = self.at_p = 0
+        if self.one_array:
             self.S = self.U = self.X = self.P = "w_"
-            self.at_s, self.at_u = 0, self.n_signals
+            self.at_u = self.n_signals
             self.at_x = self.n_signals + self.n_scratch
             self.at_p = self.at_x + self.n_state
             self.arrays = "w_, P"
+        elif self.stack:
+            self.S, self.U, self.X, self.P = "s_", "g_", "X", "P"
+            self.arrays = "s_, g_, X, P"
         else:
             self.S, self.U, self.X, self.P = "S", "U", "X", "P"
-            self.at_s = self.at_u = self.at_x = self.at_p = 0
             self.arrays = "S, U, X, P"
+
+    def own_x(self, i: int) -> bool:
+        r = self.rows[i]
+        return self.stack and not self.one_array and r[XHI] > r[XLO]
+
+    def own_p(self, i: int) -> bool:
+        return self.stack and not self.one_array and i in self.p_at
 
     def views(self, i: int) -> tuple[str, str, str, str]:
         r = self.rows[i]
-        x = f"view({self.X}, {self.at_x + r[XLO]}, {self.at_x + r[XHI]})"
+        x = f"x{i}_" if self.own_x(i) else f"view({self.X}, {self.at_x + r[XLO]}, {self.at_x + r[XHI]})"
         if r[GHI] > r[GLO]:
             u = f"view({self.U}, {self.at_u + r[ULO]}, {self.at_u + r[UHI]})"
         else:
             u = f"view({self.S}, {self.at_s + r[ULO]}, {self.at_s + r[UHI]})"
-        if i in self.p_at:
+        if self.own_p(i):
+            p = f"p{i}_"
+        elif i in self.p_at:
             p = f"view({self.P}, {self.at_p + self.p_at[i]}, {self.at_p + self.p_at[i] + r[PHI] - r[PLO]})"
         else:
             p = f"view(P, {r[PLO]}, {r[PHI]})"
         return x, u, p, f"view({self.S}, {self.at_s + r[YLO]}, {self.at_s + r[YHI]})"
+
+    def copies_in(self) -> list[str]:
+        """The loop's first lines: its working copies made and filled from the heap arrays."""
+        if not self.stack:
+            return []
+        if self.one_array:
+            lines = [f"w_ = stack_array({self.at_p + self.n_params})",
+                     *_copy("w_", 0, "S", 0, self.n_signals, "js"),
+                     *_copy("w_", self.at_x, "X", 0, self.n_state, "jx")]
+            runs: list[list[int]] = []  # [P start, P stop, w_ start]: contiguous small parameters, one copy
+            for i, at in self.p_at.items():
+                r = self.rows[i]
+                if runs and runs[-1][1] == r[PLO] and runs[-1][2] + runs[-1][1] - runs[-1][0] == at:
+                    runs[-1][1] = r[PHI]
+                else:
+                    runs.append([r[PLO], r[PHI], at])
+            for n, (lo, hi, at) in enumerate(runs):
+                lines += _copy("w_", self.at_p + at, "P", lo, hi - lo, f"jp{n}")
+            return lines
+        lines = [f"s_ = stack_array({self.n_signals})", *_copy("s_", 0, "S", 0, self.n_signals, "js"),
+                 f"g_ = stack_array({self.n_scratch})"]
+        for i, r in enumerate(self.rows):
+            if self.own_x(i):
+                lines += [f"x{i}_ = stack_array({r[XHI] - r[XLO]})", *_copy(f"x{i}_", 0, "X", r[XLO], r[XHI] - r[XLO], f"jx{i}")]
+            if self.own_p(i):
+                lines += [f"p{i}_ = stack_array({r[PHI] - r[PLO]})", *_copy(f"p{i}_", 0, "P", r[PLO], r[PHI] - r[PLO], f"jp{i}")]
+        return lines
+
+    def copies_back(self, tag: str) -> list[str]:
+        """Lines writing the working copies of the signals and the state back to ``S`` and ``X``."""
+        if not self.stack:
+            return []
+        if self.one_array:
+            return [*_copy("S", 0, "w_", 0, self.n_signals, f"j{tag}s"),
+                    *_copy("X", 0, "w_", self.at_x, self.n_state, f"j{tag}x")]
+        lines = _copy("S", 0, "s_", 0, self.n_signals, f"j{tag}s")
+        for i, r in enumerate(self.rows):
+            if self.own_x(i):
+                lines += _copy("X", r[XLO], f"x{i}_", 0, r[XHI] - r[XLO], f"j{tag}x{i}")
+        return lines
 
     def body(self, items: list[tuple[int, bool, bool, int]], indent: str, stop: str) -> list[str]:
         """The code of ``items`` (block, its output?, its update?, the stop code it sets), in order.
@@ -365,8 +432,8 @@ def generate_specialized_source(layout, check: bool = False) -> str:
 
     Unless ``check``, and when they fit (:data:`STACK_MAX`), the state, the small
     parameters (up to :data:`STACK_PARAM_MAX` values a block), the signals and the
-    gather scratch are worked on in one copy on the loop's stack
-    (:func:`palpate.diagrams.views.stack_array`), copied in at entry and back at
+    gather scratch are worked on in copies on the loop's stack (:class:`_Specialized`,
+    :func:`palpate.diagrams.views.stack_array`), copied in at entry and back at
     the end or an early stop. If a kernel raises, nothing is copied back and
     the status is not written: the heap arrays still hold the state of the
     call's first tick, and the simulator replays the call in the table loop,
@@ -374,11 +441,11 @@ def generate_specialized_source(layout, check: bool = False) -> str:
     as the table loop leaves it.
     """
     sched, kinds = layout.sched, layout.kinds
-    sp = _Specialized(layout, check)
+    segmented = _segmented(layout)
+    sp = _Specialized(layout, check, segmented)
     n_blocks = sched.shape[0]
     first = [(i, True, int(sched[i, MODE]) == UPDATE_INLINE, i) for i in range(n_blocks)]
     late = [(int(i), False, True, n_blocks + m) for m, i in enumerate(layout.late)]
-    segmented = _segmented(layout)
     head = [
         "# Generated by palpate (palpate.diagrams.codegen), specialized to one layout of "
         f"{n_blocks} blocks; {len(kinds)} kinds{'; checked' if check else ''}"
@@ -404,22 +471,7 @@ def generate_specialized_source(layout, check: bool = False) -> str:
              "def run_ticks(k0, n_ticks, sched, late, X, P, S, U, G, log_idx, LOG, log_every, status):",
              "    n_log = log_idx.shape[0]",
              "    max_rows = LOG.shape[0]"]
-    copy_back: list[str] = []
-    if sp.stack:
-        head += [f"    w_ = stack_array({sp.at_p + sp.n_params})",
-                 f"    for js in range({sp.n_signals}):", "        w_[js] = S[js]",
-                 f"    for jx in range({sp.n_state}):", f"        w_[{sp.at_x} + jx] = X[jx]"]
-        runs: list[list[int]] = []  # [P start, P stop, w_ start]: contiguous small parameters copied in one loop
-        for i, at in sp.p_at.items():
-            r = sp.rows[i]
-            if runs and runs[-1][1] == r[PLO] and runs[-1][2] + runs[-1][1] - runs[-1][0] == at:
-                runs[-1][1] = r[PHI]
-            else:
-                runs.append([r[PLO], r[PHI], at])
-        for n, (lo, hi, at) in enumerate(runs):
-            head += [f"    for jp{n} in range({hi - lo}):", f"        w_[{sp.at_p + at} + jp{n}] = P[{lo} + jp{n}]"]
-        copy_back = [f"for {{j}} in range({sp.n_signals}):", "    S[{j}] = w_[{j}]",
-                     f"for {{j}}x in range({sp.n_state}):", f"    X[{{j}}x] = w_[{sp.at_x} + {{j}}x]"]
+    head += ["    " + line for line in sp.copies_in()]
     head += ["    row = status[1]",
              "    next_log = (k0 + log_every - 1) // log_every * log_every",
              "    for k in range(k0, k0 + n_ticks):",
@@ -442,12 +494,12 @@ def generate_specialized_source(layout, check: bool = False) -> str:
     if sp.stack:
         tail = [
             *stopped,
-            *[t + "    " + line.format(j="jstop") for line in copy_back],
+            *[t + "    " + line for line in sp.copies_back("stop")],
             f"{t}    status[0] = k + 1",
             f"{t}    status[1] = row",
             f"{t}    status[2] = stop",
             f"{t}    return",
-            *["    " + line.format(j="jend") for line in copy_back],
+            *["    " + line for line in sp.copies_back("end")],
             "    status[0] = k0 + n_ticks",
             "    status[1] = row",
             "",
