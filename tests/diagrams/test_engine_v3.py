@@ -231,3 +231,37 @@ def test_a_specialized_loop_that_does_not_compile_raises_instead_of_running_the_
                                                                                 "    row = status[1] + no_such_name"))
     with pytest.raises(Exception, match="no_such_name"):
         _chain(4).compile(log=None, specialize=True, progress=False)
+
+
+@njit(cache=True)
+def _reach_output(k, x, u, p, y):
+    y[0] = u[int(p[0])] if k >= 3 else u[0]
+
+
+class ReachOut(Block):
+    """``y = u[index]`` from tick 3 on: outside ``u`` for an index >= its width."""
+
+    output = staticmethod(_reach_output)
+
+    def __init__(self, index: float):
+        super().__init__()
+        self.declare_input("u", 1)
+        self.declare_output("y", 1)
+        self.declare_param("index", index)
+
+
+def test_compile_check_names_the_block_indexing_outside_its_slice_in_a_later_segment():
+    def build():
+        d = _chain(SEGMENT_BLOCKS + 2)
+        d.add("reach", ReachOut(index=4.0))
+        d.connect(f"b{SEGMENT_BLOCKS - 2}.y", "reach.u")
+        return d
+
+    messages = []
+    for specialize in (False, True):
+        sim = build().compile(log=None, specialize=specialize, check=True, progress=False)
+        assert _segmented(sim) == specialize
+        with pytest.raises(SimulationError, match="'reach' \\(ReachOut\\) indexed outside") as err:
+            sim.run(steps=10)
+        messages.append(str(err.value))
+    assert messages[0] == messages[1] and "tick 3" in messages[0]
