@@ -133,6 +133,12 @@ loop per array, views as call arguments, kernels called, segments of at most `SE
 a compiled function returning the code of its last block to ask to stop; the loop keeps the maximum, so the
 last block to stop in a tick is named as before), and a loop that fails to compile now raises instead of
 being replayed. No fallback: `SPECIALIZE_MAX_BLOCKS` is now unlimited.
+
+Diagrams of at most 48 blocks keep one function with per-block stack arrays and numba-inlined small kernels
+(called, LLVM left PID's and MovingAverage's updates as calls and W1 specialized ran 40-43 ns a tick instead of
+24-25; with one working array for all it ran 25-27 ns instead of 22-23). Measured once against the code before
+issue 28, alternating processes, load 1.6-2.0: W1 specialized 22.5-23.6 vs 22.4-22.5 ns a tick; the palpation
+loop (20 blocks, specialized) cold compile 30.7 vs 32.6 s, 1,133 vs 1,161 ns a tick, state bit-identical.
 """
 
 
