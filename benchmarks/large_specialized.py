@@ -128,8 +128,9 @@ DIAGNOSIS = """\
   (16 blocks). With one array `w_` (signals, gather scratch, state, small parameters at constant offsets) every
   segment size ran alike (0.97 us at 48 and at 100 blocks a segment).
 
-Fix (diagrams/codegen.py, `generate_specialized_source`; diagrams/runtime.py): no per-block copy loops (straight-line
-copies, unique names), views as call arguments; above 48 blocks one stack array, kernels called, segments of at most `SEGMENT_BLOCKS` = 48 blocks (each
+Fix (diagrams/codegen.py, `generate_specialized_source`; diagrams/runtime.py): no per-block copy loops
+(straight-line copies, unique names), views as call arguments; above 48 blocks one stack array, kernels
+called, segments of at most `SEGMENT_BLOCKS` = 48 blocks (each
 a compiled function returning the code of its last block to ask to stop; the loop keeps the maximum, so the
 last block to stop in a tick is named as before), and a loop that fails to compile now raises instead of
 being replayed. No fallback: `SPECIALIZE_MAX_BLOCKS` is now unlimited.

@@ -354,10 +354,11 @@ class _Specialized:
         lines = [f"s_ = stack_array({self.n_signals})", *_copy("s_", 0, "S", 0, self.n_signals, "js"),
                  f"g_ = stack_array({self.n_scratch})"]
         for i, r in enumerate(self.rows):
+            nx, npar = r[XHI] - r[XLO], r[PHI] - r[PLO]
             if self.own_x(i):
-                lines += [f"x{i}_ = stack_array({r[XHI] - r[XLO]})", *_copy(f"x{i}_", 0, "X", r[XLO], r[XHI] - r[XLO], f"jx{i}")]
+                lines += [f"x{i}_ = stack_array({nx})", *_copy(f"x{i}_", 0, "X", r[XLO], nx, f"jx{i}")]
             if self.own_p(i):
-                lines += [f"p{i}_ = stack_array({r[PHI] - r[PLO]})", *_copy(f"p{i}_", 0, "P", r[PLO], r[PHI] - r[PLO], f"jp{i}")]
+                lines += [f"p{i}_ = stack_array({npar})", *_copy(f"p{i}_", 0, "P", r[PLO], npar, f"jp{i}")]
         return lines
 
     def copies_back(self, tag: str) -> list[str]:
