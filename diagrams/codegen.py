@@ -595,8 +595,10 @@ def load_loop(kinds: list[Kind], layout=None, check: bool = False, variants: lis
         linecache.cache[filename] = (len(text), None, text.splitlines(True), filename)
         exec(compile(text, filename, "exec"), module.__dict__)
     loop = module.run_ticks
-    if type(getattr(loop, "_cache", None)).__name__ == "FunctionCache":
-        loop._cache = GuardedCache(loop.py_func)
+    for name, fn in list(module.__dict__.items()):  # the loop and its segments
+        if (name == "run_ticks" or name.startswith(("outputs_", "late_"))) \
+                and type(getattr(fn, "_cache", None)).__name__ == "FunctionCache":
+            fn._cache = GuardedCache(fn.py_func)
     _loaded[digest] = loop
     return loop
 
