@@ -40,7 +40,7 @@ import types
 
 import numpy as np
 
-from . import checks
+from . import checks, symbol_names  # noqa: F401 - process-unique compiled names before any compile
 from .arguments import RecordsArguments
 
 __all__ = ["Block", "Port", "StateSpaceLTI"]

@@ -58,6 +58,8 @@ import numpy as np
 from numba.core.caching import CompileResultCacheImpl, FunctionCache, IndexDataCacheFile, NullCache
 from numba.core.dispatcher import Dispatcher
 
+from palpate.blocks import symbol_names
+
 from .errors import CacheWarning
 
 __all__ = ["CacheWarning", "cache_dir", "compiled_copy", "kernel_fingerprint", "kernel_cachable", "Fingerprint",
@@ -224,7 +226,7 @@ class IdentityCache(GuardedCache):
         self._py_func = py_func
         self._identity = identity
         name = re.sub(r"[^A-Za-z0-9_]", "_", getattr(py_func, "__qualname__", "fn"))[:60]
-        base = f"{name}-{identity[:24]}.py{sys.version_info[0]}{sys.version_info[1]}"
+        base = f"{name}-{identity[:24]}-{symbol_names.SCHEME}.py{sys.version_info[0]}{sys.version_info[1]}"
         self._impl = _IdentityImpl(py_func, _Locator(str(folder), py_func.__code__.co_filename), base)
         self._cache_path = str(folder)
         self._cache_file = IndexDataCacheFile(cache_path=self._cache_path, filename_base=base,
@@ -232,7 +234,7 @@ class IdentityCache(GuardedCache):
         self.enable()
 
     def _index_key(self, sig, codegen):
-        return (sig, codegen.magic_tuple(), ("palpate identity", self._identity))
+        return (sig, codegen.magic_tuple(), ("palpate identity", self._identity, symbol_names.SCHEME))
 
 
 # -- identity -----------------------------------------------------------------------------

@@ -40,6 +40,8 @@ from pathlib import Path
 import numba
 import numpy as np
 
+from palpate.blocks import symbol_names
+
 from . import compiler
 from .cache import (
     CacheWarning, cache_dir, compiled_copy, drop_entries, is_cache_error, kernel_fingerprint, safe_name, write_source,
@@ -84,7 +86,8 @@ def _header(kinds: list[Kind], check: bool = False, segmented: bool = False) -> 
     lines = [
         *[f"# kernel {k.index} ({safe_name(k.name)}): {_identity(k, 'output')} | {_identity(k, 'update')}"
           for k in kinds],
-        f"# numba {numba.__version__}, codegen {CODEGEN_VERSION}, inline max {compiler.INLINE_MAX}",
+        f"# numba {numba.__version__}, codegen {CODEGEN_VERSION}, inline max {compiler.INLINE_MAX}, "
+        f"symbols {symbol_names.SCHEME}",
     ]
     called = [f"{role}_{k.index}" for k in kinds for role in ("output", "update")
               if _called(getattr(k, role), check, segmented)]
