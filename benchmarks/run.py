@@ -23,6 +23,7 @@ from pathlib import Path
 
 import numpy as np
 
+from palpate.diagrams.codegen import SEGMENT_BLOCKS
 from palpate.diagrams.runtime import SPECIALIZE_MAX_BLOCKS
 
 from . import hand_fused as H
@@ -165,7 +166,7 @@ def main(argv=None) -> int:
         lp_once, lp_y = palpate_chain(w2_diagram(nb), n)
         ss_once, ss_y = palpate_chain(dss_chain_diagram(nb), n)
         calls = {"hand": lambda: H.w2_hand_fused(nb, n), "lp": lp_once, "ss": ss_once}
-        specialized = nb + 1 <= SPECIALIZE_MAX_BLOCKS  # the Sine source is a block too
+        specialized = nb + 1 <= SPECIALIZE_MAX_BLOCKS  # the Sine source is a block too (no limit since issue 28)
         if specialized:
             sp_once, sp_y = palpate_chain(w2_diagram(nb), n, specialize=True)
             calls["sp"] = sp_once
@@ -283,11 +284,10 @@ def main(argv=None) -> int:
         "Target: per block-tick cost flat in N and within 2x the hand-fused loop (table loop). "
         + "; ".join(f"N = {r['n_blocks']}: {_verdict(r['ratio'])}" for r in w2) + ". "
         "At N = 10 the fixed cost of a tick (the Sine source's kernel, the log) is shared among few blocks, "
-        "while the hand-fused loop keeps the whole chain in registers. The specialized loop is used up to "
-        f"{SPECIALIZE_MAX_BLOCKS} blocks (`palpate.diagrams.runtime.SPECIALIZE_MAX_BLOCKS`): beyond it numba "
-        "either fails to compile a specialized loop or compiles one that runs 0.2-0.45 s per tick (64-100 "
-        "blocks, not understood yet), so `specialize=True` warns and runs the table loop; the N = 100 and "
-        "1000 chains are therefore not specialized. Target (specialized, where used): "
+        "while the hand-fused loop keeps the whole chain in registers. The specialized loop is one function "
+        f"up to {SEGMENT_BLOCKS} blocks and above that a sequence of compiled segments of at most "
+        f"{SEGMENT_BLOCKS} blocks over one stack array (`palpate.diagrams.codegen.SEGMENT_BLOCKS`; "
+        "benchmarks/results/large_specialized.md), so every N is specialized. Target (specialized): "
         + "; ".join(f"N = {r['n_blocks']}: {_verdict(r['specialized_ratio'])}" for r in w2 if "specialized_ns" in r)
         + ".",
         "",
