@@ -72,6 +72,8 @@ def best_of(fn, repeats: int, budget_s: float = 5.0) -> float:
 
 
 ROUNDS = 3
+CHECK_ROUNDS = 10
+"""Rounds (each the best of 30 runs, with and without ``check_finite``) for the cost of W1's finite check."""
 """Every timing is the best of this many rounds, the implementations of one table interleaved in each."""
 
 
@@ -121,19 +123,25 @@ def main(argv=None) -> int:
     # ---- W1
     n = W.N_TICKS
     load_start = os.getloadavg()[0]
-    table_once, table_y = palpate_w1(n)
+    table_sim = w1_diagram().compile(log=["plant.y"])
+    table_once, table_y = _runner(table_sim, n, "plant.y")
     spec_once, spec_y = palpate_w1(n, specialize=True)
-    unchecked_once, _ = palpate_w1(n, check_finite=False)
+    unchecked_once, _ = _runner(table_sim, n, "plant.y", check_finite=False)
     best = rounds({"hand": lambda: H.w1_hand_fused(n), "table": table_once, "spec": spec_once,
                    "unchecked": unchecked_once}, 15)
     t_hand, t_pal, t_spec, t_unchecked = best["hand"], best["table"], best["spec"], best["unchecked"]
+    # the check's cost is a few us in 0.5 ms: on one simulator, in more rounds than the table's
+    check = {name: np.inf for name in ("table", "unchecked")}
+    for _ in range(CHECK_ROUNDS):
+        for name, fn in (("table", table_once), ("unchecked", unchecked_once)):
+            check[name] = min(check[name], best_of(fn, 30))
     ref = H.w1_hand_fused(n)
     y_pal, y_spec = table_y(), spec_y()
     w1_compile = compile_times("w1")
     w1_spec_compile = compile_times("w1-specialized")
     report["w1"] = dict(hand_s=t_hand, palpate_s=t_pal, ratio=t_pal / t_hand, specialized_s=t_spec,
                         specialized_ratio=t_spec / t_hand, unchecked_s=t_unchecked,
-                        check_finite_cost=t_pal / t_unchecked - 1, max_abs_diff=float(np.max(np.abs(y_pal - ref))),
+                        check_finite_cost=check["table"] / check["unchecked"] - 1, max_abs_diff=float(np.max(np.abs(y_pal - ref))),
                         specialized_max_abs_diff=float(np.max(np.abs(y_spec - ref))),
                         compile=w1_compile, specialized_compile=w1_spec_compile)
     print(f"W1 hand-fused {1e3 * t_hand:.3f} ms, palpate {1e3 * t_pal:.3f} ms (x{t_pal / t_hand:.2f}), "
@@ -229,7 +237,9 @@ def main(argv=None) -> int:
         "",
         f"`run()` checks by default that every value stayed finite (issue 24; a chunk of ticks checked at its end, "
         f"replayed at every tick only if something went non-finite): it costs W1 {100 * cost:.1f} % "
-        f"(target at most 5 %, {'met' if cost <= 0.05 else 'missed'}).",
+        f"(target at most 5 %, {'met' if cost <= 0.05 else 'missed'}), measured on one simulator with and "
+        f"without the check in {CHECK_ROUNDS} interleaved rounds of best-of-30 (the table's two rows are "
+        "two samples of the W1 rounds, noisier by a few percent).",
         "",
         "Peers run the same equations; their rows are scaled to 10,000 ticks when timed on fewer."
         if peers_w1 else "Peers not run (`--no-peers`); their last figures are in this file's git history.",
