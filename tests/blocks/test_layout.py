@@ -251,6 +251,7 @@ KERNEL_MODULES = sorted({*ROOT.glob("blocks/**/*.py"), *ROOT.glob("plants/**/*.p
 # Module-level integer constants that are not offsets into x, u, p or y, with the reason.
 NOT_OFFSETS = {
     ("blocks/checks.py", "MAX_WIDTH"): "the widest port allowed, a limit",
+    ("blocks/estimation.py", "JACOBI_MAX_SWEEPS"): "the Jacobi eigensolver's sweep cap, a limit",
     ("blocks/checks.py", "_SHOWN"): "how many values a message prints",
     ("blocks/filters.py", "MAX_TAPS"): "the longest moving average, a limit",
     ("blocks/delay.py", "MAX_DELAY"): "a limit on the delay",
