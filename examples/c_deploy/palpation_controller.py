@@ -33,24 +33,19 @@ bit for bit.
 from __future__ import annotations
 
 import argparse
-import shutil
-import subprocess
 from pathlib import Path
 
 import numpy as np
 
+from udp_plant import MM, STIFFNESS, build, run_over_udp, tissue  # the sibling example, beside this file
+
 from palpate.diagrams import Diagram
-from palpate.diagrams.exploration.hil import TICKS_PER_FRAME, plant_diagram
+from palpate.diagrams.exploration.hil import plant_diagram
 from palpate.diagrams.exploration.palpation import PalpationSettings, palpation_controller
 from palpate.diagrams.exploration.rig import CONTROL_PERIOD, WIRED_INPUTS
-from palpate.plants.fields import HeightMap, StiffnessMap
-from palpate.plants.tissue import Tissue
 
 HERE = Path(__file__).resolve().parent
 BUILD = HERE / "build" / "palpation"
-MM = 1e-3
-STIFFNESS = 1500.0
-"""The tissue's stiffness, N/m (1.5 N/mm: silicone of the paper's phantom class)."""
 SHEAR_RATIO = 2.0 / 3.0
 """Tangential over normal stiffness of a scalar stiffness map (plants.tissue)."""
 ESTIMATES = ("K", "K_std", "updates", "converged")
@@ -78,32 +73,6 @@ def controller(settings: PalpationSettings = PalpationSettings(), amplitude: flo
     return d
 
 
-def compiler() -> str:
-    cc = shutil.which("cc") or shutil.which("gcc")
-    if cc is None:
-        raise SystemExit("palpation_controller.py needs a C compiler (cc or gcc) on PATH")
-    return cc
-
-
-def build(sim, directory: Path = BUILD, driver: str = "udp_controller.c"):
-    """Export ``sim`` as ``ctrl`` into ``directory`` and link ``driver`` (a C file here) with it.
-
-    Returns ``(export, executable)``."""
-    from palpate.diagrams.export import export_c
-
-    export = export_c(sim, directory, name="ctrl")
-    exe = Path(directory) / Path(driver).stem
-    subprocess.run([compiler(), "-O2", "-Wall", f"-I{directory}", str(HERE / driver), str(export.object_path),
-                    "-lm", "-o", str(exe)], check=True)
-    return export, exe
-
-
-def tissue() -> Tissue:
-    axis = np.linspace(-10 * MM, 10 * MM, 41)
-    return Tissue(HeightMap(axis, axis, np.zeros((41, 41))), StiffnessMap.uniform(axis, axis, STIFFNESS),
-                  friction=0.3)
-
-
 def latched_estimate(outputs: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
     """K, K_std (3x3, N/m), updates and converged at the last tick with ``updates > 0``: what the
     state machine latched when it left the excitation. ``outputs``: per-tick arrays by name."""
@@ -128,26 +97,11 @@ def main(ticks: int = 4000, settings: PalpationSettings = PalpationSettings(), s
     """Export, build, palpate from C and from Python against one served plant; returns (C rows, Python rows).
 
     Each row: the controller's inputs (12) and outputs (22) of one tick."""
-    from palpate.diagrams.realtime import PlantServer, UdpPlant
-
     sim = controller(settings).compile(log=None, progress=False)
-    export, exe = build(sim)
-    width = export.n_inputs + export.n_outputs
+    export, exe = build(sim, BUILD)
     origin = (0.0, 0.0, settings.standoff)  # the robot's zero: standoff above the surface point (0, 0, 0)
-    with PlantServer(plant_diagram(tissue(), settings, seed=seed, origin=origin), ticks_per_frame=TICKS_PER_FRAME,
-                     reply="after") as server:
-        host, port = server.address
-        done = subprocess.run([str(exe), host, str(port), str(ticks)], capture_output=True, check=True)
-        c_rows = np.frombuffer(done.stdout, dtype=np.float64).reshape(ticks, width)
-        python_rows = []
-        with UdpPlant(server.address) as robot:
-            measured = robot.reset()
-            for _ in range(ticks):
-                inputs = {name: measured[name] for name in sim.inputs}
-                out = sim.step(**inputs)
-                python_rows.append(np.concatenate([*inputs.values(), *out.values()]))
-                measured = robot.step(f=out["f"])
-    python_rows = np.array(python_rows)
+    c_rows, python_rows = run_over_udp(sim, export, exe, plant_diagram(tissue(), settings, seed=seed, origin=origin),
+                                       ticks)
     widths = {**{p.name: p.width for p in export.inputs}, **{p.name: p.width for p in export.outputs}}
     rows = split(c_rows, widths)
     estimate = latched_estimate(rows)

@@ -64,22 +64,34 @@ def plant() -> Diagram:
     return plant_diagram(tissue(), PalpationSettings(), seed=0, origin=(0.0, 0.0, START))
 
 
-def main(ticks: int = 1500):
-    """Export, build, run in C and in Python against one served plant; return (C rows, Python rows)."""
-    from palpate.diagrams.export import export_c
-    from palpate.diagrams.realtime import PlantServer, UdpPlant
-
+def compiler() -> str:
     cc = shutil.which("cc") or shutil.which("gcc")
     if cc is None:
-        raise SystemExit("udp_plant.py needs a C compiler (cc or gcc) on PATH")
-    build = HERE / "build"
-    sim = controller().compile(log=None, progress=False)
-    export = export_c(sim, build, name="ctrl")
-    exe = build / "udp_controller"
-    subprocess.run([cc, "-O2", "-Wall", f"-I{build}", str(HERE / "udp_controller.c"), str(export.object_path),
+        raise SystemExit("the C deployment examples need a C compiler (cc or gcc) on PATH")
+    return cc
+
+
+def build(sim, directory: Path = HERE / "build", driver: str = "udp_controller.c"):
+    """Export ``sim`` as ``ctrl`` into ``directory`` and link ``driver`` (a C file here) with it.
+
+    Returns ``(export, executable)``."""
+    from palpate.diagrams.export import export_c
+
+    export = export_c(sim, directory, name="ctrl")
+    exe = Path(directory) / Path(driver).stem
+    subprocess.run([compiler(), "-O2", "-Wall", f"-I{directory}", str(HERE / driver), str(export.object_path),
                     "-lm", "-o", str(exe)], check=True)
+    return export, exe
+
+
+def run_over_udp(sim, export, exe, plant_diagram_: Diagram, ticks: int):
+    """The exported controller ``exe`` (udp_controller.c) and ``sim`` itself, each for ``ticks`` ticks
+    against one ``PlantServer`` of ``plant_diagram_``; returns (C rows, Python rows), each row a tick's
+    inputs then outputs, as udp_controller.c prints them."""
+    from palpate.diagrams.realtime import PlantServer, UdpPlant
+
     width = export.n_inputs + export.n_outputs
-    with PlantServer(plant(), ticks_per_frame=TICKS_PER_FRAME, reply="after") as server:
+    with PlantServer(plant_diagram_, ticks_per_frame=TICKS_PER_FRAME, reply="after") as server:
         host, port = server.address
         done = subprocess.run([str(exe), host, str(port), str(ticks)], capture_output=True, check=True)
         c_rows = np.frombuffer(done.stdout, dtype=np.float64).reshape(ticks, width)
@@ -89,9 +101,16 @@ def main(ticks: int = 1500):
             for _ in range(ticks):
                 inputs = {name: measured[name] for name in sim.inputs}
                 out = sim.step(**inputs)
-                python_rows.append(np.concatenate([*inputs.values(), out["f"]]))
+                python_rows.append(np.concatenate([*inputs.values(), *out.values()]))
                 measured = robot.step(f=out["f"])
-    python_rows = np.array(python_rows)
+    return c_rows, np.array(python_rows)
+
+
+def main(ticks: int = 1500):
+    """Export, build, run in C and in Python against one served plant; return (C rows, Python rows)."""
+    sim = controller().compile(log=None, progress=False)
+    export, exe = build(sim)
+    c_rows, python_rows = run_over_udp(sim, export, exe, plant(), ticks)
     print(" t (s)   probe z (mm)   sensed f_z (N)   commanded f_z (N)    [C; Python identical below]")
     for k in list(range(0, ticks, ticks // 10)) + [ticks - 1]:
         z = (c_rows[k, 2] + START) / MM

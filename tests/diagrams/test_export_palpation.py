@@ -43,6 +43,8 @@ pytestmark = pytest.mark.skipif(CC is None, reason="no C compiler (cc or gcc) on
 
 
 def load_example():
+    if str(EXAMPLE) not in sys.path:
+        sys.path.append(str(EXAMPLE))  # for its sibling udp_plant.py, as when it runs as a script
     spec = importlib.util.spec_from_file_location("c_deploy_palpation", EXAMPLE / "palpation_controller.py")
     module = importlib.util.module_from_spec(spec)
     sys.modules[spec.name] = module
