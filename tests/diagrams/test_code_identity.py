@@ -160,6 +160,21 @@ def probe_folder(tmp_path):
     return tmp_path
 
 
+PROBE_MODULES = ("probe_consts", "probe_kernels")
+
+
+@pytest.fixture
+def in_process(probe_folder, monkeypatch):
+    """The probe modules importable in this process, with a cache of their own; imported afresh, forgotten after."""
+    monkeypatch.syspath_prepend(str(probe_folder))
+    monkeypatch.setenv("PALPATE_CACHE_DIR", str(probe_folder / "cache"))
+    for name in PROBE_MODULES:
+        sys.modules.pop(name, None)
+    yield
+    for name in PROBE_MODULES:
+        sys.modules.pop(name, None)
+
+
 def _new_process(folder, cache, extra=False):
     env = dict(os.environ, PALPATE_CACHE_DIR=str(cache), NUMBA_CACHE_DIR=str(folder / "numba"),
                PYTHONDONTWRITEBYTECODE="1")
@@ -186,53 +201,37 @@ def test_an_edited_constant_in_another_module_reaches_the_next_process(probe_fol
     _check(got, 5.0, 2)
 
 
-def test_an_edited_constant_reaches_the_next_compile_in_the_same_process(probe_folder, monkeypatch):
-    monkeypatch.syspath_prepend(str(probe_folder))
-    monkeypatch.setenv("PALPATE_CACHE_DIR", str(probe_folder / "cache"))
-    for name in ("probe_consts", "probe_kernels"):
-        sys.modules.pop(name, None)
-    try:
-        import probe_consts
-        import probe_kernels
+def test_an_edited_constant_reaches_the_next_compile_in_the_same_process(in_process):
+    import probe_consts
+    import probe_kernels
 
-        _check(probe_kernels.outputs(probe_kernels.diagram().compile(progress=False), STEPS), 2.0, 0)
-        # the user's own dispatchers, once compiled, keep the old value: the loop never uses them
-        assert probe_kernels.helper(1.0) == 2.0
-        probe_consts.GAIN = 7.0      # read as consts.GAIN by the inlined kernel
-        probe_kernels.GAIN = 7.0     # the global the helper, the called kernel and the rhs read
-        _check(probe_kernels.outputs(probe_kernels.diagram().compile(progress=False), STEPS), 7.0, 0)
-    finally:
-        for name in ("probe_consts", "probe_kernels"):
-            sys.modules.pop(name, None)
+    _check(probe_kernels.outputs(probe_kernels.diagram().compile(progress=False), STEPS), 2.0, 0)
+    # the user's own dispatchers, once compiled, keep the old value: the loop never uses them
+    assert probe_kernels.helper(1.0) == 2.0
+    probe_consts.GAIN = 7.0      # read as consts.GAIN by the inlined kernel
+    probe_kernels.GAIN = 7.0     # the global the helper, the called kernel and the rhs read
+    _check(probe_kernels.outputs(probe_kernels.diagram().compile(progress=False), STEPS), 7.0, 0)
 
 
-def test_linearizing_by_finite_differences_reads_the_edited_constant(probe_folder, monkeypatch):
+def test_linearizing_by_finite_differences_reads_the_edited_constant(in_process):
     """The linearizer runs a block's kernels outside the loop too: as the loop's copies, never stale."""
-    monkeypatch.syspath_prepend(str(probe_folder))
-    monkeypatch.setenv("PALPATE_CACHE_DIR", str(probe_folder / "cache"))
-    for name in ("probe_consts", "probe_kernels"):
-        sys.modules.pop(name, None)
-    try:
-        import probe_kernels
+    import probe_kernels
 
-        from palpate.blocks import Constant
-        from palpate.diagrams import Diagram
-        from palpate.diagrams.analysis import linearize
+    from palpate.blocks import Constant
+    from palpate.diagrams import Diagram
+    from palpate.diagrams.analysis import linearize
 
-        def gain():  # y = GAIN * u through the helper: D of the model from u to y, by finite differences
-            d = Diagram(dt=DT)
-            d.add("src", Constant(U))
-            d.add("helper", probe_kernels.Probe(probe_kernels.helper_output))
-            d.connect("src.y", "helper.u")
-            return float(np.asarray(linearize(d, inputs="helper.u", outputs="helper.y").D)[0, 0])
+    def gain():  # y = GAIN * u through the helper: D of the model from u to y, by finite differences
+        d = Diagram(dt=DT)
+        d.add("src", Constant(U))
+        d.add("helper", probe_kernels.Probe(probe_kernels.helper_output))
+        d.connect("src.y", "helper.u")
+        return float(np.asarray(linearize(d, inputs="helper.u", outputs="helper.y").D)[0, 0])
 
-        assert gain() == pytest.approx(2.0, rel=1e-6)
-        assert probe_kernels.helper(1.0) == 2.0  # the user's own dispatcher, compiled with the old value
-        probe_kernels.GAIN = 7.0
-        assert gain() == pytest.approx(7.0, rel=1e-6)
-    finally:
-        for name in ("probe_consts", "probe_kernels"):
-            sys.modules.pop(name, None)
+    assert gain() == pytest.approx(2.0, rel=1e-6)
+    assert probe_kernels.helper(1.0) == 2.0  # the user's own dispatcher, compiled with the old value
+    probe_kernels.GAIN = 7.0
+    assert gain() == pytest.approx(7.0, rel=1e-6)
 
 
 def test_the_identity_covers_enum_members_and_class_attributes():
@@ -258,28 +257,20 @@ def test_the_identity_covers_enum_members_and_class_attributes():
     assert fingerprint(0, 0) != fingerprint(0, 1)
 
 
-def test_run_block_reads_the_edited_constant(probe_folder, monkeypatch):
+def test_run_block_reads_the_edited_constant(in_process):
     """The block test harness runs the loop's copies too: a helper's edited global is never served stale."""
-    monkeypatch.syspath_prepend(str(probe_folder))
-    monkeypatch.setenv("PALPATE_CACHE_DIR", str(probe_folder / "cache"))
-    for name in ("probe_consts", "probe_kernels"):
-        sys.modules.pop(name, None)
-    try:
-        import probe_kernels
+    import probe_kernels
 
-        from palpate.blocks.testing import run_block
+    from palpate.blocks.testing import run_block
 
-        def outputs():
-            return {name: run_block(probe_kernels.Probe(kernel), {"u": U}, steps=2).outputs["y"][:, 0]
-                    for name, kernel in (("helper", probe_kernels.helper_output),
-                                         ("called", probe_kernels.called_output))}
+    def outputs():
+        return {name: run_block(probe_kernels.Probe(kernel), {"u": U}, steps=2).outputs["y"][:, 0]
+                for name, kernel in (("helper", probe_kernels.helper_output),
+                                     ("called", probe_kernels.called_output))}
 
-        for name, y in outputs().items():
-            np.testing.assert_allclose(y, 2.0 * U, rtol=1e-12, err_msg=name)
-        assert probe_kernels.helper(1.0) == 2.0  # the user's own dispatcher, compiled with the old value
-        probe_kernels.GAIN = 7.0
-        for name, y in outputs().items():
-            np.testing.assert_allclose(y, 7.0 * U, rtol=1e-12, err_msg=name)
-    finally:
-        for name in ("probe_consts", "probe_kernels"):
-            sys.modules.pop(name, None)
+    for name, y in outputs().items():
+        np.testing.assert_allclose(y, 2.0 * U, rtol=1e-12, err_msg=name)
+    assert probe_kernels.helper(1.0) == 2.0  # the user's own dispatcher, compiled with the old value
+    probe_kernels.GAIN = 7.0
+    for name, y in outputs().items():
+        np.testing.assert_allclose(y, 7.0 * U, rtol=1e-12, err_msg=name)
